@@ -322,3 +322,33 @@ def iter_specs(groups: Iterable[str] | None = None):
     for s in PARAMETERS:
         if groups is None or s.group in groups:
             yield s
+
+
+# YAML rendering of values (ROS params files, config/shoot.yaml) ------------------------------
+def yaml_scalar(spec: Spec, value: Any) -> str:
+    """A value as YAML that both PyYAML (YAML 1.1) and rcl's parser read as the declared type."""
+    if spec.kind == FLOAT:
+        return yaml_float(value)
+    if spec.kind == INT:
+        return str(int(value))
+    if spec.kind == BOOL:
+        return "true" if value else "false"
+    if spec.kind == STR:
+        text = str(value).replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{text}"'
+    if spec.kind == VECTOR3:
+        return "[" + ", ".join(yaml_float(v) for v in value) + "]"
+    raise ValueError(f"unknown kind {spec.kind!r}")  # pragma: no cover
+
+
+def yaml_float(x: float) -> str:
+    """``repr`` of a float, with a '.' in the mantissa: PyYAML reads ``1e-10`` as a string."""
+    text = repr(float(x))
+    if "e" in text:
+        mantissa, exponent = text.split("e")
+        if "." not in mantissa:
+            mantissa += ".0"
+        text = f"{mantissa}e{exponent}"
+    elif "." not in text:  # pragma: no cover - repr of a finite float always has one of them
+        text += ".0"
+    return text

@@ -5,9 +5,10 @@ Used by ``scripts/gen_docs.py`` (write / ``--check``) and by the tests; no rclpy
 
 from __future__ import annotations
 
-from typing import Any, Iterable
+from typing import Iterable
 
-from morphorod_core.parameters import BOOL, FLOAT, INT, STR, VECTOR3, Spec
+from morphorod_core.parameters import BOOL, INT, STR, VECTOR3, Spec
+from morphorod_core.parameters import yaml_float, yaml_scalar  # noqa: F401 (re-exported)
 
 from .node_parameters import all_specs, range_text
 
@@ -22,35 +23,6 @@ YAML_HEADER = """\
 #   ./dev run                                      (pip-only: the same, from .venv)
 # Read-only parameters are fixed at start-up; the others can be changed with `ros2 param set`.
 """
-
-
-def yaml_scalar(spec: Spec, value: Any) -> str:
-    """A value as YAML that both PyYAML (YAML 1.1) and rcl's parser read as the declared type."""
-    if spec.kind == FLOAT:
-        return yaml_float(value)
-    if spec.kind == INT:
-        return str(int(value))
-    if spec.kind == BOOL:
-        return "true" if value else "false"
-    if spec.kind == STR:
-        text = str(value).replace("\\", "\\\\").replace('"', '\\"')
-        return f'"{text}"'
-    if spec.kind == VECTOR3:
-        return "[" + ", ".join(yaml_float(v) for v in value) + "]"
-    raise ValueError(f"unknown kind {spec.kind!r}")  # pragma: no cover
-
-
-def yaml_float(x: float) -> str:
-    """``repr`` of a float, with a '.' in the mantissa: PyYAML reads ``1e-10`` as a string."""
-    text = repr(float(x))
-    if "e" in text:
-        mantissa, exponent = text.split("e")
-        if "." not in mantissa:
-            mantissa += ".0"
-        text = f"{mantissa}e{exponent}"
-    elif "." not in text:  # pragma: no cover - repr of a finite float always has one of them
-        text += ".0"
-    return text
 
 
 def _comment(spec: Spec) -> str:

@@ -10,7 +10,7 @@ import pytest
 
 from morphorod_core import cli
 from morphorod_core.scenarios import SCENARIOS, scenario_params
-from morphorod_ros.bag import CENTERLINE_TYPE, TIP_TYPE, read_bag
+from morphorod_core.recording import CENTERLINE_TYPE, TIP_TYPE, read_bag
 
 TINY = ["--n-elements", "8", "--set", "time_step=300"]
 

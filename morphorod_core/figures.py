@@ -1,0 +1,223 @@
+"""The figures of ``morphorod``: a run's tip and shapes, orbit metrics, stability maps.
+
+matplotlib is imported only here and only when a figure is drawn (non-interactive Agg backend),
+so that the library and the other sub-commands start without it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from .parameters import HOUR, ShootParams
+
+__all__ = ["PLOTS", "run_figures", "stability_map_figure"]
+
+#: The figures of `simulate`, in the order they are written.
+PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    plt.rcParams.update({"font.size": 8, "axes.titlesize": 9, "figure.dpi": 100})
+    return plt
+
+
+def _title(record) -> str:
+    name = record.scenario or "run"
+    return f"{name}: {record.times[-1] / HOUR:.3g} h"
+
+
+def _colored_path(ax, xy, t, cmap="viridis", lw=0.8):
+    from matplotlib.collections import LineCollection
+
+    seg = np.stack([xy[:-1], xy[1:]], axis=1)
+    lc = LineCollection(seg, cmap=cmap, linewidths=lw)
+    lc.set_array(0.5 * (t[:-1] + t[1:]))
+    ax.add_collection(lc)
+    return lc
+
+
+def run_figures(record, out: Path, prefix: str = "", xy_last: float | None = None,
+                plots: Sequence[str] = PLOTS) -> dict:
+    """The PNG figures of a run (``plots``, a subset of :data:`PLOTS`): tip projection (the last
+    ``xy_last`` hours in colour, the rest grey), tip coordinates vs time, orbit metrics, 3D
+    shapes. Returns ``{figure: file name}``."""
+    plt = _pyplot()
+    files = {}
+    t_h = record.times / HOUR
+    cm = 100.0
+    xy = record.tips[:, :2] * cm
+    if "tip_xy" in plots:
+        files["tip_xy"] = _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy)
+    if "tip_t" in plots:
+        files["tip_t"] = _tip_t_figure(plt, record, out, prefix, t_h)
+    if "orbit_metrics" in plots:
+        name = _metrics_figure(plt, record, out, prefix)
+        if name:
+            files["orbit_metrics"] = name
+    if "shapes_3d" in plots and record.shapes:
+        files["shapes_3d"] = _shapes_figure(plt, record, out, prefix, xy)
+    return files
+
+
+def _save(plt, fig, out, name: str) -> str:
+    """Lay out, write ``out/name`` as a small PNG, close the figure; returns the name."""
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=90)
+    plt.close(fig)
+    return name
+
+
+def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
+    fig, ax = plt.subplots(figsize=(3.6, 3.4))
+    recent = np.ones(t_h.shape, bool)
+    if xy_last is not None and t_h[-1] - t_h[0] > xy_last:
+        recent = t_h >= t_h[-1] - xy_last
+        first = int(np.argmax(recent))
+        ax.plot(xy[:first + 1, 0], xy[:first + 1, 1], color="0.8", lw=0.5)
+    lc = _colored_path(ax, xy[recent], t_h[recent])
+    ax.plot(0, 0, "k+", ms=6)
+    lo, hi = np.minimum(xy.min(axis=0), 0.0), np.maximum(xy.max(axis=0), 0.0)
+    half = 0.55 * max(float(np.max(hi - lo)), 1e-6)
+    mid = 0.5 * (lo + hi)
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [cm]")
+    ax.set_ylabel("y [cm]")
+    ax.set_title(f"tip, top view ({_title(record)})")
+    fig.colorbar(lc, ax=ax, shrink=0.8, label="t [h]")
+    return _save(plt, fig, out, f"{prefix}tip_xy.png")
+
+
+def _tip_t_figure(plt, record, out, prefix, t_h) -> str:
+    cm = 100.0
+    fig, ax = plt.subplots(figsize=(5.0, 2.8))
+    for k, lab in enumerate("xyz"):
+        ax.plot(t_h, record.tips[:, k] * cm, lw=0.8, label=lab)
+    if np.ptp(record.lengths) > 0:
+        ax.plot(t_h, record.lengths * cm, "k--", lw=0.8, label="length ℓ")
+    for e in record.events:
+        ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
+    ax.set_xlabel("t [h]")
+    ax.set_ylabel("tip [cm]")
+    ax.set_title(f"tip coordinates ({_title(record)})")
+    ax.legend(loc="best", fontsize=7, ncol=4)
+    return _save(plt, fig, out, f"{prefix}tip_t.png")
+
+
+def _shapes_figure(plt, record, out, prefix, xy) -> str:
+    from matplotlib import cm as cmaps
+
+    cm = 100.0
+    fig = plt.figure(figsize=(3.8, 3.8))
+    ax = fig.add_subplot(projection="3d")
+    colors = cmaps.viridis(np.linspace(0, 1, len(record.shapes)))
+    for c, p in zip(colors, record.shapes):
+        ax.plot(p[:, 0] * cm, p[:, 1] * cm, p[:, 2] * cm, color=c, lw=1.2)
+    ax.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="0.6", lw=0.4)
+    allp = np.concatenate(record.shapes) * cm
+    half = 0.5 * max(np.ptp(allp[:, 0]), np.ptp(allp[:, 1]), allp[:, 2].max(), 1e-6)
+    cx, cy = allp[:, 0].mean(), allp[:, 1].mean()
+    ax.set_xlim(cx - half, cx + half)
+    ax.set_ylim(cy - half, cy + half)
+    ax.set_zlim(0, 2 * half)
+    ax.set_xlabel("x [cm]")
+    ax.set_ylabel("y [cm]")
+    ax.set_zlabel("z [cm]")
+    ax.set_title(f"shapes every {np.diff(record.shape_times).mean() / HOUR:.3g} h"
+                 if len(record.shapes) > 1 else "shape")
+    return _save(plt, fig, out, f"{prefix}shapes_3d.png")
+
+
+def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
+    """Orbit metrics in sliding windows (amplitude, minor/major, dominant signed frequency) and
+    the complex spectrum of the last third of the run."""
+    from . import analysis as an
+
+    t, tips = record.times, record.tips
+    if t.size < 32 or t[-1] - t[0] < 4 * HOUR:
+        return None
+    width = max(2 * HOUR, min(6 * HOUR, (t[-1] - t[0]) / 6))
+    starts = np.arange(t[0], t[-1] - width + 1e-6, width / 4)
+    rows = []
+    for a in starts:
+        tw, w = an.select(t, tips, a, a + width)
+        if tw.size < 16:
+            continue
+        c = w[:, :2] - w[:, :2].mean(axis=0)
+        peaks = an.spectral_peaks(tw, w, 1)
+        rows.append((a + width / 2, np.hypot(*c.T).max(), an.axis_ratio(w),
+                     peaks[0].frequency if peaks else np.nan))
+    if not rows:
+        return None
+    rows = np.array(rows)
+    th = rows[:, 0] / HOUR
+    fig, axs = plt.subplots(4, 1, figsize=(5.0, 6.4))
+    amp = np.maximum(rows[:, 1], 1e-12) * 100
+    axs[0].plot(th, amp, lw=1)
+    if amp.max() > 20 * amp.min():
+        axs[0].set_yscale("log")
+    axs[0].set_ylabel("amplitude [cm]")
+    axs[1].plot(th, rows[:, 2], lw=1)
+    axs[1].set_ylim(-0.05, 1.05)
+    axs[1].set_ylabel("minor/major")
+    axs[2].plot(th, rows[:, 3] * HOUR, ".", ms=3)
+    axs[2].axhline(0, color="0.7", lw=0.5)
+    axs[2].set_ylabel("dominant f [1/h]")
+    axs[2].set_xlabel(f"t [h] (windows of {width / HOUR:.3g} h; f > 0 counter-clockwise)")
+    if np.ptp(record.lengths) > 0:
+        ax2 = axs[0].twinx()
+        ax2.plot(t / HOUR, record.lengths * 100, "k--", lw=0.6)
+        ax2.set_ylabel("ℓ [cm]")
+    for ax in axs[:3]:
+        for e in record.events:
+            ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
+        ax.set_xlim(t[0] / HOUR, t[-1] / HOUR)
+    tl, wl = an.select(t, tips, t[-1] - (t[-1] - t[0]) / 3)
+    f, P = an.periodogram(tl, wl)
+    keep = np.abs(f) * HOUR < 6
+    axs[3].semilogy(f[keep] * HOUR, np.maximum(P[keep], P.max() * 1e-8) * 1e4, lw=0.8)
+    axs[3].set_xlabel(f"f [1/h], spectrum of x + iy over t > {tl[0] / HOUR:.3g} h")
+    axs[3].set_ylabel("power [cm²]")
+    axs[0].set_title(_title(record))
+    return _save(plt, fig, out, f"{prefix}orbit_metrics.png")
+
+
+def stability_map_figure(m, path: Path, params: ShootParams) -> None:
+    """Leading growth rate over the map grid, the neutral curve in black (paper Fig. 5)."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    plt = _pyplot()
+    scale = {"length": (100.0, "ℓ [cm]"), "growth_rate": (HOUR, "1/τg [1/h]"),
+             "growth_time": (1.0 / HOUR, "τg [h]")}
+    fx, lx = scale.get(m.x_name, (1.0, m.x_name))
+    fy, ly = scale.get(m.y_name, (1.0, m.y_name))
+    rate = m.growth_rate * HOUR
+    lim = float(np.nanpercentile(np.abs(rate), 90)) or 1.0  # the buckling corner saturates
+    fig, ax = plt.subplots(figsize=(4.2, 3.4))
+    pc = ax.pcolormesh(m.x_values * fx, m.y_values * fy, rate, cmap="RdBu_r", shading="auto",
+                       norm=TwoSlopeNorm(0.0, -lim, lim))
+    if np.nanmin(rate) < 0 < np.nanmax(rate):
+        ax.contour(m.x_values * fx, m.y_values * fy, rate, levels=[0.0], colors="k",
+                   linewidths=1.2)
+    point = {"length": params["length"], "growth_rate": 1.0 / params["growth_time"],
+             "growth_time": params["growth_time"]}
+    if m.x_name in point and m.y_name in point:
+        ax.plot(point[m.x_name] * fx, point[m.y_name] * fy, "k*", ms=7)
+    fig.colorbar(pc, ax=ax, label="Re λ [1/h] (> 0 unstable)", extend="both")
+    ax.set_xlabel(lx)
+    ax.set_ylabel(ly)
+    ax.set_title(f"straight shoot: β = {params['gravitropism.sensitivity']:g}, "
+                 f"η = {params['proprioception.sensitivity']:g}, g = {params['gravity']:g}")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,260 @@
+"""The files of a simulated run: CSV, NPZ, a JSON summary, a rosbag2 (MCAP) and a ROS params file.
+
+Everything ``morphorod`` writes except the figures (:mod:`morphorod_core.figures`). No ROS
+install and no rclpy: the bag is written with the pure-Python ``rosbags`` library (imported
+lazily), so that ``morphorod_core`` never imports ``morphorod_ros``.
+
+The bag is a rosbag2 directory in rosbag2's default storage, MCAP (``metadata.yaml`` plus
+``<dir>.mcap``, profile ``ros2``, schemas in ``ros2msg`` encoding, messages in CDR), format
+version 9 as written by ROS 2 Jazzy: ``ros2 bag info/play`` read it and Foxglove opens the
+``.mcap`` file. Topics, as published by the live node (``morphorod_ros.shoot_node``):
+
+* ``/tip`` — ``geometry_msgs/msg/PointStamped``, the apex position at every tip sample;
+* ``/centerline`` — ``geometry_msgs/msg/PoseArray``, node positions and director frames
+  (quaternions ``(x, y, z, w)``, local x, y, z = d1, d2, d3) at every shape sample.
+
+Header stamps and bag receive times are plant time (seconds since the start of the run), frame
+``world`` (z up, REP 103).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from .parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
+
+__all__ = ["write_run", "write_summary", "write_bag", "read_bag", "ros_params_text",
+           "TIP_TOPIC", "CENTERLINE_TOPIC", "TIP_TYPE", "CENTERLINE_TYPE", "BAG_DIR"]
+
+TIP_TOPIC = "/tip"
+CENTERLINE_TOPIC = "/centerline"
+TIP_TYPE = "geometry_msgs/msg/PointStamped"
+CENTERLINE_TYPE = "geometry_msgs/msg/PoseArray"
+#: The bag's directory inside a run's output directory.
+BAG_DIR = "bag"
+
+
+# ------------------------------------------------------------------------------------------------
+# CSV, NPZ, JSON
+# ------------------------------------------------------------------------------------------------
+def _pad(arrays: list, width: int) -> tuple[np.ndarray, np.ndarray]:
+    counts = np.array([len(a) for a in arrays], dtype=int)
+    n = int(counts.max()) if counts.size else 0
+    out = np.full((len(arrays), n, width), np.nan)
+    for i, a in enumerate(arrays):
+        out[i, :len(a)] = a
+    return out, counts
+
+
+def write_run(record, out: Path, bag: bool = True) -> dict:
+    """Write ``tip.csv``, ``shapes.csv``, ``run.npz`` and (``bag``) the rosbag2 of ``record``
+    into ``out``; returns the run summary (see :func:`write_summary`) with its ``files``."""
+    from . import analysis
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files: dict[str, str] = {}
+    with open(out / "tip.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["t_s", "length_m", "x_m", "y_m", "z_m"])
+        for t, L, p in zip(record.times, record.lengths, record.tips):
+            w.writerow([f"{t:.6f}", f"{L:.9g}", f"{p[0]:.9g}", f"{p[1]:.9g}", f"{p[2]:.9g}"])
+    files["tip_csv"] = "tip.csv"
+    with open(out / "shapes.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["sample", "t_s", "node", "x_m", "y_m", "z_m", "qx", "qy", "qz", "qw"])
+        for k, (t, pos, q) in enumerate(zip(record.shape_times, record.shapes,
+                                            record.shape_quaternions)):
+            for i, (p, r) in enumerate(zip(pos, q)):
+                w.writerow([k, f"{t:.6f}", i, *(f"{v:.9g}" for v in p),
+                            *(f"{v:.9g}" for v in r)])
+    files["shapes_csv"] = "shapes.csv"
+    shapes, counts = _pad(record.shapes, 3)
+    quats, _ = _pad(record.shape_quaternions, 4)
+    np.savez_compressed(out / "run.npz", times=record.times, tips=record.tips,
+                        lengths=record.lengths, shape_times=record.shape_times, shapes=shapes,
+                        shape_quaternions=quats, shape_nodes=counts,
+                        params=np.array(json.dumps(record.params.to_dict())),
+                        scenario=np.array(record.scenario or ""))
+    files["npz"] = "run.npz"
+
+    summary = {"scenario": record.scenario, "hours": record.duration / HOUR,
+               "simulated_hours": float(record.times[-1] / HOUR) if record.times.size else 0.0,
+               "n_elements": record.n_elements, "stopped": record.stopped,
+               "wall_time_s": round(record.wall_time, 2),
+               "events": [{"time_s": e.time, **dict(e.changes)} for e in record.events]}
+    if record.times.size >= 32:
+        try:
+            summary["orbit_last_cycles"] = analysis.orbit_summary(record.times, record.tips)
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+    summary["params"] = {k: (list(v) if isinstance(v, tuple) else v)
+                         for k, v in record.params.items()}
+    if bag:
+        bag_dir = out / BAG_DIR
+        if bag_dir.exists():
+            shutil.rmtree(bag_dir)
+        write_bag(bag_dir, record.times, record.tips, record.shape_times, record.shapes,
+                  record.shape_quaternions)
+        files["bag"] = BAG_DIR
+    summary["files"] = files
+    return summary
+
+
+def write_summary(out: Path, summary: dict) -> Path:
+    """Write ``summary`` as ``out/run.json``; returns the path."""
+    path = Path(out) / "run.json"
+    with open(path, "w") as fh:
+        json.dump(summary, fh, indent=2, default=_json_default)
+    return path
+
+
+def _json_default(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o).__name__)
+
+
+# ------------------------------------------------------------------------------------------------
+# ROS 2 params file
+# ------------------------------------------------------------------------------------------------
+def ros_params_text(name: str, description: str, params: ShootParams, n_elements: int,
+                    events: Sequence = (), file_name: str = "params.yaml") -> str:
+    """A ROS 2 params file (``/**: ros__parameters:``) that starts the shoot node with
+    ``params``; timed ``events`` become ``ros2 param set`` comments."""
+    lines = [f"# morphorod scenario '{name}': {description}",
+             "# generated by `morphorod scenarios NAME --ros-params FILE`",
+             f"#   ros2 run morphorod_ros shoot_node --ros-args --params-file {file_name}"]
+    for e in events:
+        for k, v in e.changes.items():
+            lines.append(f"# at plant time {e.time:g} s: ros2 param set /shoot {k} "
+                         f"{yaml_scalar(spec(k), v)}")
+    lines += ["/**:", "  ros__parameters:", f"    n_elements: {n_elements}"]
+    for s in PARAMETERS:
+        lines.append(f"    {s.name}: {yaml_scalar(s, params[s.name])}")
+    return "\n".join(lines) + "\n"
+
+
+# ------------------------------------------------------------------------------------------------
+# rosbag2 (MCAP storage) via rosbags
+# ------------------------------------------------------------------------------------------------
+def _typestore():
+    try:
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError as exc:  # pragma: no cover - rosbags is pinned in requirements.txt
+        raise RuntimeError("writing a rosbag2 needs the 'rosbags' package "
+                           "(pip install rosbags)") from exc
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _nanoseconds(t: float) -> int:
+    t = float(t)
+    if not math.isfinite(t) or t < 0.0:
+        raise ValueError(f"plant time must be finite and >= 0, got {t!r}")
+    return int(round(t * 1e9))
+
+
+def _stamp(ts, t: float):
+    ns = _nanoseconds(t)
+    return ts.types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000,
+                                                   nanosec=ns % 1_000_000_000)
+
+
+def write_bag(path, tip_times: Sequence[float], tips, shape_times: Sequence[float] = (),
+              shapes: Iterable = (), quaternions: Iterable | None = None,
+              frame_id: str = "world") -> Path:
+    """Write ``/tip`` and ``/centerline`` to a new rosbag2 directory ``path`` (must not exist),
+    MCAP storage.
+
+    ``tips`` is ``(n, 3)``; ``shapes`` a sequence of ``(N_k+1, 3)`` positions and
+    ``quaternions`` the matching ``(N_k+1, 4)`` frames ``(x, y, z, w)`` (identity if omitted).
+    Messages are written in time order. Returns the bag directory.
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    ts = _typestore()
+    T = ts.types
+    path = Path(path)
+    tips = np.asarray(tips, dtype=float).reshape(-1, 3)
+    tip_times = np.asarray(tip_times, dtype=float)
+    if tip_times.shape != (tips.shape[0],):
+        raise ValueError("tip_times and tips must have the same length")
+    shapes = [np.asarray(s, dtype=float) for s in shapes]
+    shape_times = np.asarray(shape_times, dtype=float)
+    if shape_times.shape != (len(shapes),):
+        raise ValueError("shape_times and shapes must have the same length")
+    quats = ([np.asarray(q, dtype=float) for q in quaternions] if quaternions is not None
+             else [np.tile([0.0, 0.0, 0.0, 1.0], (len(s), 1)) for s in shapes])
+    if len(quats) != len(shapes) or any(q.shape != (len(s), 4) for q, s in zip(quats, shapes)):
+        raise ValueError("each shape needs one quaternion (x, y, z, w) per node")
+
+    def header(t):
+        return T["std_msgs/msg/Header"](stamp=_stamp(ts, t), frame_id=frame_id)
+
+    messages = []  # (ns, order, topic, message)
+    for t, p in zip(tip_times, tips):
+        msg = T[TIP_TYPE](header=header(t), point=T["geometry_msgs/msg/Point"](
+            x=float(p[0]), y=float(p[1]), z=float(p[2])))
+        messages.append((_nanoseconds(t), 1, TIP_TOPIC, msg))
+    Pose, Point, Quat = (T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Point"],
+                         T["geometry_msgs/msg/Quaternion"])
+    for t, s, q in zip(shape_times, shapes, quats):
+        poses = [Pose(position=Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                      orientation=Quat(x=float(b[0]), y=float(b[1]), z=float(b[2]),
+                                       w=float(b[3])))
+                 for a, b in zip(s, q)]
+        messages.append((_nanoseconds(t), 0, CENTERLINE_TOPIC,
+                         T[CENTERLINE_TYPE](header=header(t), poses=poses)))
+    messages.sort(key=lambda m: (m[0], m[1]))
+
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        conns = {TIP_TOPIC: writer.add_connection(TIP_TOPIC, TIP_TYPE, typestore=ts),
+                 CENTERLINE_TOPIC: writer.add_connection(CENTERLINE_TOPIC, CENTERLINE_TYPE,
+                                                         typestore=ts)}
+        types = {TIP_TOPIC: TIP_TYPE, CENTERLINE_TOPIC: CENTERLINE_TYPE}
+        for ns, _, topic, msg in messages:
+            writer.write(conns[topic], ns, ts.serialize_cdr(msg, types[topic]))
+    return path
+
+
+def read_bag(path) -> dict[str, Any]:
+    """Read a bag written by :func:`write_bag` back into arrays (for tests and tools).
+
+    Returns ``{'tip_times', 'tips', 'tip_frames', 'shape_times', 'shapes', 'quaternions',
+    'topics'}`` with times in s (header stamps) and ``topics`` mapping topic → message type.
+    """
+    from rosbags.rosbag2 import Reader
+
+    ts = _typestore()
+    out: dict[str, Any] = {"tip_times": [], "tips": [], "tip_frames": [], "shape_times": [],
+                           "shapes": [], "quaternions": []}
+    with Reader(Path(path)) as reader:
+        topics = {c.topic: c.msgtype for c in reader.connections}
+        for conn, _, raw in reader.messages():
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            if conn.topic == TIP_TOPIC:
+                out["tip_times"].append(stamp)
+                out["tips"].append((msg.point.x, msg.point.y, msg.point.z))
+                out["tip_frames"].append(msg.header.frame_id)
+            elif conn.topic == CENTERLINE_TOPIC:
+                out["shape_times"].append(stamp)
+                out["shapes"].append(np.array([(p.position.x, p.position.y, p.position.z)
+                                               for p in msg.poses]))
+                out["quaternions"].append(np.array([(p.orientation.x, p.orientation.y,
+                                                     p.orientation.z, p.orientation.w)
+                                                    for p in msg.poses]))
+    out["tip_times"] = np.array(out["tip_times"])
+    out["tips"] = np.array(out["tips"]).reshape(-1, 3)
+    out["shape_times"] = np.array(out["shape_times"])
+    out["topics"] = topics
+    return out

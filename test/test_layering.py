@@ -1,0 +1,55 @@
+"""Imports run one way: morphorod_core (library, CLI, recording, figures) never needs morphorod_ros."""
+
+import ast
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CORE = ROOT / "morphorod_core"
+
+
+def _imported_modules(source: Path):
+    for node in ast.walk(ast.parse(source.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                yield node.lineno, alias.name
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.lineno, node.module
+        elif (isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", ""))
+              in ("import_module", "__import__") and node.args
+              and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str)):
+            yield node.lineno, node.args[0].value
+
+
+def test_no_core_module_imports_ros():
+    offending = [f"{path.relative_to(ROOT)}:{line}: {name}"
+                 for path in sorted(CORE.rglob("*.py"))
+                 for line, name in _imported_modules(path)
+                 if name.split(".")[0] in ("morphorod_ros", "rclpy") or name.endswith((".msg", ".srv"))]
+    assert not offending, "morphorod_core must not import ROS code:\n" + "\n".join(offending)
+
+
+_BLOCKED = """
+import sys, runpy
+sys.modules['morphorod_ros'] = None   # any `import morphorod_ros...` now raises ImportError
+sys.modules['rclpy'] = None
+import pkgutil, importlib, morphorod_core
+for m in pkgutil.iter_modules(morphorod_core.__path__):
+    importlib.import_module('morphorod_core.' + m.name)
+from morphorod_core import cli
+out = sys.argv[1]
+assert cli.main(['scenarios', 'graviceptive', '--ros-params', out + '/g.yaml']) == 0
+assert cli.main(['simulate', 'graviceptive', '--hours', '1', '--n-elements', '6', '--set',
+                 'time_step=900', '--shapes', '2', '--plots', 'tip_xy', '--out', out + '/run']) == 0
+"""
+
+
+def test_the_command_line_runs_with_morphorod_ros_unimportable(tmp_path):
+    proc = subprocess.run([sys.executable, "-c", _BLOCKED, str(tmp_path)], cwd=ROOT,
+                          capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, MPLBACKEND="Agg"))
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "g.yaml").exists() and (tmp_path / "run" / "bag" / "metadata.yaml").exists()
+    assert (tmp_path / "run" / "tip_xy.png").exists()
