@@ -134,24 +134,44 @@ def _positive(kind):
     return convert
 
 
+SET_HELP = ("override a parameter, repeatable: NAME=VALUE with NAME from the parameter table "
+            "(docs/parameters.md) and VALUE in SI units (m, s, kg, N, Pa, rad; e.g. "
+            "length=0.05, growth_time=72000, perturbation.load=0,1e-8,0)")
+
+
+def _scenario_epilog() -> str:
+    """The list of scenario names with their descriptions, for ``--help``."""
+    import textwrap
+
+    from .scenarios import ALIASES, list_scenarios
+
+    lines = ["scenarios (also the node's `preset`):"]
+    for name, text in list_scenarios():
+        lines += textwrap.wrap(text, 96, initial_indent=f"  {name:<28} ",
+                               subsequent_indent=" " * 31)
+    lines.append("  aliases: " + ", ".join(f"{a} = {n}" for a, n in ALIASES.items()))
+    return "\n".join(lines)
+
+
 def _build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog=PROG, description="Scenarios of a growing plant shoot as a 3D "
-                "morphoelastic rod (MODEL.md §9): run, analyse, check linear stability.")
+                "morphoelastic rod (docs/model.md §9): run, analyse, check linear stability.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
+    listed = dict(epilog=_scenario_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
 
-    sc = sub.add_parser("scenarios", help="list the scenario presets")
+    sc = sub.add_parser("scenarios", help="list the scenarios (= the node's presets)", **listed)
     sc.add_argument("name", nargs="?", help="show one scenario in full")
     sc.add_argument("--ros-params", metavar="FILE", help="write a ROS 2 params file that starts "
                     "the shoot node with this scenario's parameters")
-    sc.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter")
+    sc.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
 
-    sim = sub.add_parser("simulate", help="run a scenario and write trajectory, bag and figures")
-    sim.add_argument("scenario")
+    sim = sub.add_parser("simulate", help="run a scenario and write trajectory, bag and figures",
+                         **listed)
+    sim.add_argument("scenario", help="a scenario name (listed below)")
     sim.add_argument("--hours", type=_positive(float), help="plant hours (default: the "
                      "scenario's suggested duration)")
-    sim.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter "
-                     "(table name), repeatable")
+    sim.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     sim.add_argument("--out", required=True, metavar="DIR", help="output directory")
     sim.add_argument("--n-elements", type=_positive(int), help="initial rod elements "
                      "(default: the scenario's)")
@@ -179,10 +199,10 @@ def _build_parser() -> argparse.ArgumentParser:
     an_.add_argument("--peaks", type=_positive(int), default=3, help="spectral peaks to print")
 
     st = sub.add_parser("stability", help="critical length, critical growth rate, leading "
-                        "eigenvalues of the straight shoot (MODEL §10)")
-    st.add_argument("scenario", nargs="?", help="start from a scenario's parameters "
-                    "(default: Table 1, reduced model)")
-    st.add_argument("--set", action="append", metavar="NAME=VALUE", help="override a parameter")
+                        "eigenvalues of the straight shoot (docs/model.md §10)", **listed)
+    st.add_argument("scenario", nargs="?", default="paper_constant", help="start from a "
+                    "scenario's parameters (default: paper_constant, Table 1, reduced model)")
+    st.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
     st.add_argument("-k", type=_positive(int), default=4, help="eigenvalues to print (default 4)")
     st.add_argument("--map", metavar="FILE", help="write a stability map PNG (paper Fig. 5)")
     st.add_argument("--x", default="length", metavar="NAME", help="map x axis (default length)")
@@ -207,6 +227,7 @@ def _cmd_scenarios(args) -> int:
         width = max(len(n) for n in S.SCENARIOS)
         for name, text in S.list_scenarios():
             print(f"{name:<{width}}  {text}")
+        print("aliases: " + ", ".join(f"{a} = {n}" for a, n in S.ALIASES.items()))
         return 0
     sc = _checked(S.scenario, args.name)
     params = _checked(sc.params, **_overrides(args.set))
@@ -221,7 +242,7 @@ def _cmd_scenarios(args) -> int:
               f"--params-file {args.ros_params}")
         return 0
     print(f"{sc.name}: {sc.description}")
-    print(f"  claim (MODEL §9): {sc.claim}")
+    print(f"  claim (docs/model.md §9): {sc.claim}")
     print(f"  base preset: {sc.base}; suggested: {sc.hours:g} h, {sc.n_elements} elements")
     changed = {k: v for k, v in params.items() if v != S.BASES[sc.base]()[k]}
     for k, v in changed.items():
@@ -389,12 +410,9 @@ def _range(text: str, what: str) -> np.ndarray:
 def _cmd_stability(args) -> int:
     from . import stability as stab
 
-    if args.scenario is not None:
-        from . import scenarios as S
+    from . import scenarios as S
 
-        params = _checked(S.scenario_params, args.scenario, **_overrides(args.set))
-    else:
-        params = _checked(ShootParams.paper_constant, **_overrides(args.set))
+    params = _checked(S.scenario_params, args.scenario, **_overrides(args.set))
     if args.map:
         xs = _range(args.x_range, "--x-range")
         ys = _range(args.y_range, "--y-range")

@@ -267,8 +267,13 @@ class ShootParams(Mapping):
         return hash(tuple(sorted(self._values.items())))
 
     def __repr__(self) -> str:
+        """The constructor call that rebuilds these parameters: only the values that differ from
+        the table, e.g. ``ShootParams(length=0.075, **{'gravity': 0.0})``; ``ShootParams()`` for
+        the table itself."""
         diff = {k: v for k, v in self._values.items() if v != DEFAULTS[k]}
-        return f"ShootParams({diff!r})"
+        plain = [f"{k}={v!r}" for k, v in diff.items() if k.isidentifier()]
+        dotted = {k: v for k, v in diff.items() if not k.isidentifier()}
+        return f"ShootParams({', '.join(plain + ([f'**{dotted!r}'] if dotted else []))})"
 
     def __reduce__(self):
         return (ShootParams, (dict(self._values),))

@@ -1,12 +1,17 @@
-"""The scenarios of the paper (MODEL.md §9) as parameter presets: data, not code paths.
+"""The one list of named parameter sets ("scenarios", "presets"): data, not code paths.
 
-A :class:`Scenario` is a base preset (``constant``: the reduced short-time model,
-:meth:`ShootParams.paper_constant`; ``growing``: tip growth and lignification,
-:meth:`ShootParams.paper_growing`), parameter overrides under the table's names, the initial
+Every name here is accepted everywhere a preset or scenario is asked for: the ROS node's
+``preset`` parameter, every ``morphorod`` sub-command and the library (:func:`scenario`,
+:func:`scenario_params`, :func:`run_scenario`). Two entries are the paper's bases (docs/model.md
+§8): ``paper_constant`` (the reduced short-time model, :meth:`ShootParams.paper_constant`) and
+``paper_growing`` (tip growth and lignification, :meth:`ShootParams.paper_growing`, which is the
+parameter table itself); both start straight and unperturbed. The others are the scenarios of
+docs/model.md §9, each one a base, parameter overrides under the table's names, the initial
 perturbation (again plain parameters: ``perturbation.load``, ``perturbation.tip_force``), a
 suggested duration and resolution, and optional timed parameter changes (:class:`Event`, applied
-through :meth:`Shoot.update_params` like a ``ros2 param set`` would be). The :class:`Shoot` knows
-nothing about scenarios.
+through :meth:`Shoot.update_params` like a ``ros2 param set`` would be). :data:`ALIASES` keeps
+earlier names working (``default`` is the table, ``growing`` the growing shoot with the
+oscillator). The :class:`Shoot` knows nothing about scenarios.
 
 Library use::
 
@@ -30,13 +35,13 @@ import numpy as np
 from .parameters import HOUR, MINUTE, SPECS, ShootParams
 from .rod import SolverError
 
-__all__ = ["Event", "Scenario", "SCENARIOS", "scenario", "scenario_params", "list_scenarios",
-           "Record", "simulate", "run_scenario", "BASES"]
+__all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
+           "list_scenarios", "Record", "simulate", "run_scenario", "BASES"]
 
-#: Base presets a scenario can start from.
+#: The paper's two bases (docs/model.md §8): every scenario starts from one of them.
 BASES: Mapping[str, Callable[..., ShootParams]] = MappingProxyType({
-    "constant": ShootParams.paper_constant,
-    "growing": ShootParams.paper_growing,
+    "paper_constant": ShootParams.paper_constant,
+    "paper_growing": ShootParams.paper_growing,
 })
 
 _NO_LOAD = (0.0, 0.0, 0.0)
@@ -101,10 +106,22 @@ class Scenario:
 
 _LIST = (
     Scenario(
+        "paper_constant",
+        "the paper's reduced model (Table 1, ℓ = 6.8 cm fixed, whole organ active, E = E0), "
+        "straight and unperturbed: perturb it with --set perturbation.tip_force=1e-7,0,0",
+        "paper_constant", {}, hours=24.0, n_elements=96,
+        claim="Base of the short-time scenarios (§4, §8)"),
+    Scenario(
+        "paper_growing",
+        "the parameter table: the paper's growing shoot (tip growth from ℓ0 = 6.8 cm, "
+        "lignification), straight and unperturbed",
+        "paper_growing", {}, hours=72.0, n_elements=64,
+        claim="Base of the growing scenarios (§4, §5, §8)"),
+    Scenario(
         "graviceptive",
         "gravitropism only (α = η = 0), ℓ = 7.5 cm above ℓ* ≈ 7.0 cm: flutter; a pendular start "
         "with a 1 % off-plane load turns into a circular orbit",
-        "constant",
+        "paper_constant",
         {"length": 0.075, "proprioception.sensitivity": 0.0, "oscillator.sensitivity": 0.0},
         hours=48.0, n_elements=96, perturbation=_PENDULAR_WITH_OFF_PLANE,
         claim="Graviceptive: Hopf (flutter) above ℓ*; pendular cycles unstable, circular stable"),
@@ -112,7 +129,7 @@ _LIST = (
         "microgravity",
         "no weight, no gravitropism (g = 0), proprioception only, τg = 2.5 h: above the critical "
         "growth rate (τg* ≈ 3.5 h) oscillations grow at any length (until the shoot coils)",
-        "constant",
+        "paper_constant",
         {"gravity": 0.0, "gravitropism.sensitivity": 0.0, "growth_time": 2.5 * HOUR},
         hours=10.0, n_elements=64,
         claim="Microgravity: proprioception alone destabilises above a critical 1/τg, "
@@ -121,57 +138,65 @@ _LIST = (
         "proprio_graviceptive",
         "gravitropism and proprioception (Table 1, ℓ = 6.8 cm above ℓ* ≈ 6.46 cm): the reference "
         "perturbation first saturates on the pendular cycle, then settles on the circular one",
-        "constant", {"oscillator.sensitivity": 0.0},
+        "paper_constant", {"oscillator.sensitivity": 0.0},
         hours=96.0, n_elements=96,
         claim="Proprio-graviceptive: pendular and circular limit cycles above the critical "
               "length"),
     Scenario(
         "proprio_graviceptive_planar",
         "as proprio_graviceptive with a strictly planar perturbation: the pendular limit cycle",
-        "constant", {"oscillator.sensitivity": 0.0},
+        "paper_constant", {"oscillator.sensitivity": 0.0},
         hours=48.0, n_elements=96, perturbation=_PLANAR,
         claim="Proprio-graviceptive: pendular limit cycle (invariant plane)"),
     Scenario(
         "endogenous_subcritical",
         "endogenous oscillator (α = 1, τe = 24 min) with gravitropism and proprioception, "
         "ℓ = 5 cm below ℓ*: the motion converges to a circle of period τe",
-        "constant", {"length": 0.05, **_OSCILLATOR},
+        "paper_constant", {"length": 0.05, **_OSCILLATOR},
         hours=24.0, n_elements=96,
         claim="Endogenous, ℓ < ℓ*: the period converges to τe"),
     Scenario(
         "endogenous",
         "endogenous oscillator (α = 1, τe = 24 min, counter-clockwise) above ℓ* (ℓ = 6.8 cm): "
         "the flutter co-rotates with the oscillator, an epitrochoid-like tip pattern",
-        "constant", dict(_OSCILLATOR),
+        "paper_constant", dict(_OSCILLATOR),
         hours=48.0, n_elements=96,
         claim="Endogenous, ℓ > ℓ*: trochoids, epi- when the two rotations agree"),
     Scenario(
         "endogenous_reversed",
         "as endogenous, with the oscillator's sense reversed at 24 h: the flutter keeps its sense "
         "and the two rotations oppose, a hypotrochoid-like tip pattern",
-        "constant", dict(_OSCILLATOR),
+        "paper_constant", dict(_OSCILLATOR),
         hours=60.0, n_elements=96, events=(Event(24 * HOUR, {"oscillator.sense": -1}),),
         claim="Endogenous, ℓ > ℓ*: trochoids, hypo- when the two rotations oppose"),
     Scenario(
-        "growing",
+        "endogenous_growing",
         "tip growth and lignification from ℓ0 = 5 cm with the endogenous oscillator (α = 1, "
         "τe = 24 min): oscillator-dominated, then trochoids, then flutter-dominated orbits",
-        "growing", {"length": 0.05, **_OSCILLATOR},
+        "paper_growing", {"length": 0.05, **_OSCILLATOR},
         hours=72.0, n_elements=64,
         claim="Growing shoot: from the oscillator's frequency to the flutter's as ℓ grows"),
 )
 
 #: The scenarios by name, in documentation order.
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in _LIST})
+#: Earlier names, still accepted: alias → scenario name.
+ALIASES: Mapping[str, str] = MappingProxyType({"default": "paper_growing",
+                                               "growing": "endogenous_growing"})
+#: Every accepted name: the scenarios in order, then the aliases.
+NAMES: tuple[str, ...] = (*SCENARIOS, *ALIASES)
+assert not set(SCENARIOS) & set(ALIASES) and set(ALIASES.values()) <= set(SCENARIOS)
 
 
 def scenario(name: str) -> Scenario:
-    """The :class:`Scenario` called ``name``; ``ValueError`` listing the valid names."""
+    """The :class:`Scenario` called ``name`` (or an alias of it); ``ValueError`` listing the
+    valid names."""
     try:
-        return SCENARIOS[name]
+        return SCENARIOS[ALIASES.get(name, name)]
     except (KeyError, TypeError):
         raise ValueError(f"unknown scenario {name!r}; valid scenarios: "
-                         f"{', '.join(SCENARIOS)}") from None
+                         f"{', '.join(SCENARIOS)} (aliases: "
+                         f"{', '.join(f'{a} = {n}' for a, n in ALIASES.items())})") from None
 
 
 def scenario_params(name: str, **overrides: Any) -> ShootParams:
@@ -304,4 +329,4 @@ def run_scenario(name: str, hours: float | None = None, n_elements: int | None =
     hours = sc.hours if hours is None else float(hours)
     events = tuple(e for e in sc.events if e.time < hours * HOUR)
     return simulate(params, hours * HOUR, sc.n_elements if n_elements is None else n_elements,
-                    sample_interval, shape_interval, events, progress, scenario_name=name)
+                    sample_interval, shape_interval, events, progress, scenario_name=sc.name)

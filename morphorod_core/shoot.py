@@ -379,6 +379,7 @@ class Shoot:
     # ------------------------------------------------------------------ public properties
     @property
     def params(self) -> ShootParams:
+        """The current parameters (runtime changes included; replaced, never mutated)."""
         return self._params
 
     @property
@@ -388,6 +389,7 @@ class Shoot:
 
     @property
     def steps(self) -> int:
+        """Number of accepted time steps since the start (or the loaded state)."""
         return self._steps
 
     @property
@@ -397,6 +399,7 @@ class Shoot:
 
     @property
     def n_elements(self) -> int:
+        """Current number of rod elements (growth refinement can add elements)."""
         return self._sigma.shape[0] - 1
 
     @property
@@ -411,6 +414,7 @@ class Shoot:
 
     @property
     def tip(self) -> np.ndarray:
+        """Apex position (3,) in m, world frame (a copy)."""
         return self._positions[-1].copy()
 
     @property
@@ -451,6 +455,7 @@ class Shoot:
 
     @property
     def last_solve(self) -> SolveInfo:
+        """What the latest equilibrium solve did (Newton iterations, residual, wall time)."""
         return self._last_solve
 
     # ------------------------------------------------------------------ runtime changes

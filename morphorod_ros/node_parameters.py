@@ -11,20 +11,14 @@ from __future__ import annotations
 from types import MappingProxyType
 from typing import Any, Iterator, Mapping
 
-from morphorod_core.parameters import BOOL, DEFAULTS, INT, PARAMETERS, STR, ShootParams, Spec
-from morphorod_core.scenarios import SCENARIOS
+from morphorod_core.parameters import BOOL, DEFAULTS, INT, PARAMETERS, STR, Spec
+from morphorod_core.scenarios import NAMES, scenario_params
 
-#: Parameter presets: a name and the function that builds its :class:`ShootParams`.
-#: ``default`` is the parameter table itself; then the two bases of the paper and every scenario
-#: of ``morphorod_core.scenarios`` (its parameters only: the node does not replay a scenario's
-#: timed events, and ``n_elements`` stays the node's own).
-_PRESET_BUILDERS = {
-    "default": ShootParams,
-    "paper_constant": ShootParams.paper_constant,
-    "paper_growing": ShootParams.paper_growing,
-    **{name: scenario.params for name, scenario in SCENARIOS.items()},
-}
-PRESETS: tuple[str, ...] = tuple(_PRESET_BUILDERS)
+#: Parameter presets: the one list of ``morphorod_core.scenarios`` (the paper's two bases, every
+#: scenario, and the aliases such as ``default`` = ``paper_growing``, the table itself). The node
+#: takes a scenario's parameters only: it does not replay timed events, and ``n_elements`` stays
+#: the node's own.
+PRESETS: tuple[str, ...] = NAMES
 
 NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("rate", 10.0, "Hz", "simulation ticks per wall-clock second (steady clock); every tick "
@@ -38,9 +32,10 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          "with use_sim_time", kind=BOOL, runtime=False),
     Spec("n_elements", 128, "-", "initial number of rod elements (growth refinement may add more)",
          kind=INT, low=2, high=100000, runtime=False),
-    Spec("preset", "default", "-", "parameter preset (paper bases, scenarios of MODEL §9): replaces "
-         "the table defaults; any parameter given a non-default value (params file or -p) still "
-         "wins", kind=STR, choices=PRESETS, runtime=False),
+    Spec("preset", "default", "-", "parameter preset: a name of `morphorod scenarios` (paper bases, "
+         "scenarios of docs/model.md §9; default = paper_growing, the table): replaces the table "
+         "defaults; any parameter given a non-default value (params file or -p) still wins",
+         kind=STR, choices=PRESETS, runtime=False),
     Spec("state_file", "shoot_state.npz", "-", "file written by ~/save_state and read by "
          "~/load_state (relative to the working directory, ~ expanded)", kind=STR),
 )
@@ -87,12 +82,10 @@ def preset_values(preset: str) -> dict[str, Any]:
 
     ``ValueError`` naming the known presets if ``preset`` is unknown.
     """
-    try:
-        builder = _PRESET_BUILDERS[preset]
-    except KeyError:
+    if preset not in PRESETS:
         raise ValueError(f"parameter 'preset': must be one of {{{', '.join(PRESETS)}}}, "
-                         f"got {preset!r}") from None
-    params = builder()
+                         f"got {preset!r}")
+    params = scenario_params(preset)
     return {k: v for k, v in params.items() if v != DEFAULTS[k]}
 
 

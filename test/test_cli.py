@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 
 from morphorod_core import cli
 from morphorod_core.scenarios import SCENARIOS, scenario_params
@@ -15,12 +16,39 @@ from morphorod_core.recording import CENTERLINE_TYPE, TIP_TYPE, read_bag
 TINY = ["--n-elements", "8", "--set", "time_step=300"]
 
 
+def read_mcap(path):
+    """Decode an MCAP file with the reference readers (``mcap`` + ``mcap-ros2-support``)."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    out = {"tip_times": [], "tips": [], "log_times": [], "shapes": [], "quaternions": [],
+           "schemas": {}, "encodings": set()}
+    with open(path, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        out["profile"] = reader.get_header().profile
+        for schema, channel, message, msg in reader.iter_decoded_messages():
+            out["schemas"][channel.topic] = (schema.name, schema.encoding)
+            out["encodings"].add(channel.message_encoding)
+            if channel.topic == "/tip":
+                out["tip_times"].append(msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9)
+                out["log_times"].append(message.log_time * 1e-9)
+                out["tips"].append((msg.point.x, msg.point.y, msg.point.z))
+            else:
+                out["shapes"].append([(p.position.x, p.position.y, p.position.z)
+                                      for p in msg.poses])
+                out["quaternions"].append([(p.orientation.x, p.orientation.y, p.orientation.z,
+                                            p.orientation.w) for p in msg.poses])
+    return {k: (np.array(v) if k in ("tip_times", "tips", "log_times") else v)
+            for k, v in out.items()}
+
+
 def test_scenarios_lists_every_preset_with_one_line_each(capsys):
     assert cli.main(["scenarios"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert [line.split()[0] for line in lines] == list(SCENARIOS)
+    assert [line.split()[0] for line in lines[:-1]] == list(SCENARIOS)
     for line, sc in zip(lines, SCENARIOS.values()):
         assert line.split(None, 1)[1] == sc.description
+    assert lines[-1] == "aliases: default = paper_growing, growing = endogenous_growing"
 
 
 def test_scenario_detail_and_ros_params_file(tmp_path, capsys):
@@ -30,8 +58,6 @@ def test_scenario_detail_and_ros_params_file(tmp_path, capsys):
     path = tmp_path / "g.yaml"
     assert cli.main(["scenarios", "graviceptive", "--ros-params", str(path),
                      "--set", "length=0.074"]) == 0
-    import yaml
-
     doc = yaml.safe_load(path.read_text())["/**"]["ros__parameters"]
     p = scenario_params("graviceptive", length=0.074)
     assert doc["length"] == 0.074 and doc["n_elements"] == SCENARIOS["graviceptive"].n_elements
@@ -77,7 +103,20 @@ def test_simulate_writes_trajectory_shapes_bag_and_figures(tmp_path, capsys):
     assert np.allclose(bag["shapes"][-1], run["shapes"][-1])
     q = bag["quaternions"][0]
     assert q.shape == (9, 4) and np.allclose(np.linalg.norm(q, axis=1), 1.0)
-    assert (out / "bag" / "metadata.yaml").exists()
+    # the same bag as rosbag2 / Foxglove see it: MCAP storage, ros2 profile, ros2msg schemas, CDR
+    meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["storage_identifier"] == "mcap" and meta["version"] == 9
+    assert meta["relative_file_paths"] == ["bag.mcap"]
+    assert meta["message_count"] == len(rows) + 5
+    mc = read_mcap(out / "bag" / "bag.mcap")
+    assert mc["profile"] == "ros2"
+    assert mc["schemas"] == {"/tip": (TIP_TYPE, "ros2msg"), "/centerline": (CENTERLINE_TYPE,
+                                                                            "ros2msg")}
+    assert mc["encodings"] == {"cdr"}
+    assert np.allclose(mc["tip_times"], run["times"]) and np.allclose(mc["tips"], tips)
+    assert np.allclose(mc["log_times"], run["times"])  # receive time = plant time
+    assert np.allclose(mc["shapes"][-1], run["shapes"][-1])
+    assert np.allclose(mc["quaternions"][0], q)
     for name in ("tip_xy.png", "tip_t.png", "shapes_3d.png"):
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and 5_000 < len(data) < 150_000
@@ -116,19 +155,19 @@ def test_simulate_without_bag_and_figures_and_a_run_that_stops_early(tmp_path, c
 
 
 BAD = [
-    (["simulate", "nope", "--out", "x"], "unknown scenario 'nope'; valid scenarios: graviceptive"),
-    (["simulate", "growing", "--out", "x", "--set", "radius=-1"], "parameter 'radius': must be > 0"),
-    (["simulate", "growing", "--out", "x", "--set", "lenght=1"], "unknown parameter 'lenght'"),
-    (["simulate", "growing", "--out", "x", "--set", "radius"], "--set expects name=value"),
-    (["simulate", "growing", "--out", "x", "--set", "radius=thin"], "expected a number"),
-    (["simulate", "growing", "--out", "x", "--set", "reduced_model=maybe"], "true/false"),
-    (["simulate", "growing", "--out", "x", "--set", "perturbation.load=1,2"], "3 comma-separated"),
-    (["simulate", "growing", "--out", "x", "--set", "oscillator.sense=0"], "one of {-1, 1}"),
-    (["simulate", "growing", "--out", "x", "--hours", "-2"], "--hours: expected a positive"),
-    (["simulate", "growing", "--out", "x", "--hours", "abc"], "--hours: expected a positive"),
-    (["simulate", "growing"], "the following arguments are required: --out"),
-    (["simulate", "growing", "--out", "x", "--n-elements", "1"], "--n-elements must be in"),
-    (["simulate", "growing", "--out", "x", "--plots", "tip_xy,3d"], "--plots: unknown figure(s) 3d"),
+    (["simulate", "nope", "--out", "x"], "unknown scenario 'nope'; valid scenarios: paper_constant, paper_growing, graviceptive"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "radius=-1"], "parameter 'radius': must be > 0"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "lenght=1"], "unknown parameter 'lenght'"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "radius"], "--set expects name=value"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "radius=thin"], "expected a number"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "reduced_model=maybe"], "true/false"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "perturbation.load=1,2"], "3 comma-separated"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "oscillator.sense=0"], "one of {-1, 1}"),
+    (["simulate", "endogenous_growing", "--out", "x", "--hours", "-2"], "--hours: expected a positive"),
+    (["simulate", "endogenous_growing", "--out", "x", "--hours", "abc"], "--hours: expected a positive"),
+    (["simulate", "endogenous_growing"], "the following arguments are required: --out"),
+    (["simulate", "endogenous_growing", "--out", "x", "--n-elements", "1"], "--n-elements must be in"),
+    (["simulate", "endogenous_growing", "--out", "x", "--plots", "tip_xy,3d"], "--plots: unknown figure(s) 3d"),
     (["stability", "--set", "youngs_modulus=0"], "parameter 'youngs_modulus': must be > 0"),
     (["stability", "--map", "m.png", "--x", "lenght"], "unknown parameter 'lenght'"),
     (["stability", "--map", "m.png", "--x-range", "1:2"], "--x-range: expected A:B:N"),

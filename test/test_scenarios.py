@@ -54,13 +54,14 @@ def linear_rate(record, start_h, stop_h, modes=5):
 # ------------------------------------------------------------------------------------------------
 def test_every_scenario_is_data_on_a_base_preset():
     assert {"graviceptive", "microgravity", "proprio_graviceptive", "endogenous",
-            "growing"} <= set(SCENARIOS)
+            "endogenous_growing"} <= set(SCENARIOS)
     assert [n for n, _ in list_scenarios()] == list(SCENARIOS)
     for name, sc in SCENARIOS.items():
         assert isinstance(sc, Scenario) and sc.name == name
         assert sc.description and "\n" not in sc.description
         p = scenario_params(name)
-        base = ShootParams.paper_constant() if sc.base == "constant" else ShootParams.paper_growing()
+        base = {"paper_constant": ShootParams.paper_constant(),
+                "paper_growing": ShootParams.paper_growing()}[sc.base]
         for k, v in {**sc.overrides, **sc.perturbation}.items():
             assert p[k] == base.replace(**{k: v})[k]
         untouched = set(p) - set(sc.overrides) - set(sc.perturbation)
@@ -72,14 +73,14 @@ def test_scenario_overrides_and_errors():
     p = scenario_params("graviceptive", length=0.07, **{"oscillator.sense": -1})
     assert p["length"] == 0.07 and p["oscillator.sense"] == -1
     assert p["proprioception.sensitivity"] == 0.0
-    with pytest.raises(ValueError, match="valid scenarios: graviceptive, microgravity"):
+    with pytest.raises(ValueError, match="valid scenarios: paper_constant, paper_growing, graviceptive, microgravity"):
         scenario_params("gravitropic")
     with pytest.raises(ValueError, match="unknown scenario"):
         scenario(None)
     with pytest.raises(ValueError, match="'radius'"):
-        scenario_params("growing", radius=-1.0)
+        scenario_params("endogenous_growing", radius=-1.0)
     with pytest.raises(ValueError, match="unknown parameter 'lenght'"):
-        scenario_params("growing", lenght=0.1)
+        scenario_params("endogenous_growing", lenght=0.1)
     with pytest.raises(ValueError, match="not a runtime parameter"):
         Event(3600.0, {"length": 0.1})
 
@@ -282,8 +283,8 @@ GROW = {"max_element_length": 3e-3}
 
 def test_growing_shoot_hands_over_from_the_oscillator_to_the_flutter():
     hours = 54
-    r = run("growing", hours, **GROW)
-    ref = run("growing", hours, **GROW, **{"oscillator.sensitivity": 0.0})  # flutter alone
+    r = run("endogenous_growing", hours, **GROW)
+    ref = run("endogenous_growing", hours, **GROW, **{"oscillator.sensitivity": 0.0})  # flutter alone
     assert r.lengths[-1] == pytest.approx(ref.lengths[-1]) and r.lengths[-1] > 0.2
     width = 6 * HOUR
     tc, fc = an.frequency_track(r.times, r.tips, width, width / 2)
@@ -295,7 +296,7 @@ def test_growing_shoot_hands_over_from_the_oscillator_to_the_flutter():
     first = len(sigma) - np.argmin((sigma[::-1] > 0))  # start of the final run of growth
     assert 0 < first < len(sigma) and (sigma[first:] > 0).all() and sigma[first - 1] < 0
     onset = np.interp((starts[first] + 2) * HOUR, ref.times, ref.lengths)
-    reduced = st.critical_length(scenario_params("growing", reduced_model=True,
+    reduced = st.critical_length(scenario_params("endogenous_growing", reduced_model=True,
                                                  **{"oscillator.sensitivity": 0.0})).length
     assert reduced < onset < 0.1
     f_flutter = abs(an.dominant_frequency(*window(ref, hours - 6), complex_=True))
