@@ -24,6 +24,7 @@ import argparse
 import math
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -117,6 +118,41 @@ def _checked(fn, *args, **kwargs):
         return fn(*args, **kwargs)
     except ValueError as exc:
         raise UsageError(_one_line(exc)) from None
+
+
+def _writable_dir(flag: str, path: Path) -> None:
+    """Create ``path`` (a directory) and check that a file can be written in it, or raise a
+    :class:`UsageError` naming ``flag``: an output problem is found before the computation."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"{flag} {path}: exists and is not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or _one_line(exc)
+        raise UsageError(f"{flag} {path}: not a writable directory ({reason})") from None
+
+
+def _writable_file(flag: str, path: Path, formats: Sequence[str]) -> None:
+    """Check that ``path`` has a known format (its extension) and can be written, or raise a
+    :class:`UsageError` naming ``flag``."""
+    ext = path.suffix.lower().lstrip(".")
+    if ext not in formats:
+        raise UsageError(f"{flag} {path}: unknown format {('.' + ext) if ext else '(none)'}; "
+                         f"use one of {', '.join('.' + f for f in formats)}")
+    if path.is_dir():
+        raise UsageError(f"{flag} {path}: is a directory")
+    parent = path.parent
+    _writable_dir(flag, parent)
+    if path.exists() and not os.access(path, os.W_OK):
+        raise UsageError(f"{flag} {path}: not writable")
+
+
+def _figure_formats() -> tuple[str, ...]:
+    from .figures import file_formats
+
+    return file_formats()
 
 
 def _positive(kind):
@@ -235,7 +271,7 @@ def _cmd_scenarios(args) -> int:
         from .recording import ros_params_text
 
         path = Path(args.ros_params)
-        path.parent.mkdir(parents=True, exist_ok=True)
+        _writable_file("--ros-params", path, ("yaml", "yml"))
         path.write_text(ros_params_text(sc.name, sc.description, params, sc.n_elements,
                                         sc.events, path.name))
         print(f"wrote {args.ros_params}: ros2 run morphorod_ros shoot_node --ros-args "
@@ -326,13 +362,14 @@ def _cmd_simulate(args) -> int:
     if not 2 <= n <= 100_000:
         raise UsageError(f"--n-elements must be in [2, 100000], got {n}")
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a directory")
     plots = tuple(p.strip() for p in args.plots.split(",") if p.strip())
     unknown = [p for p in plots if p not in PLOTS]
     if unknown or not plots:
         raise UsageError(f"--plots: unknown figure(s) {', '.join(unknown) or '(none given)'}; "
                          f"choose from {', '.join(PLOTS)}")
+    _writable_dir("--out", out)  # every output checked before hours of work
+    if args.figures_dir is not None and not args.no_figures:
+        _writable_dir("--figures-dir", Path(args.figures_dir))
     enabled = args.progress or sys.stderr.isatty()
     bar = _Progress(hours, enabled)
     events = tuple(e for e in sc.events if e.time < hours * HOUR)
@@ -422,6 +459,7 @@ def _cmd_stability(args) -> int:
         if args.x == args.y:
             raise UsageError(f"--x and --y must differ, got {args.x!r} twice")
         _checked(stability_map_axes_check, params, args.x, xs, args.y, ys)
+        _writable_file("--map", Path(args.map), _figure_formats())
     if not params["reduced_model"]:
         print("note: linear stability is that of the reduced model (length fixed, whole organ "
               "active, E = E0; MODEL §10)")

@@ -13,10 +13,18 @@ import numpy as np
 
 from .parameters import HOUR, ShootParams
 
-__all__ = ["PLOTS", "run_figures", "stability_map_figure"]
+__all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats"]
 
 #: The figures of `simulate`, in the order they are written.
 PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
+
+
+def file_formats() -> tuple[str, ...]:
+    """The file extensions matplotlib can write (png, pdf, svg, ...), without drawing anything;
+    pgf is left out (it needs a LaTeX install)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted(set(FigureCanvasBase.get_supported_filetypes()) - {"pgf"}))
 
 
 def _pyplot():

@@ -226,3 +226,60 @@ def test_console_script_is_declared_and_runs():
                            "--out", "x"], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------------------------------------------
+# outputs are checked before the computation (issue 7, item 16)
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture
+def no_computation(monkeypatch):
+    """Make any simulation or stability computation fail the test."""
+    from morphorod_core import scenarios, stability
+
+    def boom(*args, **kwargs):
+        raise AssertionError("computed before the output was checked")
+
+    monkeypatch.setattr(scenarios, "simulate", boom)
+    for name in ("stability_map", "critical_length", "critical_growth_rate",
+                 "leading_eigenvalues"):
+        monkeypatch.setattr(stability, name, boom)
+
+
+def _blocked(tmp_path):
+    """A path below a regular file: no directory can be created there (even as root)."""
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    return blocker / "sub"
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["simulate", "graviceptive", "--out", "{blocked}"], "--out {blocked}: not a writable directory"),
+    (["simulate", "graviceptive", "--out", "{file}"], "--out {file}: exists and is not a directory"),
+    (["simulate", "graviceptive", "--out", "{tmp}/run", "--figures-dir", "{blocked}"],
+     "--figures-dir {blocked}: not a writable directory"),
+    (["stability", "--map", "{tmp}/out.txt"], "--map {tmp}/out.txt: unknown format .txt; use one of"),
+    (["stability", "--map", "{tmp}/map"], "--map {tmp}/map: unknown format (none)"),
+    (["stability", "--map", "{blocked}/map.png"], "--map {blocked}: not a writable directory"),
+    (["stability", "--map", "{tmp}"], "--map {tmp}: unknown format"),
+    (["scenarios", "graviceptive", "--ros-params", "{blocked}/g.yaml"],
+     "--ros-params {blocked}: not a writable directory"),
+    (["scenarios", "graviceptive", "--ros-params", "{tmp}/g.txt"], "unknown format .txt"),
+])
+def test_bad_outputs_are_refused_before_computing(argv, message, tmp_path, capsys,
+                                                  no_computation):
+    blocked = _blocked(tmp_path)
+    subs = {"blocked": str(blocked), "file": str(blocked.parent), "tmp": str(tmp_path)}
+    argv = [a.format(**subs) for a in argv]
+    assert cli.main(argv) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert message.format(**subs) in err
+    assert captured.out == ""
+
+
+def test_map_format_is_any_matplotlib_format(tmp_path, capsys):
+    path = tmp_path / "maps" / "m.pdf"  # the directory is created
+    assert cli.main(["stability", "-k", "1", "--map", str(path), "--x-range", "0.05:0.07:2",
+                     "--y-range", "1e-5:1e-4:2"]) == 0
+    assert path.read_bytes()[:5] == b"%PDF-"
