@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
+from . import kernels
 from .rotations import (cross, quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix,
                         right_jacobian, right_jacobian_inv, skew)
 
@@ -305,6 +306,23 @@ def _newton(x: "RodState", h, u_rest, K, n_mid, m_ref, pat, tol, max_iter, max_r
     return x, it, norm, (lu, piv)
 
 
+def _newton_compiled(x: "RodState", h, u_rest, K, n_mid, m_ref, pat, tol, max_iter,
+                     max_rotation_step):
+    """:func:`_newton` through :func:`kernels.newton`; the same errors, no LU returned."""
+    q, m, phi, Rm, it, norm, status = kernels.newton(
+        np.ascontiguousarray(x.quaternions, float), np.ascontiguousarray(x.moments, float),
+        np.ascontiguousarray(h), np.ascontiguousarray(u_rest, float),
+        np.ascontiguousarray(K, float), np.ascontiguousarray(n_mid), float(m_ref), float(tol),
+        int(max_iter), float(max_rotation_step))
+    if status == kernels.SINGULAR:
+        raise SolverError(f"equilibrium Jacobian is singular (zero pivot in column {it})")
+    if status != kernels.OK:
+        raise SolverError(
+            f"equilibrium solve did not converge: residual {norm:.3e} rad after {it} "
+            f"iterations (tolerance {tol:.1e})", it, norm)
+    return RodState(q, m, frames=(phi, Rm)), it, norm
+
+
 def solve_equilibrium(state: RodState, h, u_rest, K, loads: RodLoads, *, tol=1e-10,
                       max_iter=30, max_rotation_step=0.5, check_stability=False):
     """Newton (damped, with backtracking) for the equilibrium of §3; returns (RodState, SolveInfo).
@@ -322,6 +340,9 @@ def solve_equilibrium(state: RodState, h, u_rest, K, loads: RodLoads, *, tol=1e-
     n_mid = contact_force_mid(h, loads)
     m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
     args = (h, u_rest, K, n_mid, m_ref, pat, tol, max_iter, max_rotation_step)
+    if kernels.ENABLED and not check_stability:  # the compiled twin of _newton (kernels.py)
+        x, it, norm = _newton_compiled(state, *args)
+        return x, SolveInfo(it, norm, True, time.perf_counter() - t_start)
     x, it, norm, (lu, piv) = _newton(state, *args)
     if check_stability:
         mode = _soft_mode(lu, piv, n)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from . import lignification, memory, oscillator, statoliths
+from . import kernels, lignification, memory, oscillator, statoliths
 from .differential_growth import rest_curvature_increment
 from .gravitropism import gravitropic_stimulus
 from .growth import GrowthKinematics
@@ -252,13 +252,17 @@ class Shoot:
             past = self._hist["vertical"]
             times = list(past.times[-3:]) + [t1]
             samples = [past.at(tk) for tk in times[:-1]] + [e1]
+            if kernels.ENABLED:  # the compiled twin of the numpy lines below
+                h_stat = kernels.relax_statoliths_lagrange(
+                    self._statoliths, np.array(times), np.stack(samples), t0, dt, tau_a, 0.25)
+            else:
+                def vertical(t):
+                    w = _lagrange_weights(times, t)
+                    e = sum(wk * ek for wk, ek in zip(w, samples))
+                    return e / np.linalg.norm(e, axis=1, keepdims=True)
 
-            def vertical(t):
-                w = _lagrange_weights(times, t)
-                e = sum(wk * ek for wk, ek in zip(w, samples))
-                return e / np.linalg.norm(e, axis=1, keepdims=True)
-
-            h_stat = statoliths.relax_statoliths_moving(self._statoliths, vertical, t0, dt, tau_a)
+                h_stat = statoliths.relax_statoliths_moving(self._statoliths, vertical, t0, dt,
+                                                            tau_a)
         u1 = frames[0] / h1[:, None]
         stimuli = self._stimuli(h_stat, u1, R1)
         stimuli["vertical"] = e1

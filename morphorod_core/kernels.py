@@ -1,0 +1,561 @@
+"""Compiled (numba) versions of the hot loops; the numpy code they mirror stays the oracle.
+
+The per-step cost of a short rod (N ≲ 500) is not arithmetic but the Python and numpy call
+overhead of many small array operations. The Newton solve of the rod statics (docs/model.md §3,
+``rod._newton``: residual, exact band Jacobian, band LU with partial pivoting as LAPACK's
+``dgbtf2``/``dgbtrs``, trust region and backtracking) therefore runs here as one compiled loop
+over the elements. Each function mirrors a readable numpy one in ``rod.py``/``rotations.py``, and
+``test/test_kernels.py`` compares the two to round-off.
+
+numba is optional: without it (or with ``MORPHOROD_KERNELS=numpy`` in the environment)
+:data:`ENABLED` is False and the numpy path runs. Compiled code is cached on disk
+(``cache=True``), so only the first use on a machine pays the compilation (a few seconds).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+try:  # pragma: no cover - exercised by whichever environment runs the tests
+    import numba
+except ImportError:  # pragma: no cover
+    numba = None
+
+_BAND = 8  # sub- and super-diagonals of the rod Jacobian (rod._BAND)
+_KV = 2 * _BAND  # row of the diagonal in LAPACK band storage (kl rows on top for the fill-in)
+
+#: the compiled kernels are used (numba importable and not disabled by MORPHOROD_KERNELS=numpy)
+ENABLED = numba is not None and os.environ.get("MORPHOROD_KERNELS", "").lower() != "numpy"
+
+# status codes of newton()
+OK, NOT_CONVERGED, SINGULAR = 0, 1, 2
+
+
+def _jit(fn):
+    return numba.njit(cache=True, nogil=True)(fn) if numba is not None else fn
+
+
+# ----------------------------------------------------------------------------- small 3-vector ops
+@_jit
+def _quat_log(x, y, z, w, out):
+    """rotations.quat_log of one quaternion into out[0:3]."""
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    sn = math.sqrt(x * x + y * y + z * z)
+    theta = 2.0 * math.atan2(sn, w)
+    if sn < 0.5e-4:
+        k = (2.0 / w) * (1.0 - sn * sn / (3.0 * (w * w)))
+    else:
+        k = theta / sn
+    out[0] = x * k
+    out[1] = y * k
+    out[2] = z * k
+
+
+@_jit
+def _quat_exp(p0, p1, p2, out):
+    """rotations.quat_exp of one rotation vector into out[0:4]."""
+    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    half = 0.5 * theta
+    if theta < 1e-4:
+        k = 0.5 - theta * theta / 48.0
+    else:
+        k = math.sin(half) / theta
+    out[0] = p0 * k
+    out[1] = p1 * k
+    out[2] = p2 * k
+    out[3] = math.cos(half)
+
+
+@_jit
+def _quat_mul(p, q, out):
+    """rotations.quat_mul p ⊗ q, (x, y, z, w)."""
+    px, py, pz, pw = p[0], p[1], p[2], p[3]
+    qx, qy, qz, qw = q[0], q[1], q[2], q[3]
+    out[0] = pw * qx + px * qw + py * qz - pz * qy
+    out[1] = pw * qy - px * qz + py * qw + pz * qx
+    out[2] = pw * qz + px * qy - py * qx + pz * qw
+    out[3] = pw * qw - px * qx - py * qy - pz * qz
+
+
+@_jit
+def _quat_to_matrix(q, R):
+    """rotations.quat_to_matrix of one quaternion into R (3, 3)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    R[0, 0] = 1 - 2 * (yy + zz)
+    R[0, 1] = 2 * (xy - wz)
+    R[0, 2] = 2 * (xz + wy)
+    R[1, 0] = 2 * (xy + wz)
+    R[1, 1] = 1 - 2 * (xx + zz)
+    R[1, 2] = 2 * (yz - wx)
+    R[2, 0] = 2 * (xz - wy)
+    R[2, 1] = 2 * (yz + wx)
+    R[2, 2] = 1 - 2 * (xx + yy)
+
+
+@_jit
+def _skew(v0, v1, v2, S):
+    S[0, 0] = 0.0
+    S[0, 1] = -v2
+    S[0, 2] = v1
+    S[1, 0] = v2
+    S[1, 1] = 0.0
+    S[1, 2] = -v0
+    S[2, 0] = -v1
+    S[2, 1] = v0
+    S[2, 2] = 0.0
+
+
+@_jit
+def _matmul3(A, B, C):
+    """C = A @ B for 3×3 (C must not alias A or B)."""
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@_jit
+def _chord_coefficients(p0, p1, p2):
+    """rod._chord_coefficients: θ², w2(θ), g(θ)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-2:
+        w2 = 1.0 / 24.0 - theta2 / 1920.0 + theta2 * theta2 / 322560.0
+        g = -1.0 / 960.0 + theta2 / 80640.0
+    else:
+        t = theta
+        s, c = math.sin(0.5 * t), math.cos(0.5 * t)
+        t2 = t * t
+        w2 = (1.0 - 2.0 * s / t) / t2
+        g = (-2.0 - c) / (t2 * t2) + 6.0 * s / (t2 * t2 * t)
+    return theta2, w2, g
+
+
+# ----------------------------------------------------------------------------- residual
+@_jit
+def residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, scratch4):
+    """rod.residual: fills res (N, 6), phi (N, 3), Rm (N, 3, 3); returns (max |r|, Σ r²)."""
+    n = h.shape[0]
+    qc = scratch4[0]
+    rel = scratch4[1]
+    ex = scratch4[2]
+    qm = scratch4[3]
+    norm = 0.0
+    merit = 0.0
+    for e in range(n):
+        qc[0] = -q[e, 0]
+        qc[1] = -q[e, 1]
+        qc[2] = -q[e, 2]
+        qc[3] = q[e, 3]
+        _quat_mul(qc, q[e + 1], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], phi[e])
+        p0, p1, p2 = phi[e, 0], phi[e, 1], phi[e, 2]
+        _quat_exp(0.5 * p0, 0.5 * p1, 0.5 * p2, ex)
+        _quat_mul(q[e], ex, qm)
+        R = Rm[e]
+        _quat_to_matrix(qm, R)
+        M0 = 0.5 * (m[e, 0] + m[e + 1, 0])
+        M1 = 0.5 * (m[e, 1] + m[e + 1, 1])
+        M2 = 0.5 * (m[e, 2] + m[e + 1, 2])
+        he = h[e]
+        for i in range(3):
+            mu = R[0, i] * M0 + R[1, i] * M1 + R[2, i] * M2  # R_midᵀ M̄
+            res[e, i] = phi[e, i] - he * (u_rest[e, i] + mu / K[e, i])
+        theta2, w2, _ = _chord_coefficients(p0, p1, p2)
+        c0 = w2 * p0 * p2
+        c1 = w2 * p1 * p2
+        c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
+        d0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
+        d1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
+        d2 = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
+        f0, f1, f2 = n_mid[e, 0], n_mid[e, 1], n_mid[e, 2]
+        res[e, 3] = (m[e + 1, 0] - m[e, 0] + he * (d1 * f2 - d2 * f1)) / m_ref
+        res[e, 4] = (m[e + 1, 1] - m[e, 1] + he * (d2 * f0 - d0 * f2)) / m_ref
+        res[e, 5] = (m[e + 1, 2] - m[e, 2] + he * (d0 * f1 - d1 * f0)) / m_ref
+        for i in range(6):
+            r = res[e, i]
+            merit += r * r
+            a = abs(r)
+            if a > norm:
+                norm = a
+    if merit != merit:  # a NaN anywhere
+        norm = math.nan
+    return norm, merit
+
+
+# ----------------------------------------------------------------------------- Jacobian
+@_jit
+def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, scratch33):
+    """rod._jacobian_blocks scattered into LAPACK band storage ``ab`` (3·8+1, 6N), zeroed here."""
+    n = h.shape[0]
+    ab[:, :] = 0.0
+    Jri = scratch33[0]
+    Jrh = scratch33[1]
+    E = scratch33[2]
+    A = scratch33[3]
+    B = scratch33[4]
+    S = scratch33[5]
+    T = scratch33[6]
+    T2 = scratch33[7]
+    Sc = scratch33[8]
+    Cphi = scratch33[9]
+    HN = scratch33[10]
+    GA = scratch33[11]
+    GB = scratch33[12]
+    DE = scratch33[13]
+    DE1 = scratch33[14]
+    ex = np.empty(4)
+    for e in range(n):
+        p0, p1, p2 = phi[e, 0], phi[e, 1], phi[e, 2]
+        # J_r(φ)⁻¹
+        theta2 = p0 * p0 + p1 * p1 + p2 * p2
+        theta = math.sqrt(theta2)
+        if theta < 1e-4:
+            c = 1.0 / 12.0 + theta2 / 720.0
+        else:
+            c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+        _skew(p0, p1, p2, S)
+        _matmul3(S, S, T)
+        for i in range(3):
+            for j in range(3):
+                Jri[i, j] = (1.0 if i == j else 0.0) + 0.5 * S[i, j] + c * T[i, j]
+        # J_r(φ/2)
+        h0, h1, h2 = 0.5 * p0, 0.5 * p1, 0.5 * p2
+        th2 = h0 * h0 + h1 * h1 + h2 * h2
+        th = math.sqrt(th2)
+        if th < 1e-4:
+            a = 0.5 - th2 / 24.0
+            b = 1.0 / 6.0 - th2 / 120.0
+        else:
+            a = (1.0 - math.cos(th)) / (th * th)
+            b = (th - math.sin(th)) / (th * th * th)
+        _skew(h0, h1, h2, S)
+        _matmul3(S, S, T)
+        for i in range(3):
+            for j in range(3):
+                Jrh[i, j] = (1.0 if i == j else 0.0) - a * S[i, j] + b * T[i, j]
+        _quat_exp(h0, h1, h2, ex)
+        _quat_to_matrix(ex, E)
+        # mid-frame perturbation ε = A δ_e + B δ_{e+1}
+        for i in range(3):
+            for j in range(3):
+                s1 = 0.0
+                s2 = 0.0
+                for k in range(3):
+                    s1 += 0.5 * Jrh[i, k] * Jri[j, k]
+                    s2 += 0.5 * Jrh[i, k] * Jri[k, j]
+                A[i, j] = E[j, i] - s1
+                B[i, j] = s2
+        R = Rm[e]
+        M0 = 0.5 * (m[e, 0] + m[e + 1, 0])
+        M1 = 0.5 * (m[e, 1] + m[e + 1, 1])
+        M2 = 0.5 * (m[e, 2] + m[e + 1, 2])
+        mu0 = R[0, 0] * M0 + R[1, 0] * M1 + R[2, 0] * M2
+        mu1 = R[0, 1] * M0 + R[1, 1] * M1 + R[2, 1] * M2
+        mu2 = R[0, 2] * M0 + R[1, 2] * M1 + R[2, 2] * M2
+        he = h[e]
+        hc0, hc1, hc2 = he / K[e, 0], he / K[e, 1], he / K[e, 2]
+        # G = h K⁻¹ [μ]×; G A and G B
+        _skew(mu0, mu1, mu2, S)
+        for i in range(3):
+            hci = hc0 if i == 0 else (hc1 if i == 1 else hc2)
+            for j in range(3):
+                GA[i, j] = hci * (S[i, 0] * A[0, j] + S[i, 1] * A[1, j] + S[i, 2] * A[2, j])
+                GB[i, j] = hci * (S[i, 0] * B[0, j] + S[i, 1] * B[1, j] + S[i, 2] * B[2, j])
+        # HN = (h / m_ref) [n]× R_mid
+        _skew(n_mid[e, 0], n_mid[e, 1], n_mid[e, 2], S)
+        _matmul3(S, R, T)
+        sc = he / m_ref
+        for i in range(3):
+            for j in range(3):
+                HN[i, j] = sc * T[i, j]
+        theta2, w2, g = _chord_coefficients(p0, p1, p2)
+        c0 = w2 * p0 * p2
+        c1 = w2 * p1 * p2
+        c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
+        _skew(c0, c1, c2, Sc)
+        # ∂c/∂φ
+        v0, v1, v2 = p0 * p2, p1 * p2, p2 * p2 - theta2
+        for i in range(3):
+            vi = v0 if i == 0 else (v1 if i == 1 else v2)
+            for j in range(3):
+                pj = p0 if j == 0 else (p1 if j == 1 else p2)
+                val = w2 * p2 if i == j else 0.0
+                if j == 2:
+                    val += w2 * (p0 if i == 0 else (p1 if i == 1 else p2))
+                if i == 2:
+                    val -= 2.0 * w2 * pj
+                Cphi[i, j] = val + g * vi * pj
+        # D_e = HN (Sc A + Cphi Jriᵀ), D_e1 = HN (Sc B − Cphi Jri)
+        for i in range(3):
+            for j in range(3):
+                s1 = 0.0
+                s2 = 0.0
+                for k in range(3):
+                    s1 += Sc[i, k] * A[k, j] + Cphi[i, k] * Jri[j, k]
+                    s2 += Sc[i, k] * B[k, j] - Cphi[i, k] * Jri[k, j]
+                T[i, j] = s1
+                T2[i, j] = s2
+        _matmul3(HN, T, DE)
+        _matmul3(HN, T2, DE1)
+        # scatter: rows 6e + (0..5); columns δ_e = 6e−3, m_e = 6e, δ_{e+1} = 6e+3, m_{e+1} = 6e+6
+        r0 = 6 * e
+        for i in range(3):
+            hci = hc0 if i == 0 else (hc1 if i == 1 else hc2)
+            for j in range(3):
+                dmu = -0.5 * m_ref * hci * R[j, i]
+                if e > 0:  # δ_0 ≡ 0
+                    col = r0 - 3 + j
+                    ab[_KV + r0 + i - col, col] = -Jri[j, i] - GA[i, j]
+                    ab[_KV + r0 + 3 + i - col, col] = DE[i, j]
+                col = r0 + j
+                ab[_KV + r0 + i - col, col] = dmu
+                ab[_KV + r0 + 3 + i - col, col] = -1.0 if i == j else 0.0
+                col = r0 + 3 + j
+                ab[_KV + r0 + i - col, col] = Jri[i, j] - GB[i, j]
+                ab[_KV + r0 + 3 + i - col, col] = DE1[i, j]
+                if e < n - 1:  # M_N ≡ 0
+                    col = r0 + 6 + j
+                    ab[_KV + r0 + i - col, col] = dmu
+                    ab[_KV + r0 + 3 + i - col, col] = 1.0 if i == j else 0.0
+
+
+# ----------------------------------------------------------------------------- band LU (LAPACK)
+@_jit
+def band_lu(ab, kl, ku, piv):
+    """In-place LU with partial pivoting of a band matrix (LAPACK dgbtf2, same storage).
+
+    Returns 0, or j + 1 if the pivot of column j is exactly zero (LAPACK's info)."""
+    n = ab.shape[1]
+    kv = kl + ku
+    info = 0
+    ju = 0
+    for j in range(n):
+        km = min(kl, n - 1 - j)
+        jp = 0
+        big = abs(ab[kv, j])
+        for p in range(1, km + 1):
+            v = abs(ab[kv + p, j])
+            if v > big:
+                big = v
+                jp = p
+        piv[j] = j + jp
+        if ab[kv + jp, j] != 0.0:
+            ju = max(ju, min(j + ku + jp, n - 1))
+            if jp != 0:
+                for c in range(j, ju + 1):
+                    r = kv + j - c
+                    tmp = ab[r + jp, c]
+                    ab[r + jp, c] = ab[r, c]
+                    ab[r, c] = tmp
+            if km > 0:
+                rp = 1.0 / ab[kv, j]
+                for p in range(1, km + 1):
+                    ab[kv + p, j] *= rp
+                for c in range(j + 1, ju + 1):
+                    y = ab[kv + j - c, c]
+                    if y != 0.0:
+                        base = kv + j - c
+                        for p in range(1, km + 1):
+                            ab[base + p, c] -= ab[kv + p, j] * y
+        elif info == 0:
+            info = j + 1
+    return info
+
+
+@_jit
+def band_solve(ab, kl, ku, piv, b):
+    """Solve with the factors of :func:`band_lu` in place (LAPACK dgbtrs, no transpose)."""
+    n = ab.shape[1]
+    kv = kl + ku
+    for j in range(n - 1):
+        lm = min(kl, n - 1 - j)
+        l = piv[j]
+        if l != j:
+            tmp = b[l]
+            b[l] = b[j]
+            b[j] = tmp
+        bj = b[j]
+        if bj != 0.0:
+            for p in range(1, lm + 1):
+                b[j + p] -= ab[kv + p, j] * bj
+    for j in range(n - 1, -1, -1):
+        if b[j] != 0.0:
+            b[j] /= ab[kv, j]
+            bj = b[j]
+            for i in range(max(0, j - kv), j):
+                b[i] -= ab[kv + i - j, j] * bj
+
+
+# ----------------------------------------------------------------------------- Newton
+@_jit
+def newton(q, m, h, u_rest, K, n_mid, m_ref, tol, max_iter, max_rotation_step):
+    """rod._newton without the stability machinery, in place on copies of q (N+1, 4), m (N+1, 3).
+
+    Returns (q, m, phi, Rm, iterations, residual norm, status) with status OK, NOT_CONVERGED
+    (also for a non-finite residual) or SINGULAR (then ``iterations`` is the zero pivot + 1).
+    """
+    n = h.shape[0]
+    size = 6 * n
+    q = q.copy()
+    m = m.copy()
+    m[n, :] = 0.0
+    res = np.empty((n, 6))
+    phi = np.empty((n, 3))
+    Rm = np.empty((n, 3, 3))
+    q_t = np.empty_like(q)
+    m_t = np.empty_like(m)
+    res_t = np.empty((n, 6))
+    phi_t = np.empty((n, 3))
+    Rm_t = np.empty((n, 3, 3))
+    ab = np.zeros((3 * _BAND + 1, size))
+    piv = np.empty(size, np.int64)
+    dx = np.empty(size)
+    dth = np.zeros((n + 1, 3))
+    dm = np.zeros((n + 1, 3))
+    s4 = np.empty((4, 4))
+    s33 = np.empty((15, 3, 3))
+    ex = np.empty(4)
+    norm, merit = residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, s4)
+    it = 0
+    while not norm < tol:
+        if it >= max_iter or not math.isfinite(norm):
+            return q, m, phi, Rm, it, norm, NOT_CONVERGED
+        it += 1
+        band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, s33)
+        info = band_lu(ab, _BAND, _BAND, piv)
+        if info != 0:
+            return q, m, phi, Rm, info, norm, SINGULAR
+        for e in range(n):
+            for i in range(6):
+                dx[6 * e + i] = -res[e, i]
+        band_solve(ab, _BAND, _BAND, piv, dx)
+        # rod._split: dx → rotation increments (δ_0 = 0) and scaled moments (M_N = 0)
+        dm[0, :] = dx[0:3]
+        for k in range(1, n):
+            for i in range(3):
+                dth[k, i] = dx[6 * k - 3 + i]
+                dm[k, i] = dx[6 * k + i]
+        for i in range(3):
+            dth[n, i] = dx[6 * n - 3 + i]
+        big = 0.0
+        for k in range(n + 1):
+            for i in range(3):
+                big = max(big, abs(dth[k, i]))
+        step = min(1.0, max_rotation_step / max(big, 1e-300))
+        while True:
+            for k in range(n + 1):
+                _quat_exp(step * dth[k, 0], step * dth[k, 1], step * dth[k, 2], ex)
+                _quat_mul(q[k], ex, q_t[k])
+                s = math.sqrt(q_t[k, 0] ** 2 + q_t[k, 1] ** 2 + q_t[k, 2] ** 2 + q_t[k, 3] ** 2)
+                for i in range(4):
+                    q_t[k, i] /= s
+                for i in range(3):
+                    m_t[k, i] = m[k, i] + step * m_ref * dm[k, i]
+            norm_t, merit_t = residual(q_t, m_t, h, u_rest, K, n_mid, m_ref, res_t, phi_t,
+                                       Rm_t, s4)
+            if merit_t < (1.0 - 1e-4 * step) * merit or step < 1e-6:
+                break
+            step *= 0.5
+        q, q_t = q_t, q
+        m, m_t = m_t, m
+        res, res_t = res_t, res
+        phi, phi_t = phi_t, phi
+        Rm, Rm_t = Rm_t, Rm
+        norm, merit = norm_t, merit_t
+        if step < 1e-6 and norm < math.sqrt(tol):
+            break  # stagnation in a flat valley (rod._newton)
+    return q, m, phi, Rm, it, norm, OK
+
+
+# ----------------------------------------------------------------------------- statoliths (§7)
+@_jit
+def relax_statoliths_lagrange(h0, times, samples, t0, dt, tau_a, max_ratio):
+    """statoliths.relax_statoliths_moving with the shoot's vertical: the Lagrange interpolant
+    through ``samples`` (k, N, 3) at ``times`` (k,), renormalized (shoot._advance_once).
+
+    Classical RK4 in ``ceil(dt / (max_ratio τa))`` sub-steps, each renormalized to the sphere.
+    """
+    n = h0.shape[0]
+    n_t = times.shape[0]
+    h = h0.copy()
+    n_sub = max(1, int(math.ceil(dt / (max_ratio * tau_a))))
+    k = dt / n_sub
+    w = np.empty(n_t)
+    e_a = np.empty((n, 3))  # vertical at the start, middle and end of a sub-step
+    e_b = np.empty((n, 3))
+    e_c = np.empty((n, 3))
+    hs = np.empty((n, 3))
+    k1 = np.empty((n, 3))
+    k2 = np.empty((n, 3))
+    k3 = np.empty((n, 3))
+    k4 = np.empty((n, 3))
+    t = t0
+    _vertical(times, samples, t, w, e_a)
+    for _ in range(n_sub):
+        _vertical(times, samples, t + 0.5 * k, w, e_b)
+        _vertical(times, samples, t + k, w, e_c)
+        _rate(e_a, h, tau_a, k1)
+        for i in range(n):
+            for j in range(3):
+                hs[i, j] = h[i, j] + 0.5 * k * k1[i, j]
+        _rate(e_b, hs, tau_a, k2)
+        for i in range(n):
+            for j in range(3):
+                hs[i, j] = h[i, j] + 0.5 * k * k2[i, j]
+        _rate(e_b, hs, tau_a, k3)
+        for i in range(n):
+            for j in range(3):
+                hs[i, j] = h[i, j] + k * k3[i, j]
+        _rate(e_c, hs, tau_a, k4)
+        for i in range(n):
+            for j in range(3):
+                h[i, j] = h[i, j] + (k / 6.0) * (k1[i, j] + 2.0 * k2[i, j] + 2.0 * k3[i, j]
+                                                 + k4[i, j])
+            s = math.sqrt(h[i, 0] * h[i, 0] + h[i, 1] * h[i, 1] + h[i, 2] * h[i, 2])
+            for j in range(3):
+                h[i, j] /= s
+        t += k
+        e_a, e_c = e_c, e_a  # the end of this sub-step is the start of the next
+    return h
+
+
+@_jit
+def _lagrange(times, t, w):
+    """shoot._lagrange_weights into w."""
+    m = times.shape[0]
+    for i in range(m):
+        wi = 1.0
+        for j in range(m):
+            if i != j:
+                wi *= (t - times[j]) / (times[i] - times[j])
+        w[i] = wi
+
+
+@_jit
+def _vertical(times, samples, t, w, out):
+    _lagrange(times, t, w)
+    n = samples.shape[1]
+    for i in range(n):
+        for j in range(3):
+            acc = 0.0
+            for s in range(times.shape[0]):
+                acc += w[s] * samples[s, i, j]
+            out[i, j] = acc
+        nrm = math.sqrt(out[i, 0] * out[i, 0] + out[i, 1] * out[i, 1] + out[i, 2] * out[i, 2])
+        for j in range(3):
+            out[i, j] /= nrm
+
+
+@_jit
+def _rate(e, h, tau_a, out):
+    for i in range(h.shape[0]):
+        d = e[i, 0] * h[i, 0] + e[i, 1] * h[i, 1] + e[i, 2] * h[i, 2]
+        for j in range(3):
+            out[i, j] = (e[i, j] - d * h[i, j]) / tau_a

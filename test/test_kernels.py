@@ -1,0 +1,167 @@
+"""The compiled kernels (morphorod_core/kernels.py) against the numpy code they mirror."""
+
+import numpy as np
+import pytest
+from scipy.linalg import lapack
+
+from morphorod_core import Shoot, ShootParams, SolverError, kernels, rod
+from morphorod_core.rod import RodLoads, RodState, solve_equilibrium, straight_state
+from morphorod_core.rotations import quat_exp, quat_from_two_vectors
+
+pytest.importorskip("numba")
+
+P = ShootParams.paper_constant()
+EI = P["youngs_modulus"] * P.second_moment
+
+
+@pytest.fixture
+def compiled(monkeypatch):
+    monkeypatch.setattr(kernels, "ENABLED", True)
+
+
+def _problem(n, seed=0, scale=0.7):
+    rng = np.random.default_rng(seed)
+    length = 0.05
+    h = np.full(n, length / n) * (1.0 + 0.3 * rng.random(n))
+    K = np.tile([EI, 1.3 * EI, EI / 1.5], (n, 1))
+    q = quat_exp(rng.standard_normal((n + 1, 3)) * scale)
+    q[0] = [0.0, 0.0, 0.0, 1.0]
+    M = rng.standard_normal((n + 1, 3)) * 1e-5
+    M[-1] = 0.0
+    u_rest = rng.standard_normal((n, 3)) * 5.0
+    loads = RodLoads(np.tile([1e-3, 0.0, -P.weight_per_length], (n, 1)),
+                     np.array([1e-5, 0.0, 2e-5]))
+    n_mid = rod.contact_force_mid(h, loads)
+    return RodState(q, M), h, u_rest, K, loads, n_mid, EI / length
+
+
+def test_residual_matches_numpy():
+    for seed, scale in [(0, 0.7), (1, 1e-6), (2, 2.5)]:  # small angles take the series branches
+        x, h, u_rest, K, _, n_mid, m_ref = _problem(9, seed, scale)
+        ref, phi_ref, Rm_ref = rod.residual(x, h, u_rest, K, n_mid, m_ref)
+        res, phi, Rm = np.empty((9, 6)), np.empty((9, 3)), np.empty((9, 3, 3))
+        norm, merit = kernels.residual(x.quaternions, x.moments, h, u_rest, K, n_mid, m_ref,
+                                       res, phi, Rm, np.empty((4, 4)))
+        assert np.allclose(res, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        assert np.allclose(phi, phi_ref, rtol=0, atol=1e-14)
+        assert np.allclose(Rm, Rm_ref, rtol=0, atol=1e-14)
+        assert norm == pytest.approx(np.abs(ref).max(), rel=1e-12)
+        assert merit == pytest.approx(np.sum(ref * ref), rel=1e-12)
+
+
+def test_band_jacobian_matches_numpy_blocks():
+    for seed, scale in [(0, 0.7), (3, 1e-6), (4, 2.0)]:
+        n = 7
+        x, h, u_rest, K, _, n_mid, m_ref = _problem(n, seed, scale)
+        _, phi, Rm = rod.residual(x, h, u_rest, K, n_mid, m_ref)
+        pat = rod._Pattern.get(n)
+        ref = np.zeros((3 * rod._BAND + 1, pat.size))
+        ref[pat.band_rows, pat.band_cols] = rod._jacobian_blocks(
+            phi, Rm, x, h, K, n_mid, m_ref).reshape(-1)[pat.mask]
+        ab = np.full_like(ref, np.nan)  # the kernel must zero what it does not fill
+        kernels.band_jacobian(phi, Rm, x.moments, h, K, n_mid, m_ref, ab, np.empty((15, 3, 3)))
+        assert np.allclose(ab, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_band_lu_and_solve_match_lapack():
+    rng = np.random.default_rng(7)
+    kl = ku = 8
+    n = 60
+    dense = np.zeros((n, n))
+    for i in range(n):
+        for j in range(max(0, i - kl), min(n, i + ku + 1)):
+            dense[i, j] = rng.standard_normal()  # no diagonal dominance: pivoting happens
+    ab = np.zeros((2 * kl + ku + 1, n))
+    for j in range(n):
+        for i in range(max(0, j - ku), min(n, j + kl + 1)):
+            ab[kl + ku + i - j, j] = dense[i, j]
+    lu_ref, piv_ref, info = lapack.dgbtrf(ab.copy(), kl, ku)
+    assert info == 0
+    lu, piv = ab.copy(), np.empty(n, np.int64)
+    assert kernels.band_lu(lu, kl, ku, piv) == 0
+    assert np.array_equal(piv, piv_ref) and np.any(piv != np.arange(n))
+    assert np.allclose(lu, lu_ref, rtol=0, atol=1e-10 * np.abs(lu_ref).max())
+    b = rng.standard_normal(n)
+    x = b.copy()
+    kernels.band_solve(lu, kl, ku, piv, x)
+    assert np.allclose(dense @ x, b, rtol=0, atol=1e-10)
+    singular = ab.copy()
+    singular[:, 5] = 0.0
+    assert kernels.band_lu(singular, kl, ku, np.empty(n, np.int64)) == 6  # LAPACK's info
+
+
+def test_compiled_solve_equals_numpy_solve(compiled, monkeypatch):
+    n = 24
+    x, h, u_rest, K, loads, _, _ = _problem(n, 5, 0.05)
+    guess = RodState(x.quaternions, x.moments)
+    a, info_a = solve_equilibrium(guess, h, u_rest, K, loads, tol=1e-11)
+    monkeypatch.setattr(kernels, "ENABLED", False)
+    b, info_b = solve_equilibrium(guess, h, u_rest, K, loads, tol=1e-11)
+    assert info_a.iterations == info_b.iterations >= 3
+    assert np.allclose(a.quaternions, b.quaternions, rtol=0, atol=1e-12)
+    assert np.allclose(a.moments, b.moments, rtol=0, atol=1e-12 * np.abs(b.moments).max())
+    assert np.allclose(a.frames[1], b.frames[1], rtol=0, atol=1e-12)
+    assert np.array_equal(guess.quaternions, x.quaternions)  # the guess is not modified
+
+
+def test_compiled_solve_raises_the_numpy_errors(compiled, monkeypatch):
+    n = 16
+    h = np.full(n, 0.05 / n)
+    K = np.tile([EI, EI, EI * P.torsion_ratio], (n, 1))
+    base = quat_from_two_vectors([0, 0, 1], [1, 0, 0])
+    loads = RodLoads(np.tile([0.0, 0.0, -1e3], (n, 1)), np.zeros(3))
+    with pytest.raises(SolverError, match="did not converge") as exc:
+        solve_equilibrium(straight_state(n, base), h, np.zeros((n, 3)), K, loads, max_iter=2)
+    assert exc.value.iterations == 2
+    bad = RodLoads(np.tile([0.0, 0.0, np.nan], (n, 1)), np.zeros(3))
+    with pytest.raises(SolverError, match="did not converge"):
+        solve_equilibrium(straight_state(n, base), h, np.zeros((n, 3)), K, bad)
+    # a zero pivot (band_lu's info, tested above) reaches the caller as LAPACK's error does
+    real = kernels.newton
+
+    def zero_pivot(q, m, *args):
+        out = list(real(q, m, *args))
+        out[4], out[6] = 7, kernels.SINGULAR
+        return tuple(out)
+
+    monkeypatch.setattr(kernels, "newton", zero_pivot)
+    with pytest.raises(SolverError, match="singular"):
+        solve_equilibrium(straight_state(n, base), h, np.zeros((n, 3)), K, loads)
+
+
+def test_statolith_kernel_matches_numpy():
+    from morphorod_core import statoliths
+    from morphorod_core.shoot import _lagrange_weights
+
+    rng = np.random.default_rng(3)
+    n = 11
+    times = np.array([0.0, 90.0, 180.0, 290.0])
+    samples = rng.standard_normal((4, n, 3))
+    samples /= np.linalg.norm(samples, axis=2, keepdims=True)
+    samples[1:] = samples[0] + 0.1 * samples[1:]  # a smoothly moving vertical
+    h0 = samples[2] + 0.3 * rng.standard_normal((n, 3))
+    h0 /= np.linalg.norm(h0, axis=1, keepdims=True)
+
+    def vertical(t):
+        w = _lagrange_weights(times, t)
+        e = sum(wk * ek for wk, ek in zip(w, samples))
+        return e / np.linalg.norm(e, axis=1, keepdims=True)
+
+    for dt, tau in [(110.0, 120.0), (110.0, 20.0), (5.0, 120.0)]:
+        ref = statoliths.relax_statoliths_moving(h0, vertical, 180.0, dt, tau)
+        got = kernels.relax_statoliths_lagrange(h0, times, samples, 180.0, dt, tau, 0.25)
+        assert np.allclose(got, ref, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("preset", ["paper_constant", "paper_growing"])
+def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
+    tips = {}
+    for enabled in (True, False):
+        monkeypatch.setattr(kernels, "ENABLED", enabled)
+        shoot = Shoot(getattr(ShootParams, preset)(), n_elements=24)
+        out = []
+        for _ in range(6):
+            shoot.advance(1800.0)
+            out.append(shoot.tip)
+        tips[enabled] = np.array(out)
+    assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-12)
