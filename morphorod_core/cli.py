@@ -6,7 +6,8 @@
     morphorod scenarios NAME --ros-params F     # a params file that runs NAME in the ROS node
     morphorod simulate NAME --hours H [--set name=value ...] --out DIR
     morphorod analyze DIR [--from H] [--to H]  # tip-orbit metrics of a simulated run
-    morphorod stability [NAME] [--set name=value ...] [--map FILE]
+    morphorod stability [NAME] [--set name=value ...] [--map FILE [--scheduler ADDR]]
+    morphorod sweep NAME --grid name=A:B:N [--grid ...] --hours H --out DIR [--scheduler ADDR]
 
 ``--set`` takes parameter-table names (``morphorod_core/parameters.py``); values are numbers
 (``1e-3``), booleans (``true``/``false``), vectors (``0,1e-6,0``) or words (``linear``). Bad
@@ -32,7 +33,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .figures import PLOTS
-from .parameters import BOOL, HOUR, INT, STR, VECTOR3, ShootParams, spec
+from .parameters import BOOL, FLOAT, HOUR, INT, STR, VECTOR3, ShootParams, spec
 
 __all__ = ["main", "parse_assignment", "parse_value", "UsageError"]
 
@@ -248,7 +249,34 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="map y axis (default growth_rate = 1/τg in 1/s)")
     st.add_argument("--y-range", default="2e-6:2e-4:24", metavar="A:B:N",
                     help="y values, linearly spaced (default 2e-6:2e-4:24)")
+    _engine_arguments(st)
+
+    sw = sub.add_parser("sweep", help="run a scenario over a parameter grid on Dask: "
+                        "sweep.csv, sweep.nc, phase diagram (docs/sweeps.md)", **listed)
+    sw.add_argument("scenario", help="a scenario name (listed below)")
+    sw.add_argument("--grid", action="append", required=True, metavar="NAME=A:B:N",
+                    help="a grid axis: N values from A to B (SI units), or NAME=v1,v2,...; "
+                    "repeatable (NAME: a parameter-table name or growth_rate = 1/τg)")
+    sw.add_argument("--log", action="append", default=[], metavar="NAME",
+                    help="space this axis geometrically (A, B > 0)")
+    sw.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
+    sw.add_argument("--hours", type=_positive(float), required=True, help="plant hours per point")
+    sw.add_argument("--n-elements", type=_positive(int), help="rod elements (default: the "
+                    "scenario's)")
+    sw.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun "
+                    "resumes from the points stored there)")
+    sw.add_argument("--no-figure", action="store_true", help="do not write phase_diagram.png")
+    _engine_arguments(sw)
     return p
+
+
+def _engine_arguments(p) -> None:
+    p.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler, e.g. tcp://host:8786 "
+                   "(default DASK_SCHEDULER_ADDRESS, else a local cluster)")
+    p.add_argument("--workers", type=_positive(int), metavar="N", help="local worker processes "
+                   "(default: one per core); with --scheduler, wait for N workers")
+    p.add_argument("--progress", action="store_true", help="progress bar even if stderr is "
+                   "not a terminal")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -486,9 +514,12 @@ def _cmd_stability(args) -> int:
     state = "UNSTABLE" if eig[0].real > 0 else "stable"
     print(f"straight shoot: {state}")
     if args.map:
-        m = stab.stability_map(params, args.x, xs, args.y, ys)
+        from . import sweep
         from .figures import stability_map_figure
 
+        bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
+        m = _checked(sweep.stability_map, params, args.x, xs, args.y, ys,
+                     scheduler=args.scheduler, workers=args.workers, progress=bar)
         stability_map_figure(m, Path(args.map), params)
         print(f"wrote {args.map}")
     return 0
@@ -512,13 +543,91 @@ def stability_map_axes_check(params: ShootParams, x_name: str, xs, y_name: str, 
 
 
 # ------------------------------------------------------------------------------------------------
+# sweep
+# ------------------------------------------------------------------------------------------------
+def _grid_axis(text: str, log: bool) -> tuple[str, list]:
+    """``NAME=A:B:N`` (N values, linear or with ``log`` geometric) or ``NAME=v1,v2,...``."""
+    from .stability import PSEUDO_PARAMETERS
+
+    name, sep, values = text.partition("=")
+    name = name.strip()
+    if not sep or not name or not values.strip():
+        raise UsageError(f"--grid expects NAME=A:B:N or NAME=v1,v2,..., got {text!r}")
+    s = None if name in PSEUDO_PARAMETERS else _checked(spec, name)
+    if ":" in values:
+        parts = values.split(":")
+        try:
+            a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
+            if len(parts) != 3 or n < 1 or not (math.isfinite(a) and math.isfinite(b)):
+                raise ValueError
+        except (ValueError, IndexError):
+            raise UsageError(f"--grid {name}: expected A:B:N with N >= 1, got {values!r}") \
+                from None
+        if s is not None and s.kind not in (FLOAT, INT):
+            raise UsageError(f"--grid {name}: a {s.kind} parameter takes a list v1,v2,...")
+        if log and not (a > 0 and b > 0):
+            raise UsageError(f"--grid {name}: --log needs A, B > 0, got {values!r}")
+        xs = (np.geomspace if log else np.linspace)(a, b, n).tolist()
+        if s is not None and s.kind == INT:
+            if any(abs(x - round(x)) > 1e-9 for x in xs):
+                raise UsageError(f"--grid {name}: an integer parameter, but {values!r} gives "
+                                 "non-integer values")
+            xs = [int(round(x)) for x in xs]
+    else:
+        if log:
+            raise UsageError(f"--log {name}: only for an A:B:N axis")
+        xs = [_checked(parse_value, name, v) if s is not None else _checked(float, v)
+              for v in values.split(",")]
+    for x in xs:
+        if s is not None:
+            _checked(s.validate, x)
+        elif not x > 0:
+            raise UsageError(f"--grid {name}: values must be > 0, got {x:g}")
+    return name, xs
+
+
+def _cmd_sweep(args) -> int:
+    from . import scenarios as S
+    from . import sweep
+
+    sc = _checked(S.scenario, args.scenario)
+    overrides = _overrides(args.set)
+    _checked(sc.params, **overrides)
+    grid: dict[str, list] = {}
+    for text in args.grid:
+        name, values = _grid_axis(text, text.partition("=")[0].strip() in args.log)
+        if name in grid:
+            raise UsageError(f"--grid {name}: given twice")
+        grid[name] = values
+    unused = [n for n in args.log if n not in grid]
+    if unused:
+        raise UsageError(f"--log {unused[0]}: not a --grid axis")
+    out = Path(args.out)
+    _writable_dir("--out", out)
+    bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
+    start = time.perf_counter()
+    table = _checked(sweep.sweep, sc.name, grid, args.hours, scheduler=args.scheduler,
+                     workers=args.workers, overrides=overrides, n_elements=args.n_elements,
+                     out=out, progress=bar)
+    files = sweep.write_results(table, out, figure=not args.no_figure, log_axes=args.log)
+    counts = table["status"].value_counts()
+    print(f"{sc.name}: {len(table)} points ({table.attrs['computed']} computed, "
+          f"{len(table) - table.attrs['computed']} from {out}) in "
+          f"{time.perf_counter() - start:.1f} s: "
+          + ", ".join(f"{k} {counts[k]}" for k in sweep.STATUSES if k in counts)
+          + f"; wrote {', '.join(files)}")
+    return 1 if "lost" in counts else 0
+
+
+# ------------------------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``morphorod`` console script; returns the exit code."""
     parser = _build_parser()
     try:
         args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
         handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
-                   "analyze": _cmd_analyze, "stability": _cmd_stability}[args.command]
+                   "analyze": _cmd_analyze, "stability": _cmd_stability,
+                   "sweep": _cmd_sweep}[args.command]
         return handler(args)
     except UsageError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""The figures of ``morphorod``: a run's tip and shapes, orbit metrics, stability maps.
+"""The figures of ``morphorod``: a run's tip and shapes, orbit metrics, stability maps, sweeps.
 
 matplotlib is imported only here and only when a figure is drawn (non-interactive Agg backend),
 so that the library and the other sub-commands start without it.
@@ -13,7 +13,7 @@ import numpy as np
 
 from .parameters import HOUR, ShootParams
 
-__all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats"]
+__all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure"]
 
 #: The figures of `simulate`, in the order they are written.
 PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
@@ -229,3 +229,82 @@ def stability_map_figure(m, path: Path, params: ShootParams) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _label(name: str) -> str:
+    from .stability import PSEUDO_PARAMETERS
+
+    if name in PSEUDO_PARAMETERS:
+        return f"{name} [1/s]"
+    from .parameters import spec
+
+    unit = spec(name).unit
+    return name if unit in ("", "-") else f"{name} [{unit}]"
+
+
+def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
+    """Phase diagram of a sweep (:func:`morphorod_core.sweep.sweep`): amplitude and period over a
+    1-D or 2-D grid, failed points marked, and the neutral curve
+    of the linear stability (Re λ = 0, docs/model.md §10) where ``sigma_linear`` changes sign."""
+    plt = _pyplot()
+    grid = table.attrs["grid"]
+    names = list(grid)
+    amp = table["amplitude_m"].to_numpy(float) * 100.0
+    per = table["period_h"].to_numpy(float)
+    lin = table["sigma_linear"].to_numpy(float)
+    bad = ~table["status"].isin(["ok"]).to_numpy()
+    fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5))
+    panels = ((axs[0], amp, "amplitude [cm]"), (axs[1], per, "period [h]"))
+    neutral = False
+    if len(names) == 1:
+        x = np.asarray(grid[names[0]], float)
+        onsets = _zero_crossings_1d(x, lin)
+        neutral = bool(onsets)
+        for ax, y, lab in panels:
+            ax.plot(x, y, "o-", ms=3, lw=1)
+            if bad.any():
+                ax.plot(x[bad], np.zeros(bad.sum()), "rx", ms=5, label="failed")
+            for x0 in onsets:
+                ax.axvline(x0, color="k", lw=1, ls="--")
+            ax.set_xlabel(_label(names[0]))
+            ax.set_ylabel(lab)
+            if names[0] in log_axes:
+                ax.set_xscale("log")
+    else:
+        x = np.asarray(grid[names[1]], float)
+        y = np.asarray(grid[names[0]], float)
+        shape = (len(y), len(x))
+        L = lin.reshape(shape)
+        neutral = bool(min(shape) >= 2 and np.isfinite(L).all() and L.min() < 0 < L.max())
+        for ax, z, lab in panels:
+            pc = ax.pcolormesh(x, y, z.reshape(shape), shading="auto", cmap="viridis")
+            fig.colorbar(pc, ax=ax, label=lab)
+            if neutral:
+                ax.contour(x, y, L, levels=[0.0], colors="w", linewidths=1.5)
+            if bad.any():
+                yy, xx = np.meshgrid(y, x, indexing="ij")
+                b = bad.reshape(shape)
+                ax.plot(xx[b], yy[b], "rx", ms=5)
+            ax.set_xlabel(_label(names[1]))
+            ax.set_ylabel(_label(names[0]))
+            if names[1] in log_axes:
+                ax.set_xscale("log")
+            if names[0] in log_axes:
+                ax.set_yscale("log")
+    text = f"{table.attrs['base']}, {table.attrs['hours']:g} h per point"
+    if bad.any():
+        text += "; x: failed points"
+    if neutral:
+        text += ("; " + ("dashed" if len(names) == 1 else "white")
+                 + ": linear neutral curve Re λ = 0 (docs/model.md §10)")
+    fig.suptitle(text, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def _zero_crossings_1d(x, y) -> list[float]:
+    ok = np.isfinite(y)
+    x, y = x[ok], y[ok]
+    i = np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) < 0)
+    return [float(x[k] - y[k] * (x[k + 1] - x[k]) / (y[k + 1] - y[k])) for k in i]

@@ -1,0 +1,576 @@
+"""Parameter sweeps and stability maps on Dask: one task per grid point, a tidy table back.
+
+::
+
+    from morphorod_core.sweep import sweep
+    table = sweep("graviceptive", {"length": [0.06, 0.07, 0.08],
+                                   "proprioception.sensitivity": [0.0, 0.5]}, hours=48)
+    table.to_csv("sweep.csv")                    # a pandas DataFrame, one row per point
+
+Each point is the base (a scenario of :mod:`morphorod_core.scenarios` with its events, or a
+:class:`ShootParams`) with the point's values set, simulated for ``hours`` and reduced to the orbit
+metrics of :mod:`morphorod_core.analysis` (:data:`METRICS`), plus the leading eigenvalue of the
+straight shoot (docs/model.md §10). A point that fails (its parameters are inconsistent, the
+solver gives up, a worker is lost for good) is a row with ``status`` and ``error``; it never stops
+the sweep. With ``out=DIR`` each finished point is written to ``DIR/points/<key>.json`` as soon
+as it arrives, and a later call with the same ``out`` reuses it instead of recomputing it.
+
+The engine is ``dask.distributed`` (imported here only, lazily): an existing cluster
+(``scheduler="tcp://host:8786"`` or ``DASK_SCHEDULER_ADDRESS``), else an embedded
+``LocalCluster`` with one single-threaded worker process per core. See docs/sweeps.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import time
+from itertools import product
+from pathlib import Path
+from typing import Any, Callable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from .parameters import HOUR, ShootParams, spec
+
+__all__ = ["sweep", "stability_map", "engine", "run_point", "orbit_metrics", "point_key",
+           "grid_points", "to_dataset", "write_results", "ProgressBar", "METRICS", "STATUSES",
+           "SweepError"]
+
+#: Result columns after the grid's, in order (units in the names; docs/sweeps.md defines each).
+METRICS = ("period_h", "amplitude_m", "offset_m", "axis_ratio", "sense", "sigma",
+           "sigma_linear", "classification", "pattern", "simulated_h", "wall_s", "cpu_s",
+           "status", "error")
+#: ``status`` values: ``ok``; ``stopped`` (the solver gave up; metrics of what was computed);
+#: ``invalid`` (the point's parameters are rejected, nothing run); ``error`` (an exception in the
+#: task); ``lost`` (its worker died more often than the scheduler allows; not stored, so a rerun
+#: retries it).
+STATUSES = ("ok", "stopped", "invalid", "error", "lost")
+#: Bumped when the metrics change, so that stored points from older code are recomputed.
+METRICS_VERSION = 1
+#: Amplitude change per cycle (relative) below which a cycle counts as saturated.
+SATURATED_PER_CYCLE = 0.05
+#: The linear regime of a run: tip offsets below this fraction of the run's largest offset.
+LINEAR_FRACTION = 0.2
+
+
+class SweepError(ValueError):
+    """A sweep that cannot start (bad grid, unknown parameter, unreachable scheduler)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# the grid
+# ------------------------------------------------------------------------------------------------
+def _setter(name: str):
+    """``(params, value) -> params`` for a table name or a pseudo-parameter (``growth_rate``)."""
+    from .stability import PSEUDO_PARAMETERS
+
+    if name in PSEUDO_PARAMETERS:
+        target, conv = PSEUDO_PARAMETERS[name]
+
+        def set_pseudo(p, v):
+            if not v > 0:
+                raise ValueError(f"parameter '{name}': must be > 0, got {v:g}")
+            return p.replace(**{target: conv(float(v))})
+
+        return set_pseudo
+    spec(name)  # ValueError: unknown parameter (did you mean ...)
+    return lambda p, v: p.replace(**{name: v})
+
+
+def grid_points(grid: Mapping[str, Sequence[Any]]) -> list[dict]:
+    """The Cartesian product of ``grid`` in C order (the last axis fastest), as dicts."""
+    names = list(grid)
+    if not names:
+        raise SweepError("the grid is empty: give at least one parameter and its values")
+    for name in names:
+        if len(grid[name]) == 0:
+            raise SweepError(f"grid axis '{name}' has no values")
+        _setter(name)
+    values = [[_plain(v) for v in grid[n]] for n in names]
+    return [dict(zip(names, combo)) for combo in product(*values)]
+
+
+def _plain(v):
+    """Numpy scalars to Python ones (JSON, hashing, ShootParams validation)."""
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (list, np.ndarray)):
+        return tuple(_plain(x) for x in v)
+    return v
+
+
+def _base(base, overrides: Mapping[str, Any]):
+    """``(params, events, hours, n_elements, name)`` of a scenario name or a ShootParams."""
+    if isinstance(base, ShootParams):
+        return base.replace(**overrides), (), None, 64, None
+    if isinstance(base, str):
+        from . import scenarios as S
+
+        sc = S.scenario(base)
+        return sc.params(**overrides), sc.events, sc.hours, sc.n_elements, sc.name
+    raise SweepError(f"base must be a scenario name or a ShootParams, got {base!r}")
+
+
+def point_key(task: Mapping[str, Any]) -> str:
+    """A stable hash of everything that determines a point's result (its file name in
+    ``DIR/points``)."""
+    text = json.dumps({k: task[k] for k in ("params", "hours", "n_elements", "sample_interval",
+                                            "cycles", "events")},
+                      sort_keys=True, default=list)
+    digest = hashlib.sha256(f"v{METRICS_VERSION}:{text}".encode()).hexdigest()
+    return digest[:20]
+
+
+# ------------------------------------------------------------------------------------------------
+# one point (runs on a worker)
+# ------------------------------------------------------------------------------------------------
+def orbit_metrics(t, tips, cycles: float = 4.0) -> dict:
+    """The sweep's metrics of one tip record (``t`` s, ``tips`` (n, 3) m); see docs/sweeps.md.
+
+    ``period_h``, ``amplitude_m`` (largest distance from the orbit centre), ``axis_ratio`` and
+    ``pattern`` from :func:`analysis.orbit_summary` over the last ``cycles`` periods; ``offset_m``
+    the largest horizontal tip offset from the base's vertical there; ``sense`` +1/-1/0;
+    ``sigma`` (1/s) the rate of the leading mode fitted (matrix pencil) to the linear part of the
+    run; ``classification`` one of static, decaying, growing, pendular, elliptic, circular,
+    epitrochoid, hypotrochoid.
+    """
+    from . import analysis as an
+
+    t = np.asarray(t, dtype=float)
+    tips = np.asarray(tips, dtype=float)
+    out = {k: math.nan for k in ("period_h", "amplitude_m", "offset_m", "axis_ratio", "sigma")}
+    out.update(sense=0, classification="static", pattern="")
+    if t.size < 16:
+        out["classification"] = "too short"
+        return out
+    s = an.orbit_summary(t, tips, cycles)
+    out.update(period_h=s["period_h"], amplitude_m=s["amplitude_m"], axis_ratio=s["axis_ratio"],
+               sense=int(s["winding_sense"]), pattern=s.get("pattern", ""))
+    r = an.horizontal_offset(tips)
+    T = s["period_h"] * HOUR
+    window = t >= t[-1] - cycles * T if math.isfinite(T) else np.ones(t.shape, bool)
+    out["offset_m"] = float(r[window].max())
+    if r.max() > 0:
+        first = np.flatnonzero(r > LINEAR_FRACTION * r.max())
+        stop = first[0] if first.size and first[0] >= 16 else t.size
+        try:
+            out["sigma"] = float(an.oscillation_rate(t[:stop], tips[:stop]).real)
+        except (ValueError, np.linalg.LinAlgError):
+            pass
+    out["classification"] = _classify(t, tips, T, out["axis_ratio"], out["pattern"], cycles)
+    return out
+
+
+def _classify(t, tips, T: float, ratio: float, pattern: str, cycles: float) -> str:
+    from . import analysis as an
+
+    if not math.isfinite(T) or not T > 0:
+        return "static"
+    start = t[-1] - cycles * T
+    try:
+        rate = an.growth_rate(t, tips, T, start=start + 0.5 * T, stop=t[-1] - 0.5 * T)
+    except ValueError:
+        rate = math.nan
+    if math.isfinite(rate):
+        per_cycle = math.expm1(rate * T)
+        if per_cycle < -SATURATED_PER_CYCLE:
+            return "decaying"
+        if per_cycle > SATURATED_PER_CYCLE:
+            return "growing"
+    if pattern in ("epitrochoid", "hypotrochoid"):
+        return pattern
+    if not math.isfinite(ratio):
+        return "static"
+    if ratio < 0.2:
+        return "pendular"
+    return "circular" if ratio > 0.8 else "elliptic"
+
+
+def _linear_rate(params: ShootParams) -> float:
+    """Re λ (1/s) of the straight shoot's leading eigenvalue (reduced model, §10)."""
+    from .stability import growth_rate
+
+    try:
+        return float(growth_rate(params))
+    except (ValueError, RuntimeError, np.linalg.LinAlgError):
+        return math.nan
+
+
+def run_point(task: Mapping[str, Any]) -> dict:
+    """Simulate one grid point and return its metrics row (never raises for a model failure:
+    the row's ``status``/``error`` say what went wrong)."""
+    from .scenarios import Event, simulate
+
+    wall, cpu = time.perf_counter(), time.process_time()
+    row: dict = {k: math.nan for k in METRICS}
+    row.update(sense=0, classification="", pattern="", status="ok", error="")
+    try:
+        params = ShootParams(task["params"])
+        events = tuple(Event(t, c) for t, c in task["events"])
+        rec = simulate(params, task["hours"] * HOUR, task["n_elements"],
+                       task["sample_interval"], task["hours"] * HOUR, events)
+        row["simulated_h"] = float(rec.times[-1] / HOUR) if rec.times.size else 0.0
+        row.update(orbit_metrics(rec.times, rec.tips, task["cycles"]))
+        row["sigma_linear"] = _linear_rate(params)
+        if rec.stopped:
+            row.update(status="stopped", error=rec.stopped)
+    except Exception as exc:  # a failed point is a row, never a failed sweep
+        row.update(status="error", error=f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+    row["wall_s"] = time.perf_counter() - wall
+    row["cpu_s"] = time.process_time() - cpu
+    return row
+
+
+# ------------------------------------------------------------------------------------------------
+# the engine
+# ------------------------------------------------------------------------------------------------
+#: Environment of the embedded workers: morphorod's matrices are small, one BLAS thread each.
+WORKER_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def engine(client=None, scheduler: str | None = None, workers: int | None = None,
+           connect_timeout: float | None = None) -> Iterator[Any]:
+    """A ``distributed.Client``: ``client`` itself; else one connected to ``scheduler`` (or
+    ``DASK_SCHEDULER_ADDRESS``), waiting for ``workers`` workers if given; else an embedded
+    ``LocalCluster`` of ``workers`` (default: one per core) single-threaded worker processes.
+
+    :class:`SweepError` if the scheduler cannot be reached.
+    """
+    if client is not None:
+        yield client
+        return
+    import dask
+    from distributed import Client, LocalCluster
+
+    address = scheduler or dask.config.get("scheduler-address", None)
+    if address:
+        try:
+            c = Client(address, timeout=connect_timeout if connect_timeout is not None
+                       else dask.config.get("distributed.comm.timeouts.connect"))
+        except (OSError, TimeoutError) as exc:
+            raise SweepError(f"cannot reach the Dask scheduler at {address}: "
+                             f"{' '.join(str(exc).split())}") from None
+        with c:
+            if workers:
+                c.wait_for_workers(int(workers))
+            yield c
+        return
+    n = int(workers) if workers else (os.cpu_count() or 1)
+    if n < 1:
+        raise SweepError(f"workers must be >= 1, got {n}")
+    import logging
+
+    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                      dashboard_address=None, silence_logs=logging.ERROR,
+                      env=dict(WORKER_ENV)) as cluster, Client(cluster) as c:
+        yield c
+
+
+def _gather(client, fn, tasks: Sequence, keys: Sequence[str],
+            on_result: Callable[[int, Any], None]) -> dict[int, Exception]:
+    """Submit ``fn(task)`` for every task, call ``on_result(index, result)`` as each finishes;
+    returns ``{index: exception}`` for the tasks whose future failed (e.g. KilledWorker)."""
+    from distributed import as_completed
+
+    futures = {}
+    for i, (task, key) in enumerate(zip(tasks, keys)):
+        futures[client.submit(fn, task, key=key, pure=False)] = i
+    failed: dict[int, Exception] = {}
+    try:
+        for fut in as_completed(list(futures)):
+            i = futures[fut]
+            if fut.status == "finished":
+                on_result(i, fut.result())
+            else:
+                try:
+                    fut.result()
+                    exc: Exception = RuntimeError(f"future {fut.status}")
+                except Exception as e:  # KilledWorker, CancelledError, ...
+                    exc = e
+                failed[i] = exc
+                on_result(i, None)
+            fut.release()
+    finally:
+        for fut in futures:
+            fut.cancel()
+    return failed
+
+
+# ------------------------------------------------------------------------------------------------
+# sweeps
+# ------------------------------------------------------------------------------------------------
+def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *,
+          client=None, scheduler: str | None = None, workers: int | None = None,
+          overrides: Mapping[str, Any] | None = None, n_elements: int | None = None,
+          sample_interval: float | None = None, cycles: float = 4.0, out=None,
+          progress: Callable[[int, int], None] | None = None):
+    """Run every point of ``grid`` (``{parameter: values}``, Cartesian product) from ``base`` (a
+    scenario name or a :class:`ShootParams`, with ``overrides``) for ``hours`` of plant time.
+
+    Returns a ``pandas.DataFrame``, one row per point in grid order: the grid's parameters, then
+    :data:`METRICS`. ``out``: a directory where each finished point is stored and from which a
+    rerun resumes. ``progress(done, total)`` after every point. ``SweepError`` (a ``ValueError``)
+    for a bad grid or an unreachable scheduler; ``attrs['computed']`` of the result counts the
+    points actually run.
+    """
+    import pandas as pd
+
+    try:
+        points = grid_points(grid)
+        params0, events, h0, n0, name = _base(base, dict(overrides or {}))
+    except SweepError:
+        raise
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+    hours = h0 if hours is None else float(hours)
+    if hours is None or not (math.isfinite(hours) and hours > 0):
+        raise SweepError(f"hours must be a positive number, got {hours!r}")
+    n_el = n0 if n_elements is None else int(n_elements)
+    names = list(grid)
+    setters = {k: _setter(k) for k in names}
+    ev = [(e.time, dict(e.changes)) for e in events if e.time < hours * HOUR]
+
+    rows: list[dict | None] = [None] * len(points)
+    tasks, keys, todo = [], [], []
+    store = None if out is None else Path(out) / "points"
+    if store is not None:
+        store.mkdir(parents=True, exist_ok=True)
+    for i, point in enumerate(points):
+        try:
+            p = params0
+            for k, v in point.items():
+                p = setters[k](p, v)
+        except ValueError as exc:
+            rows[i] = _row(point, {"status": "invalid", "error": " ".join(str(exc).split())})
+            continue
+        task = {"params": {k: _plain(v) for k, v in p.items()}, "hours": hours,
+                "n_elements": n_el, "sample_interval": sample_interval, "cycles": cycles,
+                "events": ev}
+        key = point_key(task)
+        stored = _load(store, key)
+        if stored is not None:
+            rows[i] = _row(point, stored)
+            continue
+        tasks.append(task)
+        keys.append(key)
+        todo.append(i)
+
+    total = len(points)
+    done = [total - len(todo)]
+    if progress:
+        progress(done[0], total)
+
+    def on_result(j: int, result) -> None:
+        i = todo[j]
+        if result is not None:
+            rows[i] = _row(points[i], result)
+            if store is not None:
+                _save(store, keys[j], points[i], result)
+        done[0] += 1
+        if progress:
+            progress(done[0], total)
+
+    if tasks:
+        with engine(client, scheduler, workers) as c:
+            # a fresh key per submission: a key cancelled by an interrupted sweep may still be
+            # being forgotten by the scheduler, and a new future of that key would be cancelled
+            tag = _token()
+            failed = _gather(c, run_point, tasks, [f"morphorod-point-{k}-{tag}" for k in keys],
+                             on_result)
+        for j, exc in failed.items():
+            rows[todo[j]] = _row(points[todo[j]], {
+                "status": "lost", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"})
+    table = pd.DataFrame(rows, columns=[*names, *METRICS])
+    table.attrs.update(computed=len(tasks), base=name or "params", hours=hours,
+                       n_elements=n_el, grid={k: [_plain(v) for v in grid[k]] for k in names},
+                       overrides={k: _plain(v) for k, v in (overrides or {}).items()})
+    return table
+
+
+def _token() -> str:
+    import uuid
+
+    return uuid.uuid4().hex[:12]
+
+
+def _row(point: Mapping[str, Any], result: Mapping[str, Any]) -> dict:
+    row = {k: math.nan for k in METRICS}
+    row.update(sense=0, classification="", pattern="", error="")
+    row.update({k: result[k] for k in METRICS if k in result})
+    return {**point, **row}
+
+
+def _load(store: Path | None, key: str) -> dict | None:
+    if store is None:
+        return None
+    path = store / f"{key}.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    result = data.get("result")
+    return result if isinstance(result, dict) and result.get("status") in STATUSES else None
+
+
+def _save(store: Path, key: str, point: Mapping[str, Any], result: Mapping[str, Any]) -> None:
+    """Write one finished point atomically (a crash leaves either the whole file or none)."""
+    path = store / f"{key}.json"
+    tmp = path.with_suffix(f".tmp{os.getpid()}")
+    tmp.write_text(json.dumps({"point": dict(point), "result": dict(result)},
+                              default=_json_default))
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+# ------------------------------------------------------------------------------------------------
+# outputs: CSV, NetCDF (xarray), phase diagram
+# ------------------------------------------------------------------------------------------------
+def to_dataset(table):
+    """The table as an ``xarray.Dataset`` on the grid's axes (one dimension per parameter)."""
+    import xarray as xr
+
+    grid = table.attrs["grid"]
+    names = list(grid)
+    shape = tuple(len(grid[k]) for k in names)
+    coords = {k: np.asarray(grid[k]) for k in names}
+    data = {}
+    for col in METRICS:
+        values = table[col].to_numpy()
+        if values.dtype == object:
+            values = values.astype(str)
+        data[col] = (names, values.reshape(shape))
+    attrs = {"base": table.attrs["base"], "hours": table.attrs["hours"],
+             "n_elements": table.attrs["n_elements"],
+             "overrides": json.dumps(table.attrs["overrides"], default=list),
+             "description": "morphorod sweep: orbit metrics per grid point (docs/sweeps.md)"}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def write_results(table, out, figure: bool = True, log_axes: Sequence[str] = ()) -> list[str]:
+    """Write ``sweep.csv``, ``sweep.nc`` (scipy NetCDF backend) and, for 1-D and 2-D grids,
+    ``phase_diagram.png`` into ``out``; returns the file names."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "sweep.csv", index=False)
+    to_dataset(table).to_netcdf(out / "sweep.nc", engine="scipy")
+    files = ["sweep.csv", "sweep.nc"]
+    if figure and 1 <= len(table.attrs["grid"]) <= 2:
+        from .figures import phase_diagram_figure
+
+        phase_diagram_figure(table, out / "phase_diagram.png", log_axes)
+        files.append("phase_diagram.png")
+    return files
+
+
+# ------------------------------------------------------------------------------------------------
+# stability maps through the same engine
+# ------------------------------------------------------------------------------------------------
+def _spectrum_point(task) -> tuple:
+    """Leading growth rate and frequency of one map point, with its CPU time."""
+    from .stability import spectrum
+
+    cpu = time.process_time()
+    s = spectrum(ShootParams(task["params"]), k=1, n_s=task["n_s"], n_delay=task["n_delay"],
+                 statoliths=task["statoliths"])
+    return s.growth_rate, s.frequency, time.process_time() - cpu
+
+
+def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, client=None,
+                  scheduler: str | None = None, workers: int | None = None,
+                  progress: Callable[[int, int], None] | None = None, n_s: int | None = None,
+                  n_delay: int | None = None, statoliths: bool = True,
+                  cpu_seconds: list | None = None):
+    """:func:`morphorod_core.stability.stability_map` with one Dask task per grid point.
+
+    Same arguments and result (a :class:`~morphorod_core.stability.StabilityMap`); a point whose
+    eigenvalue cannot be computed is ``nan``. ``cpu_seconds``, if a list, receives the CPU time
+    of every task (for the benchmark).
+    """
+    from .stability import DEFAULT_N_DELAY, DEFAULT_N_S, StabilityMap, _as_params
+
+    p = _as_params(params)
+    if x_name == y_name:
+        raise SweepError(f"the two axes must differ, got {x_name!r} twice")
+    try:
+        sx, sy = _setter(x_name), _setter(y_name)
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+    xs = np.asarray(x_values, dtype=float).ravel()
+    ys = np.asarray(y_values, dtype=float).ravel()
+    tasks = []
+    for yv in ys:
+        py = sy(p, float(yv))
+        for xv in xs:
+            tasks.append({"params": sx(py, float(xv)).to_dict(),
+                          "n_s": DEFAULT_N_S if n_s is None else int(n_s),
+                          "n_delay": DEFAULT_N_DELAY if n_delay is None else int(n_delay),
+                          "statoliths": bool(statoliths)})
+    rate = np.full(len(tasks), np.nan)
+    freq = np.full(len(tasks), np.nan)
+    done = [0]
+
+    def on_result(i, result):
+        if result is not None:
+            rate[i], freq[i] = result[0], result[1]
+            if cpu_seconds is not None:
+                cpu_seconds.append(result[2])
+        done[0] += 1
+        if progress:
+            progress(done[0], len(tasks))
+
+    tag = _token()
+    keys = [f"morphorod-map-{tag}-{i}" for i in range(len(tasks))]
+    with engine(client, scheduler, workers) as c:
+        _gather(c, _failsafe_spectrum, tasks, keys, on_result)
+    shape = (len(ys), len(xs))
+    return StabilityMap(x_name, xs, y_name, ys, rate.reshape(shape), freq.reshape(shape))
+
+
+def _failsafe_spectrum(task):
+    try:
+        return _spectrum_point(task)
+    except (ValueError, RuntimeError, np.linalg.LinAlgError):
+        return (math.nan, math.nan, 0.0)
+
+
+class ProgressBar:
+    """A plain progress bar of finished points on ``stream`` (stderr by default)."""
+
+    def __init__(self, enabled: bool = True, stream=None, width: int = 30, label: str = "points"):
+        import sys
+
+        self.enabled, self.width, self.label = enabled, width, label
+        self.stream = stream or sys.stderr
+        self.start = time.perf_counter()
+        self.first: int | None = None
+        self.last = -1.0
+
+    def __call__(self, done: int, total: int) -> None:
+        if not self.enabled or total <= 0:
+            return
+        now = time.perf_counter()
+        if self.first is None:
+            self.first, self.start = done, now  # points found in DIR do not count for the eta
+        if done < total and now - self.last < 0.2:
+            return
+        self.last = now
+        fraction = done / total
+        filled = int(round(self.width * fraction))
+        ran = done - self.first
+        eta = (now - self.start) * (total - done) / ran if ran > 0 else math.nan
+        eta_text = f" eta {eta:5.0f} s" if math.isfinite(eta) and done < total else ""
+        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} "
+                          f"{self.label}{eta_text}  ")
+        if done >= total:
+            self.stream.write("\n")
+        self.stream.flush()

@@ -1,0 +1,248 @@
+"""Parameter sweeps on a real Dask LocalCluster (two worker processes): results, worker loss,
+resume, outputs, and the command line."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+pytest.importorskip("distributed")
+
+from morphorod_core import cli, stability
+from morphorod_core import sweep as sw
+from morphorod_core.parameters import HOUR, ShootParams
+from morphorod_core.scenarios import scenario_params, simulate
+
+FAST = {"time_step": 300.0}
+GRID = {"length": [0.06, 0.07, 0.08], "proprioception.sensitivity": [0.0, 0.5]}
+HOURS, N = 4.0, 8
+NUMERIC = ["period_h", "amplitude_m", "offset_m", "axis_ratio", "sense", "sigma", "sigma_linear",
+           "simulated_h"]
+
+
+@pytest.fixture(scope="module")
+def client():
+    with sw.engine(workers=2) as c:
+        assert len(c.scheduler_info()["workers"]) == 2
+        yield c
+
+
+@pytest.fixture(scope="module")
+def serial():
+    """The grid's points run one after the other in this process, without the sweep module's
+    task code: simulate, then the metrics, then the linear growth rate."""
+    rows = []
+    for L in GRID["length"]:
+        for eta in GRID["proprioception.sensitivity"]:
+            p = scenario_params("graviceptive", **FAST, length=L,
+                                **{"proprioception.sensitivity": eta})
+            rec = simulate(p, HOURS * HOUR, N)
+            row = dict(sw.orbit_metrics(rec.times, rec.tips), sigma_linear=stability.growth_rate(p),
+                       simulated_h=rec.times[-1] / HOUR, stopped=rec.stopped)
+            rows.append(row)
+    return rows
+
+
+def _same_as_serial(table, serial):
+    assert list(table.columns[:2]) == list(GRID) and len(table) == len(serial)
+    for (_, row), ref in zip(table.iterrows(), serial):
+        assert row["status"] == ("stopped" if ref["stopped"] else "ok"), row["error"]
+        for k in NUMERIC:
+            assert row[k] == pytest.approx(ref[k], rel=1e-12, abs=1e-300, nan_ok=True), k
+        assert row["classification"] == ref["classification"]
+
+
+def test_sweep_on_two_workers_equals_serial_runs(client, serial, tmp_path):
+    table = sw.sweep("graviceptive", GRID, HOURS, client=client, overrides=FAST, n_elements=N,
+                     out=tmp_path)
+    _same_as_serial(table, serial)
+    assert table.attrs["computed"] == 6
+    assert [(r["length"], r["proprioception.sensitivity"]) for _, r in table.iterrows()] == [
+        (L, e) for L in GRID["length"] for e in GRID["proprioception.sensitivity"]]
+    # the grid spans both sides of the onset, and the buckled corner fails without stopping it
+    assert table["status"].tolist().count("ok") == 4
+    assert set(table.loc[table["length"] == 0.08, "status"]) == {"stopped"}
+    assert (table.loc[table["length"] == 0.06, "sigma_linear"] < 0).all()
+    assert (table.loc[table["length"] == 0.07, "sigma_linear"] > 0).all()
+    assert (table["cpu_s"] > 0).all()
+    # two processes did the work
+    assert len(client.run(os.getpid)) == 2
+
+
+def test_a_worker_killed_mid_sweep_still_gives_every_point(client, serial):
+    killed = []
+
+    def kill_one_busy_worker(done, total):
+        if done == 1 and not killed:
+            busy = [w for w, keys in client.processing().items() if keys]
+            assert busy, "no task in flight to lose"
+            pid = client.run(os.getpid, workers=[busy[0]])[busy[0]]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    table = sw.sweep("graviceptive", GRID, HOURS, client=client, overrides=FAST, n_elements=N,
+                     progress=kill_one_busy_worker)
+    assert killed and killed[0] not in client.run(os.getpid).values()
+    _same_as_serial(table, serial)
+    client.wait_for_workers(2, timeout=60)  # the nanny restarts it, for the tests that follow
+
+
+def test_resume_recomputes_nothing_and_a_crash_keeps_finished_points(client, tmp_path):
+    grid = {"length": [0.06, 0.065, 0.07], "proprioception.sensitivity": [0.0, 0.5]}
+    kw = dict(client=client, overrides=FAST, n_elements=N, out=tmp_path)
+
+    def crash_after_two(done, total):
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        sw.sweep("graviceptive", grid, 2.0, progress=crash_after_two, **kw)
+    kept = sorted((tmp_path / "points").glob("*.json"))
+    assert len(kept) == 2  # each point was stored as it finished
+    first = sw.sweep("graviceptive", grid, 2.0, **kw)
+    assert first.attrs["computed"] == 4 and (first["status"] == "ok").all()
+    stamps = {p: p.stat().st_mtime_ns for p in (tmp_path / "points").glob("*.json")}
+    assert len(stamps) == 6
+    seen = []
+    again = sw.sweep("graviceptive", grid, 2.0, progress=lambda d, n: seen.append(d), **kw)
+    assert again.attrs["computed"] == 0 and seen == [6]
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+    cols = [c for c in again.columns if c not in ("wall_s",)]
+    assert again[cols].equals(first[cols])
+    # another duration is another point
+    assert sw.sweep("graviceptive", grid, 1.0, **kw).attrs["computed"] == 6
+
+
+def test_invalid_points_are_rows_and_bad_grids_raise(client):
+    base = ShootParams.paper_growing(time_step=300.0)
+    table = sw.sweep(base, {"youngs_modulus": [5e6, 1e12]}, 0.5, client=client, n_elements=N)
+    assert list(table["status"]) == ["ok", "invalid"]
+    assert "youngs_modulus_mature" in table["error"][1]
+    with pytest.raises(sw.SweepError, match="unknown parameter 'lenght'"):
+        sw.sweep("graviceptive", {"lenght": [0.05]}, 1.0, client=client)
+    with pytest.raises(sw.SweepError, match="grid is empty"):
+        sw.sweep("graviceptive", {}, 1.0, client=client)
+    with pytest.raises(sw.SweepError, match="unknown scenario"):
+        sw.sweep("nope", {"length": [0.05]}, 1.0, client=client)
+
+
+def test_dataset_csv_and_phase_diagram(client, tmp_path):
+    grid = {"length": [0.06, 0.07], "growth_rate": [1e-5, 2e-5, 4e-5]}
+    table = sw.sweep("proprio_graviceptive", grid, 2.0, client=client, overrides=FAST,
+                     n_elements=N)
+    files = sw.write_results(table, tmp_path, log_axes=["growth_rate"])
+    assert files == ["sweep.csv", "sweep.nc", "phase_diagram.png"]
+    import pandas as pd
+    import xarray as xr
+
+    csv = pd.read_csv(tmp_path / "sweep.csv")
+    assert list(csv.columns) == [*grid, *sw.METRICS] and len(csv) == 6
+    with xr.open_dataset(tmp_path / "sweep.nc", engine="scipy") as ds:
+        assert ds["amplitude_m"].dims == ("length", "growth_rate")
+        assert ds["amplitude_m"].shape == (2, 3)
+        v = float(ds["amplitude_m"].sel(length=0.07, growth_rate=4e-5))
+        ref = table.loc[(table["length"] == 0.07) & (table["growth_rate"] == 4e-5)]
+        assert v == float(ref["amplitude_m"].iloc[0]) and v > 0
+        assert str(ds["status"].values[1, 2]) == "ok" and ds.attrs["base"] == "proprio_graviceptive"
+    png = (tmp_path / "phase_diagram.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+
+
+def test_stability_map_on_the_engine_equals_the_serial_map(client):
+    p = ShootParams.paper_constant()
+    xs, ys = np.linspace(0.05, 0.075, 3), np.array([1e-5, 1e-4])
+    cpu = []
+    m = sw.stability_map(p, "length", xs, "growth_rate", ys, client=client, cpu_seconds=cpu)
+    ref = stability.stability_map(p, "length", xs, "growth_rate", ys)
+    assert np.array_equal(m.growth_rate, ref.growth_rate)
+    assert np.array_equal(m.frequency, ref.frequency)
+    assert len(cpu) == 6 and all(c > 0 for c in cpu)
+
+
+# ------------------------------------------------------------------------------------------------
+# the command line
+# ------------------------------------------------------------------------------------------------
+def test_cli_sweep_writes_outputs_resumes_and_shows_progress(client, tmp_path, capsys):
+    out = tmp_path / "s"
+    argv = ["sweep", "graviceptive", "--grid", "length=0.06:0.07:3", "--hours", "2",
+            "--n-elements", str(N), "--set", "time_step=300", "--out", str(out),
+            "--scheduler", client.scheduler.address, "--progress"]
+    assert cli.main(argv) == 0
+    captured = capsys.readouterr()
+    assert "graviceptive: 3 points (3 computed, 0 from" in captured.out
+    assert captured.err.startswith("\r[") and "3/3 points" in captured.err
+    assert sorted(p.name for p in out.iterdir()) == ["phase_diagram.png", "points", "sweep.csv",
+                                                     "sweep.nc"]
+    assert cli.main(argv) == 0
+    assert "(0 computed, 3 from" in capsys.readouterr().out
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 4 and rows[0].startswith("length,period_h,amplitude_m")
+
+
+def test_cli_log_axis_and_list_axis(client, tmp_path, capsys):
+    argv = ["sweep", "microgravity", "--grid", "growth_rate=1e-5:1e-3:3", "--log", "growth_rate",
+            "--grid", "proprioception.sensitivity=0.5,1", "--hours", "1", "--n-elements", "8",
+            "--set", "time_step=600", "--out", str(tmp_path), "--no-figure",
+            "--scheduler", client.scheduler.address]
+    assert cli.main(argv) == 0
+    import pandas as pd
+
+    t = pd.read_csv(tmp_path / "sweep.csv")
+    assert t["growth_rate"].tolist() == pytest.approx([1e-5, 1e-5, 1e-4, 1e-4, 1e-3, 1e-3])
+    assert t["proprioception.sensitivity"].tolist() == [0.5, 1.0] * 3
+    assert not (tmp_path / "phase_diagram.png").exists()
+
+
+def test_cli_stability_map_through_a_running_scheduler(client, tmp_path, capsys):
+    path = tmp_path / "m.png"
+    assert cli.main(["stability", "--map", str(path), "--x-range", "0.05:0.075:3",
+                     "--y-range", "1e-5:1e-4:2", "--scheduler", client.scheduler.address,
+                     "--progress"]) == 0
+    captured = capsys.readouterr()
+    assert f"wrote {path}" in captured.out and "6/6 points" in captured.err
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+BAD = [
+    (["--grid", "length=0.05:0.07"], "--grid length: expected A:B:N"),
+    (["--grid", "length"], "--grid expects NAME=A:B:N"),
+    (["--grid", "lenght=0.05:0.07:3"], "unknown parameter 'lenght' (did you mean length?)"),
+    (["--grid", "length=-0.05:0.07:3"], "parameter 'length': must be > 0"),
+    (["--grid", "length=0.05:0.07:3", "--log", "radius"], "--log radius: not a --grid axis"),
+    (["--grid", "length=0:0.07:3", "--log", "length"], "--log needs A, B > 0"),
+    (["--grid", "solver.max_iterations=1:10:3"], "non-integer values"),
+    (["--grid", "length=0.05:0.07:3", "--grid", "length=0.05,0.06"], "--grid length: given twice"),
+    (["--grid", "length=0.05:0.07:3", "--set", "radius=-1"], "parameter 'radius': must be > 0"),
+    (["--grid", "length=0.05:0.07:3", "--scheduler", "tcp://127.0.0.1:9"],
+     "cannot reach the Dask scheduler at tcp://127.0.0.1:9"),
+]
+
+
+@pytest.mark.parametrize("extra,message", BAD)
+def test_cli_sweep_bad_input_is_one_line_and_exit_2(extra, message, capsys, tmp_path,
+                                                    monkeypatch):
+    import dask
+
+    monkeypatch.chdir(tmp_path)
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        code = cli.main(["sweep", "graviceptive", "--hours", "1", "--out", "o", *extra])
+    assert code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("morphorod: error: ")
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "o" / "sweep.csv").exists()
+
+
+def test_unreachable_scheduler_from_the_environment(monkeypatch):
+    import dask
+
+    monkeypatch.setenv("DASK_SCHEDULER_ADDRESS", "tcp://127.0.0.1:9")
+    dask.config.refresh()
+    try:
+        with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+            with pytest.raises(sw.SweepError, match="127.0.0.1:9"):
+                sw.sweep("graviceptive", {"length": [0.06]}, 1.0)
+    finally:
+        monkeypatch.delenv("DASK_SCHEDULER_ADDRESS")
+        dask.config.refresh()
