@@ -10,6 +10,7 @@ it has local x, y, z = d1, d2, d3 (d3 the tangent).
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -17,6 +18,7 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker
@@ -97,13 +99,105 @@ def pose_array(positions: Any, quaternions: Any, frame_id: str, stamp: Time) -> 
     return PoseArray(header=header(frame_id, stamp), poses=poses)
 
 
+#: Marker colour of the centerline: a plant green.
+SHOOT_COLOR = (0.2, 0.7, 0.2, 1.0)
+
+
+# Serialized (CDR) forms of the two large messages, built with numpy instead of one Python
+# object per node (~3 µs each, plus rclpy's per-field conversion at publish); ``publish(bytes)``
+# sends them as they are. The bytes around the one float64 sequence come from rclpy serializing
+# a one-element template of the same message, so no layout is hard-coded but this: the header
+# comes first (its stamp is bytes 4..12), and the sequence is a uint32 count, padding to 8 and
+# the elements' float64 fields. Each template is checked once by deserializing a two-element
+# result; if that fails (another middleware's layout) the converters serialize messages.
+
+
+class _SequenceSplice:
+    """CDR bytes of a message whose one sequence of float64 structs (and stamp) changes.
+
+    ``template`` has its ``header`` first; ``element(*values)`` builds one element of the
+    sequence ``field`` from ``width`` floats.
+    """
+
+    def __init__(self, template, field: str, element, width: int):
+        probe = np.arange(1.0, 2.0 * width + 1.0).reshape(2, width) * 0.125  # distinctive
+        setattr(template, field, [element(*probe[0])])
+        one = serialize_message(template)
+        # one element: the count (1) precedes its float64s, directly or after 4 padding bytes
+        # (CDR aligns doubles to 8 from the payload start, byte 4); padding bytes are arbitrary
+        data = one.find(probe[0].astype("<f8").tobytes())
+        count = next((c for c in (data - 4, data - 8) if c >= 12 and (c - 4) % 4 == 0
+                      and one[c:c + 4] == b"\x01\x00\x00\x00"), None)
+        self._head, self._mid = one[:4], one[12:count] if count else b""
+        self._pad = bytes(data - count - 4) if count else b""
+        self._rest = one[data + 8 * width:]  # elements are 8·width bytes: alignment is kept
+        self.ok = False
+        if count is not None:
+            stamp = Time(sec=7, nanosec=9)
+            template.header.stamp = stamp
+            setattr(template, field, [element(*v) for v in probe])
+            kind = type(template)  # compared after rclpy's own round trip (float32 fields)
+            self.ok = (deserialize_message(self.build(probe, stamp), kind)
+                       == deserialize_message(serialize_message(template), kind))
+        setattr(template, field, [])
+
+    def build(self, values: np.ndarray, stamp: Time) -> bytes:
+        """The serialized message with ``values`` (n, width) as the sequence and ``stamp``."""
+        return b"".join((self._head, np.array([stamp.sec, stamp.nanosec], "<u4").tobytes(),
+                         self._mid, np.array([values.shape[0]], "<u4").tobytes(), self._pad,
+                         np.ascontiguousarray(values, "<f8").tobytes(), self._rest))
+
+    def __call__(self, values: np.ndarray, stamp: Time) -> bytes | None:
+        return self.build(values, stamp) if self.ok else None
+
+
+@functools.lru_cache(maxsize=32)
+def _pose_array_splice(frame_id: str) -> _SequenceSplice:
+    def pose(x, y, z, a, b, c, d):
+        msg = Pose()
+        msg.position.x, msg.position.y, msg.position.z = x, y, z
+        msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = a, b, c, d
+        return msg
+    template = PoseArray(header=header(frame_id, Time(sec=0x01020304, nanosec=0x05060708)))
+    return _SequenceSplice(template, "poses", pose, 7)
+
+
+@functools.lru_cache(maxsize=32)
+def _marker_splice(frame_id: str, width: float, ns: str, marker_id: int,
+                   color: tuple) -> _SequenceSplice:
+    template = _marker_template(frame_id, Time(sec=0x01020304, nanosec=0x05060708), width, ns,
+                                marker_id, color)
+    return _SequenceSplice(template, "points", lambda x, y, z: Point(x=x, y=y, z=z), 3)
+
+
+def pose_array_cdr(positions: Any, quaternions: Any, frame_id: str, stamp: Time) -> bytes:
+    """:func:`pose_array` serialized (the bytes ``serialize_message`` gives), for ``publish``."""
+    p = _as_array("positions", positions, 3)
+    q = unit_quaternions(quaternions)
+    if len(p) != len(q):
+        raise ValueError(f"{len(p)} positions but {len(q)} quaternions")
+    out = _pose_array_splice(frame_id)(np.concatenate([p, q], axis=1), stamp)
+    return serialize_message(pose_array(p, q, frame_id, stamp)) if out is None else out
+
+
+def centerline_marker_cdr(positions: Any, frame_id: str, stamp: Time, width: float,
+                          ns: str = "shoot", marker_id: int = 0,
+                          color: Sequence[float] = SHOOT_COLOR) -> bytes:
+    """:func:`centerline_marker` serialized (the bytes ``serialize_message`` gives)."""
+    p = _as_array("positions", positions, 3)
+    _check_width(width)
+    splice = _marker_splice(frame_id, float(width), ns, int(marker_id),
+                            tuple(float(c) for c in color))
+    out = splice(p, stamp)
+    if out is None:
+        return serialize_message(centerline_marker(p, frame_id, stamp, width, ns, marker_id,
+                                                   color))
+    return out
+
+
 def point_stamped(point: Sequence[float], frame_id: str, stamp: Time) -> PointStamped:
     x, y, z = (float(v) for v in np.asarray(point, dtype=float).reshape(3))
     return PointStamped(header=header(frame_id, stamp), point=Point(x=x, y=y, z=z))
-
-
-#: Marker colour of the centerline: a plant green.
-SHOOT_COLOR = (0.2, 0.7, 0.2, 1.0)
 
 
 def centerline_marker(positions: Any, frame_id: str, stamp: Time, width: float,
@@ -111,20 +205,31 @@ def centerline_marker(positions: Any, frame_id: str, stamp: Time, width: float,
                       color: Sequence[float] = SHOOT_COLOR) -> Marker:
     """Centerline → ``visualization_msgs/Marker`` LINE_STRIP of line width ``width`` (m)."""
     p = _as_array("positions", positions, 3)
-    if not (math.isfinite(width) and width > 0.0):
-        raise ValueError(f"marker width must be > 0, got {width!r}")
-    marker = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
-                    type=Marker.LINE_STRIP, action=Marker.ADD)
-    marker.pose.orientation.w = 1.0
-    marker.scale.x = float(width)
-    r, g, b, a = (float(c) for c in color)
-    marker.color = ColorRGBA(r=r, g=g, b=b, a=a)
+    _check_width(width)
+    marker = _marker_template(frame_id, stamp, width, ns, marker_id, color)
     points = []
     for x, y, z in p.tolist():
         point = Point()
         point.x, point.y, point.z = x, y, z
         points.append(point)
     marker.points = points
+    return marker
+
+
+def _check_width(width: float) -> None:
+    if not (math.isfinite(width) and width > 0.0):
+        raise ValueError(f"marker width must be > 0, got {width!r}")
+
+
+def _marker_template(frame_id: str, stamp: Time, width: float, ns: str, marker_id: int,
+                     color: Sequence[float]) -> Marker:
+    """The centerline marker without its points."""
+    marker = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
+                    type=Marker.LINE_STRIP, action=Marker.ADD)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = float(width)
+    r, g, b, a = (float(c) for c in color)
+    marker.color = ColorRGBA(r=r, g=g, b=b, a=a)
     return marker
 
 

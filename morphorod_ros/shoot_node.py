@@ -324,10 +324,12 @@ class ShootNode(Node):
         if self._pub_clock is not None:
             self._pub_clock.publish(ClockMsg(clock=stamp))
         positions = shoot.positions
-        self._pub_centerline.publish(conv.pose_array(positions, shoot.quaternions, frame, stamp))
+        # the two large messages go out serialized (built with numpy: ros_conversions)
+        self._pub_centerline.publish(conv.pose_array_cdr(positions, shoot.quaternions, frame,
+                                                         stamp))
         self._pub_tip.publish(conv.point_stamped(positions[-1], frame, stamp))
-        self._pub_marker.publish(conv.centerline_marker(positions, frame, stamp,
-                                                        width=2.0 * shoot.params["radius"]))
+        self._pub_marker.publish(conv.centerline_marker_cdr(positions, frame, stamp,
+                                                            width=2.0 * shoot.params["radius"]))
 
     def _on_light(self, msg: Vector3Stamped) -> None:
         try:

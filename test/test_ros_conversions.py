@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import Vector3Stamped
+from geometry_msgs.msg import PoseArray, Vector3Stamped
+from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.msg import ParameterType
 from visualization_msgs.msg import Marker
 
@@ -90,6 +91,63 @@ def test_tip_and_marker():
     assert marker.scale.x == 1e-3 and marker.color.a == 1.0 and marker.pose.orientation.w == 1.0
     with pytest.raises(ValueError):
         conv.centerline_marker(positions, "lab", stamp, width=0.0)
+
+
+def _round_trip(msg):
+    """A message as a subscriber receives it (float32 fields rounded)."""
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+@pytest.mark.parametrize("frame", ["", "w", "ab", "abc", "world", "a/long/frame_id"])
+@pytest.mark.parametrize("n", [1, 2, 7, 129])
+def test_serialized_messages_equal_the_messages(frame, n):
+    """The CDR bytes built with numpy carry exactly the message the object converters build."""
+    positions, q = _bent_rod(n - 1) if n > 1 else (np.array([[0.1, -0.2, 0.3]]),
+                                                    np.array([[0.0, 0.0, 0.6, 0.8]]))
+    stamp = conv.plant_time_to_msg(86400.123456789 + n)
+    raw = conv.pose_array_cdr(positions, q * 1.001, frame, stamp)
+    assert isinstance(raw, bytes)
+    assert deserialize_message(raw, PoseArray) == conv.pose_array(positions, q * 1.001, frame,
+                                                                  stamp)
+    raw = conv.centerline_marker_cdr(positions, frame, stamp, width=1e-3, ns="n" * n,
+                                     marker_id=n, color=(0.1, 0.2, 0.3, 0.4))
+    assert deserialize_message(raw, Marker) == _round_trip(conv.centerline_marker(
+        positions, frame, stamp, width=1e-3, ns="n" * n, marker_id=n, color=(0.1, 0.2, 0.3, 0.4)))
+
+
+def test_serialized_messages_reject_bad_input():
+    positions, q = _bent_rod()
+    stamp = conv.plant_time_to_msg(0.0)
+    with pytest.raises(ValueError, match="quaternions"):
+        conv.pose_array_cdr(positions, q[:-1], "world", stamp)
+    bad = positions.copy()
+    bad[2, 1] = np.inf
+    with pytest.raises(ValueError, match="non-finite"):
+        conv.pose_array_cdr(bad, q, "world", stamp)
+    with pytest.raises(ValueError, match="non-finite"):
+        conv.centerline_marker_cdr(bad, "world", stamp, width=1e-3)
+    with pytest.raises(ValueError, match="width"):
+        conv.centerline_marker_cdr(positions, "world", stamp, width=math.nan)
+
+
+def test_serialized_messages_fall_back_when_the_layout_check_fails(monkeypatch):
+    """A middleware with another layout: the self-check fails and rclpy serializes instead."""
+    positions, q = _bent_rod()
+    stamp = conv.plant_time_to_msg(5.0)
+    real_build = conv._SequenceSplice.build
+    monkeypatch.setattr(conv._SequenceSplice, "build",
+                        lambda self, values, stamp: real_build(self, values[:1], stamp))
+    conv._pose_array_splice.cache_clear()
+    conv._marker_splice.cache_clear()
+    try:
+        assert not conv._pose_array_splice("world").ok
+        raw = conv.pose_array_cdr(positions, q, "world", stamp)
+        assert deserialize_message(raw, PoseArray) == conv.pose_array(positions, q, "world", stamp)
+        raw = conv.centerline_marker_cdr(positions, "world", stamp, width=1e-3)
+        assert len(deserialize_message(raw, Marker).points) == len(positions)
+    finally:
+        conv._pose_array_splice.cache_clear()
+        conv._marker_splice.cache_clear()
 
 
 # ------------------------------------------------------------------------------------ light
