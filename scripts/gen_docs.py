@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""Generate config/shoot.yaml and the parameter tables of docs/parameters.md and README.md.
+"""Generate config/shoot.yaml, the parameter tables of docs/parameters.md and README.md, and
+config/foxglove_layout.json.
 
     ./dev py scripts/gen_docs.py          # rewrite what is out of date
     ./dev py scripts/gen_docs.py --check  # exit 1 (and say which) if a file is out of date
 
 The sources are morphorod_core/parameters.py (PARAMETERS) and morphorod_ros/node_parameters.py
-(NODE_PARAMETERS). The parameter table lies between the markers <!-- params:begin --> and
+(NODE_PARAMETERS), and morphorod_ros/foxglove_conversions.py (layout). The parameter table lies between the markers <!-- params:begin --> and
 <!-- params:end -->; the text around them is kept. docs/parameters.md is created from a template
 if missing; README.md is only touched if it has the markers.
 """
@@ -25,11 +26,21 @@ from morphorod_ros.param_docs import BEGIN, END, render_markdown_table, render_p
 YAML_PATH = ROOT / "config" / "shoot.yaml"
 MD_PATH = ROOT / "docs" / "parameters.md"
 README_PATH = ROOT / "README.md"
+LAYOUT_PATH = ROOT / "config" / "foxglove_layout.json"
+
+
+def render_layout() -> str:
+    """The Foxglove layout, indented for reading and diffs."""
+    import json
+
+    from morphorod_ros.foxglove_conversions import layout
+    return json.dumps(json.loads(layout().to_json()), indent=2) + "\n"
 
 
 def targets() -> dict[Path, str]:
     current_md = MD_PATH.read_text(encoding="utf-8") if MD_PATH.exists() else None
-    out = {YAML_PATH: render_yaml(), MD_PATH: render_parameters_md(current_md)}
+    out = {YAML_PATH: render_yaml(), MD_PATH: render_parameters_md(current_md),
+           LAYOUT_PATH: render_layout()}
     if README_PATH.exists():
         readme = README_PATH.read_text(encoding="utf-8")
         if BEGIN in readme and END in readme:

@@ -1,0 +1,105 @@
+"""The node's optional Foxglove WebSocket server: the shoot live in Foxglove without a ROS install.
+
+Started by the node when ``foxglove_port`` is not 0 (``./dev run`` uses 8765); connect Foxglove
+(app or desktop: *Open connection* → *Foxglove WebSocket*) to ``ws://HOST:PORT`` and import
+``config/foxglove_layout.json``. Channels, named relative to the node's namespace:
+
+* ``scene`` (``foxglove.SceneUpdate``): centreline, light arrow, base frame
+  (:func:`morphorod_ros.foxglove_conversions.scene_update`);
+* ``tip`` (``foxglove.Point3InFrame``);
+* ``diagnostics`` (JSON): the numbers of the ROS ``diagnostics`` message, for plotting.
+
+Log and server time are the plant time (like the ROS stamps and ``/clock``); when it jumps back
+(reset, load) the session is cleared so that Foxglove drops the old plots. Building a message
+costs nothing while no client subscribes to its channel.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Mapping, Sequence
+
+
+class FoxgloveError(RuntimeError):
+    """The Foxglove server cannot start (package missing, port taken, bad host)."""
+
+
+class FoxgloveSink:
+    """A Foxglove WebSocket server with the shoot's channels; the node feeds it every tick."""
+
+    def __init__(self, port: int, host: str = "127.0.0.1", namespace: str = "/",
+                 name: str = "morphorod shoot"):
+        try:
+            import foxglove
+            from foxglove.channels import Point3InFrameChannel, SceneUpdateChannel
+            from foxglove.websocket import Capability
+
+            from . import foxglove_conversions as fc
+        except ImportError as exc:
+            raise FoxgloveError(f"foxglove_port needs the foxglove-sdk package ({exc}); install "
+                                "it with `pip install foxglove-sdk` (pinned in requirements.txt) "
+                                "or set foxglove_port to 0") from None
+        self._fc = fc
+        self._foxglove = foxglove
+        self._namespace = namespace
+        self._context = foxglove.Context()
+        try:
+            self._server = foxglove.start_server(name=name, host=host, port=port,
+                                                 context=self._context,
+                                                 capabilities=[Capability.Time])
+        except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
+            raise FoxgloveError(f"cannot serve Foxglove on {host}:{port}: "
+                                f"{str(exc).removeprefix('FoxgloveError: ')}") from None
+        self.host = host
+        self.port = self._server.port
+        self._scene = SceneUpdateChannel(fc.channel_topic(namespace, fc.SCENE),
+                                         context=self._context)
+        self._tip = Point3InFrameChannel(fc.channel_topic(namespace, fc.TIP),
+                                         context=self._context)
+        self._diagnostics = None  # created with the first figures (its schema lists them)
+        self._last_t: float | None = None
+
+    @property
+    def url(self) -> str:
+        """What to connect Foxglove to."""
+        host = "localhost" if self.host in ("127.0.0.1", "0.0.0.0", "::", "") else self.host
+        return f"ws://{host}:{self.port}"
+
+    @property
+    def topics(self) -> list[str]:
+        fc = self._fc
+        return [fc.channel_topic(self._namespace, n) for n in (fc.SCENE, fc.TIP, fc.DIAGNOSTICS)]
+
+    def _clock(self, t: float) -> int:
+        """Server time = plant time; a jump back (reset, load) starts a new session."""
+        if self._last_t is not None and t < self._last_t:
+            self._server.clear_session()
+        self._last_t = t
+        ns = self._fc.plant_time_ns(t)
+        self._server.broadcast_time(ns)
+        return ns
+
+    def publish_state(self, t: float, positions: Any, quaternions: Any, curvature: Any,
+                      width: float, light: Sequence[float] | None, frame_id: str) -> None:
+        """Log the scene and the tip of one state (plant time ``t``, arrays as the core's)."""
+        ns = self._clock(t)
+        fc = self._fc
+        if self._scene.has_sinks():
+            self._scene.log(fc.scene_update(t, positions, quaternions, curvature, width, light,
+                                            frame_id), log_time=ns)
+        if self._tip.has_sinks():
+            self._tip.log(fc.tip_point(t, positions[-1], frame_id), log_time=ns)
+
+    def publish_diagnostics(self, t: float, level: int, message: str,
+                            values: Mapping[str, Any]) -> None:
+        """Log the diagnostics figures as one flat JSON object."""
+        fc = self._fc
+        msg = fc.diagnostics_message(t, level, message, values)
+        if self._diagnostics is None:
+            self._diagnostics = self._foxglove.Channel(
+                fc.channel_topic(self._namespace, fc.DIAGNOSTICS),
+                schema=fc.diagnostics_schema(msg), context=self._context)
+        if self._diagnostics.has_sinks():
+            self._diagnostics.log(msg, log_time=fc.plant_time_ns(t))
+
+    def close(self) -> None:
+        self._server.stop()
