@@ -26,13 +26,13 @@ class Feeder(threading.Thread):
     def __init__(self, sink, shoot, period=0.02):
         super().__init__(daemon=True)
         self.sink, self.shoot, self.period = sink, shoot, period
-        self.states = {}  # plant time → positions
+        self.states = {}  # plant time (ns) → positions
         self.stop_event = threading.Event()
 
     def run(self):
         shoot = self.shoot
         while not self.stop_event.is_set():
-            self.states[shoot.t] = shoot.positions
+            self.states[round(shoot.t * 1e9)] = shoot.positions
             self.sink.publish_state(shoot.t, shoot.positions, shoot.quaternions, shoot.curvature,
                                     2 * shoot.params["radius"], shoot.light, "world")
             self.sink.publish_diagnostics(shoot.t, 0, "running", {"plant_time": shoot.t,
@@ -85,14 +85,13 @@ def test_channels_schemas_and_decoded_messages(sink):
         t = shoot_entity.timestamp.seconds + shoot_entity.timestamp.nanos * 1e-9
         assert log_time == round(t * 1e9)
         points = np.array([[p.x, p.y, p.z] for p in shoot_entity.lines[0].points])
-        assert np.array_equal(points, feeder.states[t])
+        assert np.array_equal(points, feeder.states[log_time])
         (light,) = [e for e in scene.entities if e.id == "light"]
         assert len(light.arrows) == 1
     for log_time, tip in got["/lab1/tip"]:
-        t = log_time * 1e-9
-        assert (tip.point.x, tip.point.y, tip.point.z) == tuple(feeder.states[t][-1])
+        assert (tip.point.x, tip.point.y, tip.point.z) == tuple(feeder.states[log_time][-1])
     for log_time, diag in got["/lab1/diagnostics"]:
-        assert diag["plant_time"] == log_time * 1e-9 and diag["message"] == "running"
+        assert round(diag["plant_time"] * 1e9) == log_time and diag["message"] == "running"
         assert diag["timestamp"]["sec"] == int(diag["plant_time"])
 
 
