@@ -27,6 +27,7 @@ setup(
         "console_scripts": [
             "shoot_node = morphorod_ros.shoot_node:main",
             "shoot_watch = morphorod_ros.watch:main",
+            "shoot_ctl = morphorod_ros.ctl:main",
             "morphorod = morphorod_core.cli:main",
         ],
     },

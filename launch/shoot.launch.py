@@ -1,45 +1,92 @@
-"""Start the morphorod shoot node with the package's default parameters.
+"""Start the morphorod shoot node with the package's default parameters (and RViz if asked).
 
     ros2 launch morphorod_ros shoot.launch.py
     ros2 launch morphorod_ros shoot.launch.py namespace:=lab1 params_file:=/path/to/my.yaml
-    ros2 launch morphorod_ros shoot.launch.py use_sim_time:=true   # with publish_clock in the file
+    ros2 launch morphorod_ros shoot.launch.py rviz:=true          # rviz2 with config/shoot.rviz
+    ros2 launch morphorod_ros shoot.launch.py publish_clock:=true use_sim_time:=true
 
 Needs a ROS 2 install (ros2launch, launch_ros); the pip-only setup has no launch: run
 `shoot_node --ros-args --params-file config/shoot.yaml` (or `./dev run`) instead.
 """
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
 from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
-from launch_ros.parameter_descriptions import ParameterValue
 from launch_ros.substitutions import FindPackageShare
 
+#: Topics of config/shoot.rviz (absolute there), remapped into the launch namespace for rviz2.
+RVIZ_TOPICS = ("/centerline", "/centerline_marker", "/tip")
 
-def generate_launch_description():
-    default_params = PathJoinSubstitution([FindPackageShare("morphorod_ros"), "config",
-                                           "shoot.yaml"])
-    arguments = [
-        DeclareLaunchArgument("params_file", default_value=default_params,
-                              description="parameters of the shoot node (YAML)"),
-        DeclareLaunchArgument("namespace", default_value="",
-                              description="namespace of the node and its topics"),
-        DeclareLaunchArgument("node_name", default_value="shoot", description="node name"),
-        DeclareLaunchArgument("use_sim_time", default_value="false",
-                              description="run the node's ROS clock on /clock"),
-        DeclareLaunchArgument("log_level", default_value="info", description="logger level"),
-    ]
-    shoot = Node(
+
+def truthy(text: str) -> bool:
+    """A launch argument as a bool ('true', 'True', '1', 'yes', 'on')."""
+    return text.strip().lower() in ("true", "1", "yes", "on")
+
+
+def clock_warning(use_sim_time: str, publish_clock: str) -> str | None:
+    """The warning for use_sim_time without a /clock source from this launch, else None."""
+    if truthy(use_sim_time) and not truthy(publish_clock):
+        return ("WARNING: use_sim_time:=true but publish_clock is not true: unless the params "
+                "file sets publish_clock: true or another node publishes /clock, the ROS clock "
+                "of the node (and of rviz2) stays at 0. Add publish_clock:=true.")
+    return None
+
+
+def _actions(context):
+    value = {name: LaunchConfiguration(name).perform(context)
+             for name in ("use_sim_time", "publish_clock", "rviz")}
+    use_sim_time = truthy(value["use_sim_time"])
+    parameters = [LaunchConfiguration("params_file"), {"use_sim_time": use_sim_time}]
+    if value["publish_clock"].strip():  # empty: what the params file says
+        parameters.append({"publish_clock": truthy(value["publish_clock"])})
+    actions = []
+    warning = clock_warning(value["use_sim_time"], value["publish_clock"])
+    if warning:
+        actions.append(LogInfo(msg=warning))
+    actions.append(Node(
         package="morphorod_ros",
         executable="shoot_node",
         name=LaunchConfiguration("node_name"),
         namespace=LaunchConfiguration("namespace"),
-        parameters=[
-            LaunchConfiguration("params_file"),
-            {"use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)},
-        ],
+        parameters=parameters,
         arguments=["--ros-args", "--log-level", LaunchConfiguration("log_level")],
         output="screen",
         emulate_tty=True,
-    )
-    return LaunchDescription(arguments + [shoot])
+    ))
+    if truthy(value["rviz"]):
+        actions.append(Node(
+            package="rviz2",
+            executable="rviz2",
+            name="rviz2",
+            namespace=LaunchConfiguration("namespace"),
+            arguments=["-d", LaunchConfiguration("rviz_config")],
+            parameters=[{"use_sim_time": use_sim_time}],
+            remappings=[(topic, topic.lstrip("/")) for topic in RVIZ_TOPICS],
+            output="screen",
+        ))
+    return actions
+
+
+def generate_launch_description():
+    share = FindPackageShare("morphorod_ros")
+    arguments = [
+        DeclareLaunchArgument("params_file",
+                              default_value=PathJoinSubstitution([share, "config", "shoot.yaml"]),
+                              description="parameters of the shoot node (YAML)"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="namespace of the node, its topics and rviz2"),
+        DeclareLaunchArgument("node_name", default_value="shoot", description="node name"),
+        DeclareLaunchArgument("use_sim_time", default_value="false",
+                              description="run the ROS clocks of the node and rviz2 on /clock"),
+        DeclareLaunchArgument("publish_clock", default_value="",
+                              description="true: the node publishes plant time on /clock "
+                                          "(empty: as the params file says)"),
+        DeclareLaunchArgument("rviz", default_value="false",
+                              description="also start rviz2 with rviz_config"),
+        DeclareLaunchArgument("rviz_config",
+                              default_value=PathJoinSubstitution([share, "config", "shoot.rviz"]),
+                              description="RViz configuration (fixed frame world)"),
+        DeclareLaunchArgument("log_level", default_value="info", description="logger level"),
+    ]
+    return LaunchDescription(arguments + [OpaqueFunction(function=_actions)])

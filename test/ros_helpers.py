@@ -23,6 +23,8 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import get_parameter_value
 
+from morphorod_ros.ctl import set_result_line
+
 ROOT = Path(__file__).resolve().parents[1]
 _counter = itertools.count()
 
@@ -96,9 +98,7 @@ def set_parameter_like_cli(graph: RosGraph, node, target: str, name: str, text: 
         (result,) = graph.call(client, request).results
     finally:
         node.destroy_client(client)
-    printed = ("Set parameter successful" if result.successful else
-               "Set parameter failed" + (f": {result.reason}" if result.reason else ""))
-    return result, printed
+    return result, set_result_line(result.successful, result.reason)
 
 
 def get_parameters(graph: RosGraph, node, target: str, names: list[str]):

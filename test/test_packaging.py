@@ -47,7 +47,8 @@ def test_setup_installs_the_ament_layout():
     assert cfg["install"]["install_scripts"] == f"$base/lib/{PACKAGE}"
     setup = (ROOT / "setup.py").read_text()
     for script in ("shoot_node = morphorod_ros.shoot_node:main",
-                   "shoot_watch = morphorod_ros.watch:main"):
+                   "shoot_watch = morphorod_ros.watch:main",
+                   "shoot_ctl = morphorod_ros.ctl:main"):
         assert script in setup
     assert (ROOT / "resource" / PACKAGE).exists()
 
@@ -57,11 +58,11 @@ def test_launch_file_names_the_installed_executable():
     tree = ast.parse(source)  # launch is not installed here: check it compiles and what it runs
     assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description"
                for n in tree.body)
-    keywords = {k.arg: k.value for n in ast.walk(tree) if isinstance(n, ast.Call)
-                for k in n.keywords}
-    assert ast.literal_eval(keywords["package"]) == PACKAGE
-    assert ast.literal_eval(keywords["executable"]) == "shoot_node"
-    assert '"shoot.yaml"' in source
+    nodes = [{k.arg: k.value for k in n.keywords} for n in ast.walk(tree)
+             if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "Node"]
+    ours = [n for n in nodes if ast.literal_eval(n["package"]) == PACKAGE]
+    assert [ast.literal_eval(n["executable"]) for n in ours] == ["shoot_node"]
+    assert '"shoot.yaml"' in source and '"shoot.rviz"' in source
 
 
 def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
@@ -83,9 +84,10 @@ def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
     prefix = tmp_path / "install" / PACKAGE
     share = prefix / "share" / PACKAGE
     assert (prefix / "share" / "ament_index" / "resource_index" / "packages" / PACKAGE).is_file()
-    for path in ("package.xml", "config/shoot.yaml", "launch/shoot.launch.py"):
+    for path in ("package.xml", "config/shoot.yaml", "config/shoot.rviz",
+                 "config/foxglove_layout.json", "launch/shoot.launch.py"):
         assert (share / path).is_file(), path
-    for exe in ("shoot_node", "shoot_watch"):
+    for exe in ("shoot_node", "shoot_watch", "shoot_ctl"):
         assert os.access(prefix / "lib" / PACKAGE / exe, os.X_OK), exe
 
     # what `ros2 run morphorod_ros shoot_node` does after `source install/setup.bash`:

@@ -254,7 +254,7 @@ def test_bad_values_are_rejected_with_reasons(graph, name, text, reason):
     (old,) = get_parameters(graph, tester, target, [name])
     result, printed = set_parameter_like_cli(graph, tester, target, name, text)
     assert not result.successful
-    assert printed.startswith("Set parameter failed: ") and reason in printed, printed
+    assert printed.startswith("Setting parameter failed: ") and reason in printed, printed
     assert node.shoot.params == before
     (now,) = get_parameters(graph, tester, target, [name])
     assert now == old
