@@ -20,25 +20,25 @@
     preset: "default"
     # file written by ~/save_state and read by ~/load_state (relative to the working directory, ~ expanded); non-empty string
     state_file: "shoot_state.npz"
-    # initial shoot length ℓ0 (§4) [m]; (0, 10]; read-only
+    # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only
     length: 0.068
-    # length ℓg of the apical growth zone (§4) [m]; (0, 10]; read-only
+    # length ℓg of the apical growth zone (§4) [m]; [0.0001, 10]; read-only
     growth_zone_length: 0.06
-    # growth time τg: 1/τg is the relative elemental growth rate in the zone (§4) [s]; (0, 3.1536e+07]
+    # growth time τg: 1/τg is the relative elemental growth rate in the zone (§4) [s]; [1, 3.1536e+07]
     growth_time: 72000.0
     # shape F of the growth rate over the zone, from the tip (§4): uniform, linear (peak at the tip), bell (peak mid-zone); {uniform, linear, bell}; read-only
     growth_profile: "uniform"
     # reduced short-time model (§4): length fixed, whole organ active, E = E0; true/false; read-only
     reduced_model: false
-    # cross-section radius r (§3) [m]; (0, 0.1]
+    # cross-section radius r (§3) [m]; [1e-06, 0.1]
     radius: 0.0005
-    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, not all zero; read-only
+    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, norm <= 1e+150, not all zero; read-only
     base_direction: [0.0, 0.0, 1.0]
-    # Young's modulus E0 of young tissue (§3) [Pa]; (0, 1e+12]
+    # Young's modulus E0 of young tissue (§3) [Pa]; [1, 1e+12]
     youngs_modulus: 10000000.0
-    # Young's modulus E1 of lignified tissue (§5) [Pa]; (0, 1e+12]
+    # Young's modulus E1 of lignified tissue (§5) [Pa]; [1, 1e+12]
     youngs_modulus_mature: 2000000000.0
-    # lignification time τℓ (§5) [s]; (0, 3.1536e+08]
+    # lignification time τℓ (§5) [s]; [1, 3.1536e+08]
     lignification_time: 518400.0
     # Poisson's ratio ν; shear modulus E/(2(1+ν)) (§3); [-0.99, 0.5]
     poisson_ratio: 0.5
@@ -48,11 +48,11 @@
     gravity: 9.81
     # statolith avalanche time τa; 0 = direct gravity sensing h = e (§7) [s]; [0, 86400]
     statolith_time: 120.0
-    # longest time step of the staggered scheme (default τr/8; see the benchmark for accuracy) [s]; (0, 3600]
+    # longest time step of the staggered scheme (default τr/8; see the benchmark for accuracy) [s]; [0.001, 3600]
     time_step: 90.0
     # biology time scheme: high_order (fourth order: cubic delay reads, Gauss–Legendre memory convolution, RK4 statoliths) or backward_euler (first order, as the reference code); {high_order, backward_euler}
     time_scheme: "high_order"
-    # elements longer than this are split (growth refinement, §4) [m]; (0, 1]
+    # elements longer than this are split (growth refinement, §4); a run stops with StepError beyond 100000 elements [m]; [1e-05, 1]
     max_element_length: 0.001
     gravitropism:
       # gravitropic sensitivity β (§6); [0, 10000]
@@ -78,14 +78,14 @@
     oscillator:
       # endogenous oscillator sensitivity α (§6); [0, 10000]
       sensitivity: 0.0
-      # endogenous oscillator period τe (§6) [s]; (0, 2.592e+06]
+      # endogenous oscillator period τe (§6) [s]; [1, 2.592e+06]
       period: 1440.0
       # sense of rotation σ of the oscillator: +1 counter-clockwise about d3, -1 clockwise (§6); {-1, 1}
       sense: 1
     perturbation:
-      # small uniform perturbation load f_p, world frame (§3) [N/m]; 3 finite numbers
+      # small uniform perturbation load f_p, world frame (§3) [N/m]; 3 finite numbers, norm <= 1e+150
       load: [0.0, 1.0e-06, 0.0]
-      # apical force P, world frame (§3) [N]; 3 finite numbers
+      # apical force P, world frame (§3) [N]; 3 finite numbers, norm <= 1e+150
       tip_force: [1.0e-07, 1.0e-07, 0.0]
     solver:
       # Newton tolerance on the scaled equilibrium residual [rad]; [1e-15, 0.001]

@@ -4,8 +4,10 @@ See MODEL.md for the physics; the public API is :class:`ShootParams` and :class:
 """
 
 from .parameters import PARAMETERS, ShootParams, Spec
-from .rod import SolveInfo, SolverError
+from .errors import MorphorodError, SolverError, StepError
+from .rod import SolveInfo
 from .shoot import Shoot
 
-__all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError"]
+__all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError",
+           "MorphorodError", "StepError"]
 __version__ = "0.1.0"

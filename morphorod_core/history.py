@@ -135,21 +135,27 @@ class DelayHistory:
         self._drop_old()
 
     def _make_room(self) -> None:
-        """Slide the live block to the front if at most half is live, else double the buffer."""
+        """Move the live block to the front of a new buffer (twice as large if more than half is
+        live). Never written in place, so a :meth:`checkpoint` stays valid."""
         n = self._stop - self._start
-        cap = self.capacity
-        if 2 * n <= cap:
-            if self._start > 0:
-                self._times[:n] = self._times[self._start:self._stop]
-                self._values[:n] = self._values[self._start:self._stop]
-        else:
-            cap *= 2
-            times = np.empty(cap)
-            values = np.empty((cap,) + self.shape)
-            times[:n] = self._times[self._start:self._stop]
-            values[:n] = self._values[self._start:self._stop]
-            self._times, self._values = times, values
+        cap = self.capacity if 2 * n <= self.capacity else 2 * self.capacity
+        times = np.empty(cap)
+        values = np.empty((cap,) + self.shape)
+        times[:n] = self._times[self._start:self._stop]
+        values[:n] = self._values[self._start:self._stop]
+        self._times, self._values = times, values
         self._start, self._stop = 0, n
+
+    def checkpoint(self) -> tuple:
+        """An O(1) token of the current state for :meth:`rollback` (a failed step, §shoot).
+
+        Stored samples are never overwritten in place (pushes write past the live block, room
+        is made in a new buffer, remaps build new arrays), so the token is a few references."""
+        return (self._times, self._values, self._start, self._stop, self._horizon)
+
+    def rollback(self, token: tuple) -> None:
+        """Return to the state of a :meth:`checkpoint` token."""
+        self._times, self._values, self._start, self._stop, self._horizon = token
 
     def _drop_old(self) -> None:
         live = self._times[self._start:self._stop]

@@ -8,6 +8,7 @@ from it, and ``config/shoot.yaml`` and the README's parameter table are generate
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Iterable, Mapping
@@ -15,6 +16,10 @@ from typing import Any, Iterable, Mapping
 HOUR = 3600.0
 MINUTE = 60.0
 DAY = 86400.0
+
+#: Mesh and clock limits of a run (a step beyond them raises StepError, the state kept).
+MAX_ELEMENTS = 100_000
+MAX_TIME = 10 * 365 * DAY  # plant time, s (also keeps ROS stamps far inside int32 seconds)
 
 FLOAT, INT, BOOL, STR, VECTOR3 = "float", "int", "bool", "str", "vector3"
 
@@ -24,7 +29,9 @@ class Spec:
     """One parameter: name (dotted for grouped ones), default, unit, range and one-line meaning.
 
     ``low``/``high`` bound a float or int (``None`` = unbounded); ``low_open`` excludes ``low``
-    itself (a strictly positive quantity). ``runtime=False`` marks parameters that fix the
+    itself (a strictly positive quantity); ``floor`` is the smallest value that is not
+    degenerate (products with it stay normal floats; below it a solve or a mesh breaks down).
+    ``runtime=False`` marks parameters that fix the
     initial configuration: they can only change by building a new shoot (ROS: read-only).
     """
 
@@ -39,6 +46,7 @@ class Spec:
     choices: tuple = ()
     runtime: bool = True
     nonzero: bool = False  # vectors only: the zero vector is not allowed
+    floor: float | None = None  # smallest non-degenerate value of a positive quantity
 
     @property
     def group(self) -> str:
@@ -53,9 +61,11 @@ class Spec:
         if self.kind == STR:
             return "any string"
         if self.kind == VECTOR3:
-            return "3 finite numbers" + (", not all zero" if self.nonzero else "")
+            return ("3 finite numbers, norm <= 1e+150" + (", not all zero" if self.nonzero else ""))
         if self.low is None and self.high is None:
             return "any finite"
+        if self.floor is not None:
+            return f"[{_fmt(self.floor)}, {_fmt(self.high)}]"
         lo = "-inf" if self.low is None else _fmt(self.low)
         hi = "inf" if self.high is None else _fmt(self.high)
         left = "(" if (self.low is None or self.low_open) else "["
@@ -88,22 +98,35 @@ class Spec:
                 raise ValueError(f"{where}: expected 3 numbers, got {value!r}") from None
             if not all(math.isfinite(v) for v in vec):
                 raise ValueError(f"{where}: components must be finite, got {vec}")
+            if any(_subnormal(v) for v in vec):
+                raise ValueError(f"{where}: components must be 0 or normal floats (|x| >= "
+                                 f"{sys.float_info.min:.3g}), got {vec}")
             if self.nonzero and not any(vec):
                 raise ValueError(f"{where}: must not be the zero vector")
+            norm = math.hypot(*vec)
+            if not math.isfinite(norm) or norm > _MAX_NORM:
+                raise ValueError(f"{where}: its norm {norm:g} overflows (keep |v| <= {_MAX_NORM:g})")
             return vec
         # numbers
         if isinstance(value, bool) or not isinstance(value, (int, float)) and not _is_np_number(value):
             raise ValueError(f"{where}: expected a number in {self.unit or 'no unit'}, got {value!r}")
+        try:
+            as_float = float(value)
+        except OverflowError:
+            raise ValueError(f"{where}: {value!r} is out of the float range") from None
         if self.kind == INT:
-            if float(value) != int(value):
+            if not math.isfinite(as_float) or as_float != int(value):
                 raise ValueError(f"{where}: expected an integer, got {value!r}")
             number: Any = int(value)
         else:
-            number = float(value)
+            number = as_float
             if math.isnan(number):
                 raise ValueError(f"{where}: NaN is not allowed")
             if math.isinf(number):
                 raise ValueError(f"{where}: must be finite, got {number}")
+            if _subnormal(number):
+                raise ValueError(f"{where}: must be 0 or a normal float (|x| >= "
+                                 f"{sys.float_info.min:.3g}), got subnormal {number!r}")
         if self.choices and number not in self.choices:
             raise ValueError(f"{where}: must be one of {self.range_text()}, got {number!r}")
         unit = f" {self.unit}" if self.unit and self.unit != "-" else ""
@@ -112,9 +135,21 @@ class Spec:
                 raise ValueError(f"{where}: must be > {_fmt(self.low)}{unit}, got {number!r}")
             if not self.low_open and not number >= self.low:
                 raise ValueError(f"{where}: must be >= {_fmt(self.low)}{unit}, got {number!r}")
+        if self.floor is not None and number < self.floor:
+            raise ValueError(f"{where}: must be >= {_fmt(self.floor)}{unit} (smaller values are "
+                             f"degenerate), got {number!r}")
         if self.high is not None and not number <= self.high:
             raise ValueError(f"{where}: must be <= {_fmt(self.high)}{unit}, got {number!r}")
         return number
+
+
+#: Largest accepted vector norm: squares and sums of components stay finite (no overflow).
+_MAX_NORM = 1e150
+
+
+def _subnormal(x: float) -> bool:
+    """Nonzero but below the smallest normal float: products and quotients lose all digits."""
+    return x != 0.0 and abs(x) < sys.float_info.min
 
 
 def _is_np_number(value: Any) -> bool:
@@ -144,26 +179,27 @@ def _tropism(group: str, what: str, sensitivity: float, symbol: str) -> list[Spe
 PARAMETERS: tuple[Spec, ...] = (
     # geometry and growth (§2, §4)
     Spec("length", 0.068, "m", "initial shoot length ℓ0 (§4)", low=0.0, high=10.0, low_open=True,
-         runtime=False),
+         floor=1e-4, runtime=False),
     Spec("growth_zone_length", 0.06, "m", "length ℓg of the apical growth zone (§4)",
-         low=0.0, high=10.0, low_open=True, runtime=False),
+         low=0.0, high=10.0, low_open=True, floor=1e-4, runtime=False),
     Spec("growth_time", 20 * HOUR, "s", "growth time τg: 1/τg is the relative elemental growth "
-         "rate in the zone (§4)", low=0.0, high=365 * DAY, low_open=True),
+         "rate in the zone (§4)", low=0.0, high=365 * DAY, low_open=True, floor=1.0),
     Spec("growth_profile", "uniform", "-", "shape F of the growth rate over the zone, from the tip "
          "(§4): uniform, linear (peak at the tip), bell (peak mid-zone)", kind=STR,
          choices=("uniform", "linear", "bell"), runtime=False),
     Spec("reduced_model", False, "-", "reduced short-time model (§4): length fixed, whole organ "
          "active, E = E0", kind=BOOL, runtime=False),
-    Spec("radius", 5e-4, "m", "cross-section radius r (§3)", low=0.0, high=0.1, low_open=True),
+    Spec("radius", 5e-4, "m", "cross-section radius r (§3)", low=0.0, high=0.1, low_open=True,
+         floor=1e-6),
     Spec("base_direction", (0.0, 0.0, 1.0), "-", "direction of d3 at the clamped base, world "
          "frame (§2)", kind=VECTOR3, nonzero=True, runtime=False),
     # material (§3, §5)
     Spec("youngs_modulus", 1.0e7, "Pa", "Young's modulus E0 of young tissue (§3)",
-         low=0.0, high=1e12, low_open=True),
+         low=0.0, high=1e12, low_open=True, floor=1.0),
     Spec("youngs_modulus_mature", 2.0e9, "Pa", "Young's modulus E1 of lignified tissue (§5)",
-         low=0.0, high=1e12, low_open=True),
+         low=0.0, high=1e12, low_open=True, floor=1.0),
     Spec("lignification_time", 6 * DAY, "s", "lignification time τℓ (§5)",
-         low=0.0, high=10 * 365 * DAY, low_open=True),
+         low=0.0, high=10 * 365 * DAY, low_open=True, floor=1.0),
     Spec("poisson_ratio", 0.5, "-", "Poisson's ratio ν; shear modulus E/(2(1+ν)) (§3)",
          low=-0.99, high=0.5),
     Spec("density", 1000.0, "kg/m^3", "tissue density ρ (§3)", low=0.0, high=1e5),
@@ -179,7 +215,7 @@ PARAMETERS: tuple[Spec, ...] = (
     Spec("oscillator.sensitivity", 0.0, "-", "endogenous oscillator sensitivity α (§6)",
          low=0.0, high=1e4),
     Spec("oscillator.period", 24 * MINUTE, "s", "endogenous oscillator period τe (§6)",
-         low=0.0, high=30 * DAY, low_open=True),
+         low=0.0, high=30 * DAY, low_open=True, floor=1.0),
     Spec("oscillator.sense", 1, "-", "sense of rotation σ of the oscillator: +1 counter-clockwise "
          "about d3, -1 clockwise (§6)", kind=INT, choices=(-1, 1)),
     # loads (§3)
@@ -189,13 +225,14 @@ PARAMETERS: tuple[Spec, ...] = (
          kind=VECTOR3),
     # numerics
     Spec("time_step", 90.0, "s", "longest time step of the staggered scheme (default τr/8; see "
-         "the benchmark for accuracy)", low=0.0, high=HOUR, low_open=True),
+         "the benchmark for accuracy)", low=0.0, high=HOUR, low_open=True, floor=1e-3),
     Spec("time_scheme", "high_order", "-", "biology time scheme: high_order (fourth order: cubic "
          "delay reads, Gauss–Legendre memory convolution, RK4 statoliths) or backward_euler "
          "(first order, as the reference code)", kind=STR,
          choices=("high_order", "backward_euler")),
     Spec("max_element_length", 1e-3, "m", "elements longer than this are split (growth refinement, "
-         "§4)", low=0.0, high=1.0, low_open=True),
+         f"§4); a run stops with StepError beyond {MAX_ELEMENTS} elements",
+         low=0.0, high=1.0, low_open=True, floor=1e-5),
     Spec("solver.tolerance", 1e-10, "rad", "Newton tolerance on the scaled equilibrium residual",
          low=1e-15, high=1e-3),
     Spec("solver.max_iterations", 30, "-", "Newton iterations before the solve is declared failed",

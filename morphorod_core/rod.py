@@ -19,25 +19,18 @@ from __future__ import annotations
 
 import math
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import lapack
 
 from . import kernels
+from .errors import SolverError
 from .rotations import (cross, quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix,
                         right_jacobian, right_jacobian_inv, skew)
 
 _BAND = 8
-
-
-class SolverError(RuntimeError):
-    """The equilibrium solve did not converge; the caller's state is left unchanged."""
-
-    def __init__(self, message: str, iterations: int = 0, residual: float = float("nan")):
-        super().__init__(message)
-        self.iterations = iterations
-        self.residual = residual
 
 
 @dataclass(frozen=True)
@@ -68,7 +61,10 @@ def contact_force_mid(h: np.ndarray, loads: RodLoads) -> np.ndarray:
 class _Pattern:
     """Index arrays scattering the (N, 6, 12) element blocks into LAPACK band storage."""
 
-    _cache: dict[int, "_Pattern"] = {}
+    # LRU of the last few element counts: a growing run visits thousands of counts (each
+    # pattern is O(N) index arrays), but only the current one and its neighbours are reused
+    _cache: "OrderedDict[int, _Pattern]" = OrderedDict()
+    cache_size = 4
 
     def __init__(self, n: int):
         e = np.arange(n)
@@ -93,6 +89,10 @@ class _Pattern:
         pat = cls._cache.get(n)
         if pat is None:
             pat = cls._cache[n] = _Pattern(n)
+            while len(cls._cache) > cls.cache_size:
+                cls._cache.popitem(last=False)
+        else:
+            cls._cache.move_to_end(n)
         return pat
 
 

@@ -21,14 +21,16 @@ from .differential_growth import rest_curvature_increment
 from .gravitropism import gravitropic_stimulus
 from .growth import GrowthKinematics
 from .history import DelayHistory
-from .parameters import SPECS, ShootParams
+from .errors import MorphorodError, SolverError, StepError
+from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
 from .phototropism import normalize_light, phototropic_stimulus
 from .proprioception import proprioceptive_stimulus
-from .rod import (RodLoads, RodState, SolveInfo, SolverError, centerline, element_frames,
+from .rod import (RodLoads, RodState, SolveInfo, centerline, element_frames,
                   solve_equilibrium, straight_state)
 from .rotations import (quat_conj, quat_exp, quat_from_two_vectors, quat_log, quat_mul)
 
 _Z = np.array([0.0, 0.0, 1.0])
+_SIGMA_MIN = 1e-290  # smallest σ (m) a refinement may create: spacings stay normal floats
 
 
 @functools.lru_cache(maxsize=64)
@@ -287,45 +289,115 @@ class Shoot:
             self._refresh_geometry(new["h"], new["frames"])
 
     def step(self, dt: float | None = None) -> SolveInfo:
-        """Advance by one step (default ``time_step``).
+        """Advance by one step (default ``time_step``); returns what the equilibrium solve did.
 
-        A failed equilibrium solve is retried in 8 sub-steps, then once from a fresh load
-        continuation (the branch ended at a fold: snap-through, §3). If that fails too,
-        :class:`SolverError` is raised and the state is unchanged.
+        A step that would stretch an element past twice ``max_element_length`` is split so the
+        refinement keeps up with fast growth. A failed equilibrium solve is retried in 8
+        sub-steps, then by descending the energy from the last state (the branch ended at a
+        fold: snap-through, §3). Any failure raises a :class:`MorphorodError`
+        (:class:`SolverError`, or :class:`StepError` wrapping any other exception) and leaves the
+        shoot exactly as it was before the call.
         """
         dt = self._params["time_step"] if dt is None else dt
-        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.floating)) \
+        if isinstance(dt, bool) or not isinstance(dt, (int, float, np.integer, np.floating)) \
                 or not math.isfinite(dt) or dt <= 0.0:
             raise ValueError(f"time step must be a positive finite number of seconds, got {dt!r}")
         dt = float(dt)
+        if not self._t + dt <= MAX_TIME:
+            raise ValueError(f"time step of {dt:g} s would take plant time past the limit of "
+                             f"{MAX_TIME:g} s (10 years)")
+        checkpoint = self._checkpoint()
+        tip0 = self._positions[-1].copy()
+        try:
+            n_sub = self._growth_substeps(dt)
+            for _ in range(n_sub):
+                self._step_once(dt / n_sub)
+            if not (np.all(np.isfinite(self._positions)) and np.all(np.isfinite(self._u_rest))
+                    and np.all(np.isfinite(self._statoliths))):
+                raise StepError("the step produced a non-finite state")
+        except BaseException as exc:
+            self._rollback(checkpoint)
+            if isinstance(exc, MorphorodError) or not isinstance(exc, Exception):
+                raise
+            raise StepError(f"step of {dt:g} s at t = {self._t:g} s failed ({type(exc).__name__}: "
+                            f"{exc}); the state is unchanged") from exc
+        return self._last_solve
+
+    def _growth_substeps(self, dt: float) -> int:
+        """Sub-steps so that no element grows past 2 ``max_element_length`` before refinement."""
+        p = self._params
+        if p["reduced_model"]:
+            return 1
+        t1 = self._t + dt
+        max_len = p["max_element_length"]
+        h1 = self._kin.element_lengths_sigma(self._sigma, t1)
+        est = int(np.sum(np.ceil(h1 / max_len)))
+        if est > MAX_ELEMENTS:
+            raise StepError(f"growth to t = {t1:g} s needs about {est} elements of at most "
+                            f"max_element_length = {max_len:g} m (limit {MAX_ELEMENTS}): shorten "
+                            "the step, raise max_element_length or slow the growth clock")
+        length1 = float(self._kin.length(t1))
+        near_tip = self._kin.material_coordinate_sigma(
+            np.array([max(length1 - 0.25 * max_len, 0.0)]), t1)
+        if not near_tip[0] > _SIGMA_MIN:
+            raise StepError(f"the growth clock at t = {t1:g} s (θ = {float(self._kin.theta(t1)):.4g}"
+                            " growth times) has outgrown float material coordinates: the growth "
+                            "zone's material points are closer than 1e-290 m to the tip in σ")
+        longest = float(np.max(h1))
+        if longest <= 2.0 * max_len:
+            return 1
+        ratio = float(np.max(h1 / self._h))
+        return max(1, math.ceil(math.log(ratio) / math.log(2.0)))
+
+    def _step_once(self, dt: float) -> None:
+        """One step with the retries of :meth:`step`; raises with the state rolled back."""
         try:
             self._commit(self._advance_once(dt))
-            return self._last_solve
+            return
         except SolverError:
             pass
-        snapshot = self._state_arrays()
+        checkpoint = self._checkpoint()
         try:
             for _ in range(8):
                 self._commit(self._advance_once(dt / 8.0))
-            return self._last_solve
+            return
         except SolverError as exc:
-            self._restore(snapshot)
+            self._rollback(checkpoint)
             first = exc
         try:  # the equilibrium branch ended (a fold: the shoot snaps through, §3)
             self._commit(self._advance_once(dt, snap=True))
-            return self._last_solve
         except SolverError:
-            self._restore(snapshot)
+            self._rollback(checkpoint)
             raise SolverError(f"step of {dt:g} s at t = {self._t:g} s failed even when split "
                               f"into 8 and from a fresh load continuation: {first}",
                               first.iterations, first.residual) from None
 
+    def _checkpoint(self) -> tuple:
+        """O(1) token of the whole state (every field is replaced, never written in place)."""
+        return (self._t, self._steps, self._sigma, self._rod, self._prev, self._last_solve,
+                self._u_rest, self._w, self._statoliths, self._h, self._frames, self._positions,
+                {name: hist.checkpoint() for name, hist in self._hist.items()})
+
+    def _rollback(self, token: tuple) -> None:
+        (self._t, self._steps, self._sigma, self._rod, self._prev, self._last_solve,
+         self._u_rest, self._w, self._statoliths, self._h, self._frames, self._positions,
+         hist) = token
+        for name, tok in hist.items():
+            self._hist[name].rollback(tok)
+
     def advance(self, duration: float) -> int:
-        """Advance plant time by ``duration`` s in steps of at most ``time_step``; returns the count."""
-        if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating)) \
+        """Advance plant time by ``duration`` s in steps of at most ``time_step``; returns the count.
+
+        A failing step raises (see :meth:`step`); the steps before it stay done.
+        """
+        if isinstance(duration, bool) \
+                or not isinstance(duration, (int, float, np.integer, np.floating)) \
                 or not math.isfinite(duration) or duration < 0.0:
             raise ValueError(f"duration must be a finite number of seconds >= 0, got {duration!r}")
         target = self._t + float(duration)
+        if not target <= MAX_TIME:
+            raise ValueError(f"duration {float(duration):g} s would take plant time past the "
+                             f"limit of {MAX_TIME:g} s (10 years)")
         dt = self._params["time_step"]
         count = 0
         while target - self._t > 1e-9 * max(1.0, dt):
@@ -343,6 +415,9 @@ class Shoot:
                                                     self._params["max_element_length"])
         if split is None:
             return False
+        if split.nodes.shape[0] - 1 > MAX_ELEMENTS:
+            raise StepError(f"refinement needs {split.nodes.shape[0] - 1} elements (limit "
+                            f"{MAX_ELEMENTS}): raise max_element_length")
         sigma_new, node_lo, node_hi, node_w = (split.nodes, split.node_left, split.node_right,
                                                split.node_weight)
         q = self._rod.quaternions
