@@ -6,18 +6,32 @@ import types
 
 
 class _SigintGuard:
-    """Python-level SIGINT handler under rclpy's: the first Ctrl-C only lets rclpy shut the
-    context down (spin then ends with ExternalShutdownException), instead of a KeyboardInterrupt
-    landing at an arbitrary line (e.g. half-way through building an rclpy Task, whose __del__
-    then prints a traceback). A second Ctrl-C raises KeyboardInterrupt as usual."""
+    """Python-level SIGINT handler under rclpy's: Ctrl-C only lets rclpy shut the context down
+    (spin then ends with ExternalShutdownException), instead of a KeyboardInterrupt landing at
+    an arbitrary line (half-way through building an rclpy Task, or inside ``destroy_node`` when
+    ``ros2 launch`` forwards a second SIGINT). Shutdown is bounded (the physics worker is not
+    waited for), so a repeated Ctrl-C has nothing to interrupt: it is only counted."""
 
     def __init__(self):
         self.count = 0
 
     def __call__(self, signum, frame):
         self.count += 1
-        if self.count > 1:
-            raise KeyboardInterrupt
+
+
+def ignore_stop_signals() -> None:
+    """From here on SIGINT and SIGTERM do nothing: the process is already shutting down.
+
+    rclpy's handlers are uninstalled first (public API), else rclpy would later restore the
+    default SIGTERM action, and a SIGTERM in the last instants would end the process with -15.
+    """
+    try:
+        from rclpy.signals import uninstall_signal_handlers
+        uninstall_signal_handlers()
+    except Exception:  # not installed (another context), or rclpy already finalized
+        pass
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, signal.SIG_IGN)
 
 
 def install_sigint_guard() -> None:
@@ -27,19 +41,26 @@ def install_sigint_guard() -> None:
 
 @contextlib.contextmanager
 def ros_session(args=None):
-    """``rclpy.init`` … clean stop, shared by the executables: yields a holder for the node.
+    """``rclpy.init`` … clean stop, shared by the executables: yields a holder for the node
+    (``holder.node``, set it) and an executor to spin it with (``holder.executor``).
 
     SIGINT/SIGTERM end the body quietly (``KeyboardInterrupt``, ``ExternalShutdownException``,
-    or any error raised because a signal shut the context down mid-callback); on exit the
-    node is destroyed and rclpy shut down. Errors while rclpy is still running propagate.
+    or any error raised because a signal shut the context down mid-callback); on exit further
+    signals are ignored, the node is destroyed and rclpy shut down, so repeated signals cannot
+    break the shutdown. Errors while rclpy is still running propagate.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
+    from rclpy.executors import SingleThreadedExecutor
+
     install_sigint_guard()  # before rclpy.init, which chains its handler to this one
     rclpy.init(args=args)
-    holder = types.SimpleNamespace(node=None)
+    holder = types.SimpleNamespace(node=None, executor=None)
     try:
+        # built at once: an executor built after a signal shut the context down fails half-way
+        # and its __del__ prints a traceback
+        holder.executor = SingleThreadedExecutor()
         yield holder
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
@@ -47,6 +68,9 @@ def ros_session(args=None):
         if rclpy.ok():
             raise
     finally:
+        ignore_stop_signals()
         if holder.node is not None:
             holder.node.destroy_node()
+        if holder.executor is not None:
+            holder.executor.shutdown(timeout_sec=0)
         rclpy.try_shutdown()

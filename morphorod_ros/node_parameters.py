@@ -8,10 +8,11 @@ two tuples. No rclpy import here: the documentation generator uses this module w
 
 from __future__ import annotations
 
+import sys
 from types import MappingProxyType
 from typing import Any, Iterator, Mapping
 
-from morphorod_core.parameters import BOOL, DEFAULTS, INT, PARAMETERS, STR, Spec
+from morphorod_core.parameters import BOOL, DEFAULTS, FLOAT, INT, PARAMETERS, STR, VECTOR3, Spec
 from morphorod_core.scenarios import NAMES, scenario_params
 
 #: Parameter presets: the one list of ``morphorod_core.scenarios`` (the paper's two bases, every
@@ -67,9 +68,21 @@ def range_text(spec: Spec) -> str:
     return spec.range_text()
 
 
+_TINY = sys.float_info.min  # the smallest normal double
+
+
 def validate_value(spec: Spec, value: Any) -> Any:
-    """``spec.validate(value)`` plus the node's rules that a table range cannot express."""
+    """``spec.validate(value)`` plus the node's rules that a table range cannot express.
+
+    A subnormal number (0 < |x| < 2.2e-308) is refused for every real parameter: no physical
+    quantity is that small, and its reciprocal overflows (a rate of 1e-320 Hz).
+    """
     value = spec.validate(value)
+    if spec.kind in (FLOAT, VECTOR3):
+        for x in (value if spec.kind == VECTOR3 else (value,)):
+            if x != 0.0 and abs(x) < _TINY:
+                raise ValueError(f"parameter '{spec.name}': {x!r} is subnormal (0 < |x| < "
+                                 f"{_TINY:.4g}): use 0 or a normal number")
     if spec.name in _NON_EMPTY and not value.strip():
         raise ValueError(f"parameter '{spec.name}': must not be empty")
     if spec.name == "frame_id" and any(c.isspace() for c in value):

@@ -11,18 +11,25 @@ described in docs/ros_interface.md:
 * subscriber ``light_direction`` (Vector3Stamped; zero = darkness);
 * services ``~/reset``, ``~/pause``, ``~/step``, ``~/save_state``, ``~/load_state``;
 * every parameter of the core table plus the node's own (``morphorod_ros.node_parameters``).
+
+The physics runs in a worker thread (:mod:`morphorod_ros.sim_loop`); the callbacks here only
+exchange state with it, so services, parameters and signals answer within a second whatever the
+solver is doing.
 """
 
 from __future__ import annotations
 
+import copy
+import glob
 import math
 import os
+import re
 import sys
+import threading
 import time
-from collections import deque
 from typing import Any
 
-import rclpy
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
@@ -37,11 +44,13 @@ from visualization_msgs.msg import Marker
 from morphorod_core import SolverError
 from morphorod_core.parameters import ShootParams
 from morphorod_core.shoot import Shoot
+from morphorod_core.phototropism import normalize_light
 
 from . import ros_conversions as conv
 from ._signals import ros_session
 from .node_parameters import CORE_SPECS, NODE_SPECS, all_specs, find_spec, initial_values, \
     validate_value
+from .sim_loop import SimulationLoop, tick_plan
 
 #: Parameters rclpy itself declares or that apply to every node of a params file (``/**``).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
@@ -54,28 +63,11 @@ class ConfigError(ValueError):
     """The start-up parameters are invalid; the message lists every problem."""
 
 
-def tick_plan(time_scale: float, rate: float, time_step: float) -> tuple[float, int, float]:
-    """Plant time per tick, number of equal sub-steps and sub-step length (<= ``time_step``)."""
-    duration = time_scale / rate
-    n_sub = max(1, math.ceil(duration / time_step - 1e-9))
-    return duration, n_sub, duration / n_sub
-
-
-#: Span (wall seconds) over which the achieved tick rate and real-time factor are measured.
-RATE_SPAN = 5.0
-
-
-class _Window:
-    """Running figures over one diagnostics period."""
-
-    def __init__(self):
-        self.wall0 = time.perf_counter()
-        self.cpu0 = time.process_time()
-        self.ticks = 0
-        self.steps = 0
-        self.step_wall = 0.0
-        self.publish_wall = 0.0
-        self.latency_max = 0.0
+#: How long a service or parameter callback waits for the physics worker before it answers
+#: that the request will be applied after the step in progress (s).
+REPLY_WAIT = 0.6
+#: Light log: a direction change is logged at most once per this many seconds (s).
+LIGHT_LOG_PERIOD = 5.0
 
 
 class ShootNode(Node):
@@ -83,11 +75,13 @@ class ShootNode(Node):
 
     def __init__(self, node_name: str = "shoot", **node_kwargs: Any):
         super().__init__(node_name, **node_kwargs)
+        self._closed = False
         try:
             values = self._declare_parameters()
             try:
                 params = ShootParams({name: values[name] for name in CORE_SPECS})
-                self._shoot = Shoot(params, n_elements=values["n_elements"])
+                tick_plan(values["time_scale"], values["rate"], params["time_step"])
+                shoot = Shoot(params, n_elements=values["n_elements"])
             except ValueError as exc:
                 raise ConfigError(str(exc)) from None
             except SolverError as exc:
@@ -95,13 +89,14 @@ class ShootNode(Node):
         except ConfigError:
             self.destroy_node()
             raise
-        self._rate = values["rate"]
-        self._time_scale = values["time_scale"]
         self._frame_id = values["frame_id"]
         self._state_file = values["state_file"]
-        self._paused = False
-        self._failure: str | None = None  # message of the last failed solve, until cleared
+        self._params = shoot.params  # the last accepted parameters (the worker may lag behind)
+        self._node_values = {"rate": values["rate"], "time_scale": values["time_scale"]}
+        self._adopting = False  # set_parameters from ~/load_state: values already in the shoot
         self._light_rejections = 0
+        self._light_logged: tuple[float, Any] | None = None  # (wall time, direction) last logged
+        self._io_lock = threading.Lock()  # publishers vs destroy_node
 
         self._pub_centerline = self.create_publisher(PoseArray, "centerline", 5)
         self._pub_tip = self.create_publisher(PointStamped, "tip", 10)
@@ -119,19 +114,31 @@ class ShootNode(Node):
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
 
+        self._loop = SimulationLoop(shoot, values["rate"], values["time_scale"],
+                                    self._publish_state, self.get_logger())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._timer = self.create_timer(1.0 / self._rate, self._on_tick, clock=self._steady)
-        self._restart_window()
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
-
-        self._publish_state()
-        duration, n_sub, sub = tick_plan(self._time_scale, self._rate,
-                                         self._shoot.params["time_step"])
+        self._publish_state(self._loop.stable)
+        duration, n_sub, sub = tick_plan(values["time_scale"], values["rate"],
+                                         shoot.params["time_step"])
         self.get_logger().info(
-            f"shoot of {self._shoot.length * 100:.2f} cm, {self._shoot.n_elements} elements; "
-            f"{self._rate:g} Hz x {duration:g} s plant time per tick ({n_sub} sub-step(s) of "
-            f"{sub:g} s, {self._time_scale:g}x real time), frame '{self._frame_id}'"
+            f"shoot of {shoot.length * 100:.2f} cm, {shoot.n_elements} elements; "
+            f"{values['rate']:g} Hz x {duration:g} s plant time per tick ({n_sub} sub-step(s) "
+            f"of {sub:g} s, {values['time_scale']:g}x real time), frame '{self._frame_id}'"
             + (", publishing /clock" if self._pub_clock else ""))
+        self._loop.start()
+
+    def destroy_node(self) -> None:
+        """Stop the physics worker (it may still finish a long solve: it is a daemon thread,
+        and publishes nothing once the node is closed), then destroy the node; idempotent."""
+        with getattr(self, "_io_lock", threading.Lock()):
+            if self._closed:
+                return
+            self._closed = True
+        loop = getattr(self, "_loop", None)
+        if loop is not None:
+            loop.stop(timeout=0.5)
+        super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self) -> dict[str, Any]:
@@ -189,7 +196,8 @@ class ShootNode(Node):
         return out
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        """Validate a parameter change completely, then apply it (effective from the next step).
+        """Validate a parameter change completely, then hand it to the physics worker (effective
+        from the next step).
 
         Read-only parameters and ROS-range violations were already refused by rclpy. A bad value
         is refused with the reason; nothing changes then.
@@ -206,16 +214,43 @@ class ShootNode(Node):
             except ValueError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             (core_changes if spec.name in CORE_SPECS else node_changes)[spec.name] = value
-        if core_changes:
-            try:
-                self._shoot.params.replace(**core_changes)  # whole-table rules, nothing applied
-                self._shoot.update_params(**core_changes)
-            except ValueError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        if core_changes or node_changes:
-            self._apply_node_changes(node_changes)
-            changes = ", ".join(f"{k}={v!r}" for k, v in {**node_changes, **core_changes}.items())
-            self.get_logger().info(f"parameters changed at t = {self._shoot.t:g} s: {changes}")
+        if not (core_changes or node_changes):
+            return SetParametersResult(successful=True)
+        try:
+            params = self._params.replace(**core_changes)  # whole-table rules, nothing applied
+            rates = {**self._node_values,
+                     **{k: v for k, v in node_changes.items() if k in ("rate", "time_scale")}}
+            tick_plan(rates["time_scale"], rates["rate"], params["time_step"])
+        except ValueError as exc:
+            named = [n for n in ("rate", "time_scale", "time_step")
+                     if n in core_changes or n in node_changes]
+            prefix = f"parameter '{named[0]}': " if named and "parameter '" not in str(exc) else ""
+            return SetParametersResult(successful=False, reason=prefix + str(exc))
+        if self._adopting:  # ~/load_state: the loaded shoot has these values already
+            self._params = params
+            return SetParametersResult(successful=True)
+
+        def apply(loop: SimulationLoop) -> None:
+            if core_changes:
+                loop.shoot.update_params(**core_changes)
+            if (loop.rate, loop.time_scale) != (rates["rate"], rates["time_scale"]):
+                loop.rate, loop.time_scale = rates["rate"], rates["time_scale"]
+                loop.restart_window()
+            loop.changed()
+
+        command = self._loop.call(apply, REPLY_WAIT)
+        if command.error is not None:
+            return SetParametersResult(successful=False, reason=str(command.error))
+        self._params = params
+        self._node_values = rates
+        if "frame_id" in node_changes:
+            self._frame_id = node_changes["frame_id"]
+        if "state_file" in node_changes:
+            self._state_file = node_changes["state_file"]
+        changes = ", ".join(f"{k}={v!r}" for k, v in {**node_changes, **core_changes}.items())
+        later = "" if command.done.is_set() else " (applied after the step in progress)"
+        self.get_logger().info(f"parameters changed at t = {self._loop.stable.t:g} s: "
+                               f"{changes}{later}")
         return SetParametersResult(successful=True)
 
     # rclpy checks a descriptor's numeric range before any callback, with a generic message
@@ -255,107 +290,93 @@ class ShootNode(Node):
                 result.reason = str(exc)
         return result
 
-    def _apply_node_changes(self, changes: dict[str, Any]) -> None:
-        if "time_scale" in changes:
-            self._time_scale = changes["time_scale"]
-        if "frame_id" in changes:
-            self._frame_id = changes["frame_id"]
-        if "state_file" in changes:
-            self._state_file = changes["state_file"]
-        if "rate" in changes and changes["rate"] != self._rate:
-            self._rate = changes["rate"]
-            self._timer.timer_period_ns = int(round(1e9 / self._rate))
-            self._timer.reset()
-        if "rate" in changes or "time_scale" in changes:
-            self._restart_window()
-
     # ------------------------------------------------------------------ simulation
     @property
     def shoot(self) -> Shoot:
-        """The simulated shoot (read it, do not step it from outside the executor)."""
-        return self._shoot
+        """The simulated shoot, owned by the physics worker: read it, never step or change it."""
+        return self._loop.shoot
 
     @property
     def paused(self) -> bool:
-        return self._paused
+        return self._loop.paused
 
-    def _on_tick(self) -> None:
-        if not self._paused:
-            self._advance_tick()
+    @property
+    def loop(self) -> SimulationLoop:
+        return self._loop
 
-    def _advance_tick(self) -> bool:
-        """Advance one tick (``time_scale / rate`` plant seconds) and publish; False on failure."""
-        start = time.perf_counter()
-        duration, n_sub, sub = tick_plan(self._time_scale, self._rate,
-                                         self._shoot.params["time_step"])
-        ok = True
-        done = 0
-        try:
-            for _ in range(n_sub):
-                self._shoot.step(sub)
-                done += 1
-        except SolverError as exc:
-            ok = False
-            self._failure = str(exc)
-            self._paused = True
-            self._restart_window()
-            self.get_logger().error(
-                f"solver failed at t = {self._shoot.t:g} s, simulation paused: {exc}. Change "
-                "parameters and resume (~/pause false), or call ~/reset")
-        stepped = time.perf_counter()
-        self._publish_state()
-        end = time.perf_counter()
-        w = self._window
-        w.ticks += 1
-        w.steps += done
-        w.step_wall += stepped - start
-        w.publish_wall += end - stepped
-        w.latency_max = max(w.latency_max, end - start)
-        self._tick_log.append((end, self._shoot.t))
-        while self._tick_log and end - self._tick_log[0][0] > RATE_SPAN:
-            self._tick_log.popleft()
-        return ok
+    def _busy_text(self) -> str:
+        since = self._loop.busy_since
+        running = "" if since is None else f" (running for {time.monotonic() - since:.1f} s)"
+        return f"after the step in progress{running}"
 
-    def _publish_state(self) -> None:
-        """Publish /clock, centerline, tip and marker, all stamped with the current plant time."""
-        shoot = self._shoot
+    def _publish_state(self, shoot: Shoot) -> None:
+        """Publish /clock, centerline, tip and marker, all stamped with the shoot's plant time.
+
+        Called by the physics worker with a copy that nobody mutates; nothing once closed."""
         stamp = conv.plant_time_to_msg(shoot.t)
         frame = self._frame_id
-        if self._pub_clock is not None:
-            self._pub_clock.publish(ClockMsg(clock=stamp))
         positions = shoot.positions
         # the two large messages go out serialized (built with numpy: ros_conversions)
-        self._pub_centerline.publish(conv.pose_array_cdr(positions, shoot.quaternions, frame,
-                                                         stamp))
-        self._pub_tip.publish(conv.point_stamped(positions[-1], frame, stamp))
-        self._pub_marker.publish(conv.centerline_marker_cdr(positions, frame, stamp,
-                                                            width=2.0 * shoot.params["radius"]))
+        messages = [(self._pub_centerline, conv.pose_array_cdr(positions, shoot.quaternions, frame,
+                                                           stamp)),
+                    (self._pub_tip, conv.point_stamped(positions[-1], frame, stamp)),
+                    (self._pub_marker, conv.centerline_marker_cdr(
+                        positions, frame, stamp, width=2.0 * shoot.params["radius"]))]
+        if self._pub_clock is not None:
+            messages.insert(0, (self._pub_clock, ClockMsg(clock=stamp)))
+        with self._io_lock:
+            if self._closed or not self.context.ok():  # a signal shut rclpy down
+                return
+            for publisher, msg in messages:
+                publisher.publish(msg)
 
     def _on_light(self, msg: Vector3Stamped) -> None:
         try:
             direction = conv.light_from_msg(msg, self._frame_id)
-            self._shoot.set_light(direction)
+            normalize_light(direction)  # the core's own check, before it reaches the worker
         except ValueError as exc:  # LightRejected, or the core refusing it
             self._light_rejections += 1
             self.get_logger().warn(f"light_direction refused, light unchanged: {exc}",
                                    throttle_duration_sec=5.0)
             return
+
+        def apply(loop: SimulationLoop) -> None:
+            loop.shoot.set_light(direction)
+            loop.changed()
+
+        self._loop.post(apply)
+        self._log_light(direction)
+
+    def _log_light(self, direction) -> None:
+        """Log a change of light state: darkness <-> light at once, a new direction at most once
+        per ``LIGHT_LOG_PERIOD`` (a burst of messages is not a burst of log lines)."""
+        now = time.monotonic()
+        last = self._light_logged
+        if last is not None:
+            then, before = last
+            if (before is None) == (direction is None):
+                if direction is None or now - then < LIGHT_LOG_PERIOD \
+                        or float(before @ direction) > math.cos(math.radians(1.0)):
+                    return
+        self._light_logged = (now, direction)
+        t = self._loop.stable.t
         if direction is None:
-            self.get_logger().info(f"darkness from t = {self._shoot.t:g} s")
+            self.get_logger().info(f"darkness from t = {t:g} s")
         else:
             x, y, z = direction.tolist()
-            self.get_logger().info(f"light toward ({x:.3f}, {y:.3f}, {z:.3f}) from "
-                                   f"t = {self._shoot.t:g} s")
+            self.get_logger().info(f"light toward ({x:.3f}, {y:.3f}, {z:.3f}) from t = {t:g} s")
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
-        shoot = self._shoot
-        w = self._window
+        loop = self._loop
+        shoot = loop.stable
+        w = loop.window
         wall = time.perf_counter() - w.wall0
         cpu = time.process_time() - w.cpu0
         solve = shoot.last_solve
         ticks = max(w.ticks, 1)
-        tick_rate, rtf, logged = self.achieved_rates()
+        tick_rate, rtf, logged = loop.achieved_rates()
+        time_scale = loop.time_scale
         figures = {
             "real_time_factor": rtf,
             "tick_rate": tick_rate,
@@ -365,93 +386,127 @@ class ShootNode(Node):
             "tick_latency_max": w.latency_max,
             "cpu_fraction": cpu / wall if wall > 0 else 0.0,
         }
-        if self._failure is not None:
-            level, message = DiagnosticStatus.ERROR, f"solver failed: {self._failure}"
-        elif self._paused:
+        failure = loop.failure
+        since = loop.busy_since
+        if failure is not None:
+            level, message = DiagnosticStatus.ERROR, failure.message
+        elif loop.paused:
             level, message = DiagnosticStatus.OK, "paused"
-        elif logged >= 3 and rtf < 0.9 * self._time_scale:
+        elif logged >= 3 and rtf < 0.9 * time_scale:
             level, message = DiagnosticStatus.WARN, (
-                f"falling behind: {rtf:.4g}x real time of {self._time_scale:g}x requested")
+                f"falling behind: {rtf:.4g}x real time of {time_scale:g}x requested")
+        elif since is not None and time.monotonic() - since > 2.0:
+            level, message = DiagnosticStatus.WARN, (
+                f"a step has been running for {time.monotonic() - since:.1f} s")
         elif logged < 2:
             level, message = DiagnosticStatus.OK, "running (measuring the rate)"
         else:
             level, message = DiagnosticStatus.OK, f"running at {rtf:.4g}x real time"
+        if failure is not None:  # the failed attempt, not the last good solve
+            solver = {"solver_iterations": failure.iterations if failure.iterations is not None
+                      else "n/a",
+                      "solver_residual": float(failure.residual) if failure.residual is not None
+                      else "n/a",
+                      "solver_converged": False, "solver_wall_time": "n/a"}
+        else:
+            solver = {"solver_iterations": solve.iterations,
+                      "solver_residual": float(solve.residual),
+                      "solver_converged": bool(solve.converged),
+                      "solver_wall_time": float(solve.wall_time)}
         light = shoot.light
         values = {
             "plant_time": shoot.t,
             "plant_time_hours": shoot.t / 3600.0,
             "length": shoot.length,
             "n_elements": shoot.n_elements,
-            "time_scale": self._time_scale,
-            "rate": self._rate,
+            "time_scale": time_scale,
+            "rate": loop.rate,
             **figures,
-            "solver_iterations": solve.iterations,
-            "solver_residual": float(solve.residual),
-            "solver_converged": bool(solve.converged),
-            "solver_wall_time": float(solve.wall_time),
-            "paused": self._paused,
+            **solver,
+            "step_in_progress": 0.0 if since is None else time.monotonic() - since,
+            "paused": loop.paused,
+            "error": "" if failure is None else failure.message,
             "light": "dark" if light is None else " ".join(f"{v:.4g}" for v in light),
             "light_rejections": self._light_rejections,
         }
         self._pub_diagnostics.publish(conv.diagnostic_array(
             conv.plant_time_to_msg(shoot.t), f"{self.get_name()}: simulation", "morphorod",
             level, message, values))
-        self._restart_window(rates=False)
-
-    def _restart_window(self, rates: bool = True) -> None:
-        """Start a new diagnostics window; ``rates``: also forget the tick history (after
-        pause/resume, reset, load, a failure), so rates are measured while running only."""
-        self._window = _Window()
-        if rates:
-            self._tick_log = deque()
+        loop.restart_window(rates=False)
 
     def achieved_rates(self) -> tuple[float, float, int]:
         """Tick rate (Hz) and real-time factor over the last ``RATE_SPAN`` s, and tick count."""
-        log = self._tick_log
-        if len(log) < 2 or log[-1][0] <= log[0][0]:
-            return 0.0, 0.0, len(log)
-        wall = log[-1][0] - log[0][0]
-        return (len(log) - 1) / wall, (log[-1][1] - log[0][1]) / wall, len(log)
+        return self._loop.achieved_rates()
 
     # ------------------------------------------------------------------ services
     def _srv_reset(self, request, response):
-        self._shoot.reset()
-        self._failure = None
-        self._restart_window()
-        self._publish_state()
-        response.success = True
-        response.message = (f"reset to t = 0 with the current parameters "
-                            f"(length {self._shoot.length:g} m)")
+        def reset(loop: SimulationLoop) -> float:
+            new = copy.deepcopy(loop.shoot)  # a failed initial solve leaves the old one intact
+            new.reset()
+            loop.replace_shoot(new)
+            return new.length
+
+        command = self._loop.call(reset, REPLY_WAIT)
+        if not command.done.is_set():
+            response.success = True
+            response.message = f"reset requested: applied {self._busy_text()}"
+        elif command.error is not None:
+            response.success = False
+            response.message = (f"reset failed, state unchanged: {type(command.error).__name__}: "
+                                f"{command.error}")
+            self.get_logger().error(response.message)
+            return response
+        else:
+            response.success = True
+            response.message = (f"reset to t = 0 with the current parameters "
+                                f"(length {command.value:g} m)")
         self.get_logger().info(response.message)
         return response
 
     def _srv_pause(self, request, response):
-        if request.data != self._paused:
-            self._restart_window()
-        if request.data:
-            self._paused = True
-            response.message = f"paused at t = {self._shoot.t:g} s"
-        else:
-            self._paused = False
-            response.message = f"running from t = {self._shoot.t:g} s"
-            if self._failure is not None:
-                response.message += " (retrying after the solver failure)"
-                self._failure = None
+        on = bool(request.data)
+
+        def pause(loop: SimulationLoop) -> str:
+            retry = not on and loop.failure is not None
+            loop.set_paused(on)
+            t = loop.shoot.t
+            if on:
+                return f"paused at t = {t:g} s"
+            return f"running from t = {t:g} s" + (
+                " (retrying after the failure)" if retry else "")
+
+        command = self._loop.call(pause, REPLY_WAIT)
         response.success = True
+        if command.done.is_set():
+            response.message = command.value
+        else:
+            response.message = (f"{'pause' if on else 'resume'} requested: applied "
+                                f"{self._busy_text()}")
         self.get_logger().info(response.message)
         return response
 
     def _srv_step(self, request, response):
-        if not self._paused:
+        deadline = time.monotonic() + REPLY_WAIT
+
+        def step(loop: SimulationLoop):
+            if not loop.paused:
+                return None
+            return loop.request_step()
+
+        command = self._loop.call(step, REPLY_WAIT)
+        if command.done.is_set() and command.value is None:
             response.success = False
             response.message = "not paused: call ~/pause with data: true first"
             return response
-        self._failure = None
-        response.success = self._advance_tick()
-        response.message = (f"t = {self._shoot.t:g} s" if response.success
-                            else f"solver failed: {self._failure}")
-        if response.success:
-            self._paused = True
+        if not command.done.is_set() or not command.value.wait(
+                max(0.0, deadline - time.monotonic())):
+            response.success = True
+            response.message = f"step requested: it ends {self._busy_text()}"
+            return response
+        failure = self._loop.failure
+        response.success = failure is None
+        response.message = (f"t = {self._loop.stable.t:g} s" if failure is None
+                            else failure.message)
         return response
 
     def _state_path(self) -> str:
@@ -459,32 +514,30 @@ class ShootNode(Node):
 
     def _srv_save(self, request, response):
         path = self._state_path()
-        tmp = f"{path}.tmp-{os.getpid()}"
+        shoot = self._loop.stable  # the last published state: consistent, never mutated
         try:
-            self._shoot.save(tmp)
-            os.replace(tmp, path)
+            save_atomically(shoot, path)
         except OSError as exc:
             response.success = False
-            response.message = f"cannot save state to {path}: {exc}"
-            if os.path.exists(tmp):
-                os.remove(tmp)
+            response.message = f"cannot save state to {path}: {exc.strerror or exc}"
+            self.get_logger().error(response.message)
         else:
             response.success = True
-            response.message = f"saved t = {self._shoot.t:g} s to {path}"
-        log = self.get_logger().info if response.success else self.get_logger().error
-        log(response.message)
+            response.message = f"saved t = {shoot.t:g} s to {path}"
+            self.get_logger().info(response.message)
         return response
 
     def _srv_load(self, request, response):
         path = self._state_path()
         try:
             loaded = Shoot.load(path)
-        except Exception as exc:  # missing, unreadable, not a state file, other format version
+            check_loaded_state(loaded)
+        except Exception as exc:  # missing, unreadable, not a state file, bad values
             response.success = False
             response.message = f"cannot load state from {path}: {exc}"
             self.get_logger().error(response.message)
             return response
-        current = self._shoot.params
+        current = self._params
         fixed = [f"{name}={loaded.params[name]!r} (node: {current[name]!r})"
                  for name, spec in CORE_SPECS.items()
                  if not spec.runtime and loaded.params[name] != current[name]]
@@ -494,20 +547,113 @@ class ShootNode(Node):
                                 f"{', '.join(fixed)}; restart the node with those values")
             self.get_logger().error(response.message)
             return response
-        self._shoot = loaded
-        self._failure = None
-        self._restart_window()
+        try:
+            tick_plan(self._node_values["time_scale"], self._node_values["rate"],
+                      loaded.params["time_step"])
+        except ValueError as exc:
+            response.success = False
+            response.message = f"cannot load state from {path}: {exc}"
+            self.get_logger().error(response.message)
+            return response
+        command = self._loop.call(lambda loop: loop.replace_shoot(loaded), REPLY_WAIT)
         changed = [CORE_SPECS[name] for name in sorted(loaded.params.changed(current))]
         if changed:
             # adopt the file's runtime parameters so that `ros2 param get` tells the truth
-            self.set_parameters([Parameter(s.name, value=conv.to_ros_value(s, loaded.params[s.name]))
-                                 for s in changed])
-        self._publish_state()
+            self._adopting = True
+            try:
+                self.set_parameters([Parameter(s.name, value=conv.to_ros_value(
+                    s, loaded.params[s.name])) for s in changed])
+            finally:
+                self._adopting = False
+        self._params = loaded.params
         response.success = True
         response.message = (f"loaded t = {loaded.t:g} s from {path}"
-                            + (f"; adopted {', '.join(s.name for s in changed)}" if changed else ""))
+                            + (f"; adopted {', '.join(s.name for s in changed)}" if changed else "")
+                            + ("" if command.done.is_set() else f" (applied {self._busy_text()})"))
         self.get_logger().info(response.message)
         return response
+
+
+def check_loaded_state(shoot: Shoot) -> None:
+    """``ValueError`` naming the first value of a loaded state that the node cannot run from.
+
+    The core loader checks the file's structure; this checks what the node needs to go on:
+    a plant time that is a valid stamp, finite geometry and fields, a unit light (or darkness).
+    """
+    t = shoot.t
+    try:
+        conv.plant_time_to_msg(t)
+    except ValueError as exc:
+        raise ValueError(f"t = {t!r}: {exc}") from None
+    fields = {"positions": shoot.positions, "quaternions": shoot.quaternions,
+              "rest_curvature": shoot.rest_curvature, "curvature": shoot.curvature,
+              "statoliths": shoot.statoliths, "material_coordinates": shoot.material_coordinates,
+              **{f"memory.{k}": v for k, v in shoot.memory.items()}}
+    for name, value in fields.items():
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} has non-finite values")
+    light = shoot.light
+    if light is not None:
+        if light.shape != (3,) or not np.all(np.isfinite(light)) \
+                or abs(float(np.linalg.norm(light)) - 1.0) > 1e-6:
+            raise ValueError(f"light must be a unit vector or absent (darkness), got "
+                             f"{light.tolist()}")
+    if not (math.isfinite(shoot.length) and shoot.length > 0.0):
+        raise ValueError(f"length {shoot.length!r} m is not a positive length")
+
+
+_STALE = re.compile(r"\.tmp-(\d+)$")
+
+
+def save_atomically(shoot: Shoot, path: str) -> None:
+    """``shoot.save`` to ``path`` through a temporary file, fsync'ed before the rename, so a
+    crash leaves either the old file or the new one; stale temporaries of dead processes (a
+    SIGKILL during an earlier save) are removed first. ``OSError`` names ``path``."""
+    directory = os.path.dirname(path) or "."
+    if not os.path.isdir(directory):
+        raise OSError(2, f"directory {directory} does not exist", path)
+    for stale in glob.glob(glob.escape(path) + ".tmp-*"):
+        match = _STALE.search(stale)
+        if match and not _pid_alive(int(match.group(1))):
+            try:
+                os.remove(stale)
+            except OSError:
+                pass
+    tmp = f"{path}.tmp-{os.getpid()}"
+    try:
+        shoot.save(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except OSError as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise OSError(exc.errno, exc.strerror or str(exc), path) from None
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)  # the rename itself
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # ours: a leftover of a failed save of this process
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def main(args: list[str] | None = None) -> int:
@@ -518,7 +664,8 @@ def main(args: list[str] | None = None) -> int:
         except ConfigError as exc:
             print(f"shoot_node: {exc}", file=sys.stderr)
             return 2
-        rclpy.spin(session.node)
+        session.executor.add_node(session.node)
+        session.executor.spin()
     return 0
 
 

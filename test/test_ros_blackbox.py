@@ -5,6 +5,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -120,5 +121,42 @@ def test_module_entry_point_stops_cleanly(sig):
         with NodeProcess(argv, ros_env(domain)) as node:
             wait_for_tip(graph, graph.node(), ns)
             assert node.stop(sig) == 0, node.output()
+    finally:
+        graph.close()
+
+
+def test_repeated_signals_during_shutdown_exit_0():
+    """`ros2 launch` forwards a second SIGINT, users hit Ctrl-C twice: always exit 0, quietly."""
+    domain, ns = fresh_domain(), fresh_namespace("sig")
+    graph = RosGraph(domain)
+    try:
+        for burst in ([signal.SIGINT] * 4, [signal.SIGTERM, signal.SIGINT, signal.SIGTERM]):
+            argv = [sys.executable, "-m", "morphorod_ros.shoot_node", "--ros-args", *FAST,
+                    "-r", f"__ns:={ns}"]
+            with NodeProcess(argv, ros_env(domain)) as node:
+                wait_for_tip(graph, graph.node(), ns)
+                for sig in burst:
+                    if node.proc.poll() is None:
+                        node.proc.send_signal(sig)
+                    time.sleep(0.02)  # signals a few ms apart, landing inside the shutdown
+                assert node.stop(signal.SIGINT) == 0, node.output()
+                assert "Traceback" not in node.output(), node.output()
+    finally:
+        graph.close()
+
+
+def test_sigterm_ends_the_node_while_a_tick_needs_minutes():
+    """36 000 sub-steps in one tick (time_step 0.01 s at 3600x): SIGTERM still ends it at once."""
+    domain, ns = fresh_domain(), fresh_namespace("long")
+    graph = RosGraph(domain)
+    try:
+        argv = [sys.executable, "-m", "morphorod_ros.shoot_node", "--ros-args", *FAST,
+                "-p", "time_step:=0.01", "-r", f"__ns:={ns}"]
+        with NodeProcess(argv, ros_env(domain)) as node:
+            tips = wait_for_tip(graph, graph.node(), ns)
+            graph.spin_until(lambda: len(tips) >= 3, 20, "tips during the long tick")
+            start = time.monotonic()
+            assert node.stop(signal.SIGTERM, timeout=10) == 0, node.output()
+            assert time.monotonic() - start < 3.0
     finally:
         graph.close()

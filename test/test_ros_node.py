@@ -406,6 +406,7 @@ def test_solver_failure_is_an_error_and_the_state_is_kept(graph):
     graph.spin_until(lambda: diags and diags[-1].status[0].level == DiagnosticStatus.ERROR,
                      10, "an ERROR diagnostic")
     assert "solver failed" in diags[-1].status[0].message
+    assert diagnostic_values(diags[-1].status[0])["solver_converged"] == "false"  # not the last good
     assert node.shoot.t == t_fail
     assert set_parameter_like_cli(graph, tester, target, "solver.max_iterations", "30")[0].successful
     assert "retrying" in pause(graph, tester, node, False).message

@@ -1,0 +1,227 @@
+"""Fault drills of the shoot node (issue 7): each reproduces a way the node used to crash, hang
+or lie, in-process with real DDS (own context, domain and namespace per test)."""
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PointStamped
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool, Trigger
+
+from morphorod_core.shoot import Shoot
+from morphorod_ros import shoot_node
+from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
+from ros_helpers import set_parameter_like_cli
+from test_ros_node import collect, graph, start  # noqa: F401 (graph is a fixture)
+
+#: The node must answer within this (the requirement of issue 7, item 6).
+ANSWER = 1.0
+
+
+def timed_call(graph, client, request):
+    """Wait for the service (discovery is not what is measured), then time one call."""
+    graph.spin_until(client.service_is_ready, 20, f"service {client.srv_name}")
+    start_time = time.monotonic()
+    future = client.call_async(request)
+    graph.spin_until(future.done, 20, f"response of {client.srv_name}")
+    return future.result(), time.monotonic() - start_time
+
+
+def busy(seconds):
+    """Hold the GIL like a long solve does (pure Python bytecode, no sleep)."""
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        pass
+
+
+def slow_steps(monkeypatch, seconds):
+    """Make every step hold the GIL for ``seconds``; returns the list of their start times."""
+    real = Shoot.step
+    started = []
+
+    def step(self, dt=None):
+        started.append(time.monotonic())
+        busy(seconds)
+        return real(self, dt)
+
+    monkeypatch.setattr(Shoot, "step", step)
+    return started
+
+
+def test_services_and_parameters_answer_while_a_step_runs_for_seconds(graph, monkeypatch, tmp_path):
+    node = start(graph, state_file=str(tmp_path / "s.npz"))
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    graph.spin_until(lambda: node.shoot.t > 0, 10, "a tick")
+    started = slow_steps(monkeypatch, 4.0)
+    clients = {name: tester.create_client(kind, f"{fq}/{name}") for name, kind in
+               [("pause", SetBool), ("save_state", Trigger), ("reset", Trigger),
+                ("get_parameters", GetParameters), ("set_parameters", SetParameters)]}
+    for client in clients.values():
+        graph.spin_until(client.service_is_ready, 20, client.srv_name)
+    graph.spin_until(lambda: started, 10, "a slow step")
+    took = {}
+    _, took["get_parameters"] = timed_call(graph, clients["get_parameters"],
+                                           GetParameters.Request(names=["growth_time"]))
+    response, took["set_parameters"] = timed_call(graph, clients["set_parameters"], SetParameters.Request(
+        parameters=[Parameter("growth_time", value=36000.0).to_parameter_msg()]))
+    assert response.results[0].successful, response.results[0].reason
+    response, took["pause"] = timed_call(graph, clients["pause"], SetBool.Request(data=True))
+    assert response.success and "after the step in progress" in response.message
+    t_published = node.loop.stable.t
+    response, took["save_state"] = timed_call(graph, clients["save_state"], Trigger.Request())
+    assert response.success, response.message
+    response, took["reset"] = timed_call(graph, clients["reset"], Trigger.Request())
+    assert response.success and "after the step in progress" in response.message
+    assert max(took.values()) < ANSWER, took
+    monkeypatch.undo()
+    # Gazebo semantics: the step in progress finished, then pause and reset, in that order
+    graph.spin_until(lambda: node.paused and node.shoot.t == 0.0, 20, "pause, then reset")
+    assert node.shoot.params["growth_time"] == 36000.0
+    assert Shoot.load(str(tmp_path / "s.npz")).t == t_published  # the last published state
+
+
+def test_a_tick_of_36000_sub_steps_keeps_publishing_and_says_it_is_behind(graph):
+    node = start(graph, time_step=0.01)  # 180 s per tick in 0.01 s steps
+    tester = graph.node()
+    ns = node.get_namespace()
+    tips = collect(graph, tester, PointStamped, f"{ns}/tip")
+    diags = collect(graph, tester, DiagnosticArray, f"{ns}/diagnostics")
+    graph.spin_until(lambda: len(tips) >= 6, 20, "tips while the first tick is computed")
+    stamps = [msg_to_seconds(m.header.stamp) for m in tips]
+    assert np.all(np.diff(stamps) > 0) and stamps[-1] < 180.0  # progress inside one tick
+    client = tester.create_client(GetParameters, f"{node.get_fully_qualified_name()}"
+                                                 "/get_parameters")
+    _, took = timed_call(graph, client, GetParameters.Request(names=["time_step"]))
+    assert took < ANSWER
+    graph.spin_until(lambda: diags and diags[-1].status[0].level == DiagnosticStatus.WARN, 20,
+                     "a falling-behind warning")
+    assert "falling behind" in diags[-1].status[0].message
+
+
+def test_any_exception_in_a_step_restores_the_last_good_state_pauses_and_reports(graph,
+                                                                                  monkeypatch):
+    node = start(graph)
+    tester = graph.node()
+    diags = collect(graph, tester, DiagnosticArray, f"{node.get_namespace()}/diagnostics")
+    graph.spin_until(lambda: node.shoot.t > 0, 10, "a tick")
+    real = Shoot.step
+
+    def broken(self, dt=None):
+        real(self, dt)  # the state moved on ...
+        raise RuntimeError("boom")  # ... and then something failed
+
+    monkeypatch.setattr(Shoot, "step", broken)
+    graph.spin_until(lambda: node.paused, 10, "the node to pause")
+    assert "RuntimeError: boom" in node.loop.failure.message
+    assert node.shoot.t == node.loop.stable.t  # the last published state, not the half step
+    graph.spin_until(lambda: diags and diags[-1].status[0].level == DiagnosticStatus.ERROR, 10,
+                     "ERROR")
+    values = diagnostic_values(diags[-1].status[0])
+    assert "boom" in diags[-1].status[0].message and "boom" in values["error"]
+    assert values["solver_converged"] == "false"
+    monkeypatch.undo()
+    t_fail = node.shoot.t
+    response = graph.call(tester.create_client(SetBool, f"{node.get_fully_qualified_name()}"
+                                                        "/pause"), SetBool.Request(data=False))
+    assert response.success and "retrying" in response.message
+    graph.spin_until(lambda: node.shoot.t > t_fail, 10, "running again")
+
+
+@pytest.mark.parametrize("name, text, reason", [
+    ("rate", "1e-320", "subnormal"),
+    ("time_step", "1e-320", "subnormal"),
+    ("rate", "1e-300", "sub-steps"),
+    ("time_scale", "1e-310", "subnormal"),
+])
+def test_degenerate_rates_and_steps_are_refused(graph, name, text, reason):
+    node = start(graph)
+    tester = graph.node()
+    result, printed = set_parameter_like_cli(graph, tester, node.get_fully_qualified_name(),
+                                             name, text)
+    assert not result.successful and reason in printed, printed
+    assert f"parameter '{name}'" in printed, printed
+    t0 = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t0, 10, "the simulation to go on")
+
+
+def test_save_fails_then_succeeds_without_killing_the_node(graph, tmp_path):
+    node = start(graph, state_file="/nonexistent_dir/x.npz")
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    save = tester.create_client(Trigger, f"{fq}/save_state")
+    response = graph.call(save, Trigger.Request())
+    assert not response.success
+    assert "/nonexistent_dir/x.npz" in response.message and ".tmp-" not in response.message
+    target = tmp_path / "ok.npz"
+    assert set_parameter_like_cli(graph, tester, fq, "state_file", str(target))[0].successful
+    response = graph.call(save, Trigger.Request())  # the same logging call site, now INFO
+    assert response.success and target.exists(), response.message
+    assert set_parameter_like_cli(graph, tester, fq, "state_file", "/nonexistent_dir/x.npz")[0] \
+        .successful
+    assert not graph.call(save, Trigger.Request()).success
+    t0 = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t0, 10, "the node to live on")
+
+
+def test_save_removes_stale_temporaries_and_fsyncs_before_the_rename(tmp_path, monkeypatch):
+    from morphorod_ros.shoot_node import save_atomically
+    shoot = Shoot(n_elements=8)
+    path = str(tmp_path / "state.npz")
+    dead = 2**22 + 12345  # above the default pid_max: no such process
+    stale = tmp_path / f"state.npz.tmp-{dead}"
+    stale.write_bytes(b"half a file")
+    other = tmp_path / "other.npz.tmp-1"  # another target's: not ours to remove
+    other.write_bytes(b"x")
+    events = []
+    real_fsync, real_replace = os.fsync, os.replace
+    monkeypatch.setattr(os, "fsync", lambda fd: (events.append("fsync"), real_fsync(fd))[1])
+    monkeypatch.setattr(os, "replace", lambda a, b: (events.append("replace"),
+                                                     real_replace(a, b))[1])
+    save_atomically(shoot, path)
+    assert events[:2] == ["fsync", "replace"]
+    assert not stale.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other.npz.tmp-1", "state.npz"]
+    assert Shoot.load(path).t == shoot.t
+    with pytest.raises(OSError, match="nonexistent"):
+        save_atomically(shoot, "/nonexistent_dir/x.npz")
+
+
+def test_light_bursts_log_changes_of_state_only(graph):
+    from geometry_msgs.msg import Vector3Stamped
+    node = start(graph)
+    lines = []
+    real_logger = node.get_logger()
+
+    class Spy:
+        def __getattr__(self, name):
+            return getattr(real_logger, name)
+
+        def info(self, msg, **kw):
+            lines.append(msg)
+            return real_logger.info(msg, **kw)
+
+    node.get_logger = lambda: Spy()
+    tester = graph.node()
+    pub = tester.create_publisher(Vector3Stamped, f"{node.get_namespace()}/light_direction", 10)
+    graph.spin_until(lambda: pub.get_subscription_count() > 0, 10, "the light subscription")
+    received = []
+    for i in range(60):
+        msg = Vector3Stamped()
+        msg.header.frame_id = "world"
+        msg.vector.x, msg.vector.y = math.cos(i / 10), math.sin(i / 10)
+        pub.publish(msg)
+        received.append(msg)
+    graph.spin_until(lambda: node.shoot.light is not None and
+                     abs(node.shoot.light[1] - math.sin(5.9)) < 1e-9, 10, "the last light")
+    dark = Vector3Stamped()
+    pub.publish(dark)
+    graph.spin_until(lambda: node.shoot.light is None, 10, "darkness")
+    light_lines = [line for line in lines if "light toward" in line or "darkness" in line]
+    assert len(light_lines) == 2, light_lines  # the first direction, then darkness
+    assert shoot_node.LIGHT_LOG_PERIOD >= 1.0
