@@ -35,6 +35,8 @@ from morphorod_core.shoot import Shoot
 RATE_SPAN = 5.0
 #: Longest single wait of the worker: it re-checks its stop flag at least this often (s).
 _MAX_WAIT = 0.25
+#: The falling-behind warning is logged at most once per this many seconds.
+PACE_WARNING_PERIOD = 10.0
 #: Most plant-time sub-steps one tick may plan (a float count beyond this is a parameter error).
 MAX_SUBSTEPS = 1e12
 
@@ -122,6 +124,7 @@ class SimulationLoop:
         self._tick_log: deque[tuple[float, float]] = deque()
         self._tick_start = 0.0
         self.busy_since: float | None = None  # wall time (monotonic) the current sub-step began
+        self._next_pace_warning = 0.0
         self._thread = threading.Thread(target=self._run, name="morphorod-physics", daemon=True)
 
     # ------------------------------------------------------------------ control (any thread)
@@ -315,12 +318,14 @@ class SimulationLoop:
 
     def _check_pace(self) -> None:
         rate, rtf, logged = self.achieved_rates()
+        now = time.monotonic()
         if logged >= 3 and self._tick_log[-1][0] - self._tick_log[0][0] >= 2.0 \
-                and rtf < 0.9 * self.time_scale:
+                and rtf < 0.9 * self.time_scale and now >= self._next_pace_warning:
+            self._next_pace_warning = now + PACE_WARNING_PERIOD
             self._log.warning(
                 f"physics cannot keep up: {rtf:.4g}x real time of {self.time_scale:g}x requested "
                 f"({rate:.3g} ticks/s of {self.rate:g}); lower time_scale, raise time_step or "
-                "use fewer elements", throttle_duration_sec=10.0)
+                "use fewer elements")
 
     def _fail(self, message: str, exc: BaseException | None = None) -> None:
         """Pause with the reason (the state is the last good one); wakes a waiting ~/step."""

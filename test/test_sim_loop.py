@@ -1,0 +1,132 @@
+"""The node's physics worker without ROS: pacing, commands between sub-steps, failures."""
+
+import logging
+import threading
+import time
+
+import pytest
+
+from morphorod_core.shoot import Shoot
+from morphorod_ros.sim_loop import MAX_SUBSTEPS, SimulationLoop, tick_plan
+
+
+class Log:
+    def __init__(self):
+        self.lines = []
+
+    def __getattr__(self, level):
+        return lambda msg, **kw: self.lines.append((level, msg))
+
+
+def make_loop(rate=20.0, time_scale=3600.0, n=8):
+    published = []
+    log = Log()
+    loop = SimulationLoop(Shoot(n_elements=n), rate, time_scale, published.append, log)
+    return loop, published, log
+
+
+def wait(condition, timeout=10.0):
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def test_tick_plan():
+    assert tick_plan(600.0, 10.0, 60.0) == (60.0, 1, 60.0)
+    assert tick_plan(3600.0, 20.0, 90.0) == (180.0, 2, 90.0)
+    with pytest.raises(ValueError, match="sub-steps"):
+        tick_plan(1e6, 1e-300, 90.0)
+    with pytest.raises(ValueError, match="sub-steps"):
+        tick_plan(3600.0, 10.0, 360.0 / (10 * MAX_SUBSTEPS))
+    with pytest.raises(ValueError, match="not a usable plant time"):
+        tick_plan(600.0, 5e-324, 60.0)
+
+
+def test_ticks_publish_exact_plant_times_and_commands_run_between_sub_steps():
+    loop, published, _ = make_loop()
+    loop.start()
+    try:
+        wait(lambda: len(published) >= 3)
+        times = [s.t for s in published]
+        assert all(b - a == pytest.approx(180.0) for a, b in zip(times, times[1:]))
+        seen = []
+        command = loop.call(lambda lp: seen.append(threading.current_thread().name) or 7, 2.0)
+        assert command.done.is_set() and command.value == 7
+        assert seen == ["morphorod-physics"]  # the worker runs it, not the caller
+        command = loop.call(lambda lp: 1 / 0, 2.0)
+        assert isinstance(command.error, ZeroDivisionError)  # reported, the worker lives on
+        n = len(published)
+        wait(lambda: len(published) > n)
+    finally:
+        assert loop.stop()
+
+
+def test_a_command_waits_for_the_step_in_progress(monkeypatch):
+    loop, published, _ = make_loop()
+    real = Shoot.step
+    gate = threading.Event()
+    started = threading.Event()
+
+    def step(self, dt=None):
+        started.set()
+        gate.wait(10)
+        return real(self, dt)
+
+    monkeypatch.setattr(Shoot, "step", step)
+    loop.start()
+    try:
+        assert started.wait(10)
+        command = loop.call(lambda lp: lp.set_paused(True), 0.3)
+        assert not command.done.is_set()  # the step goes on ...
+        t_before = loop.stable.t
+        gate.set()
+        assert command.wait(10)  # ... and the pause follows it
+        assert loop.paused and loop.shoot.t > t_before
+        assert published[-1].t == loop.shoot.t  # the paused state was published
+    finally:
+        gate.set()
+        assert loop.stop()
+
+
+def test_an_exception_puts_back_the_last_published_state(monkeypatch):
+    loop, published, log = make_loop()
+    real = Shoot.step
+
+    def step(self, dt=None):
+        real(self, dt)
+        raise KeyError("half-way")
+
+    loop.start()
+    try:
+        wait(lambda: published)
+        monkeypatch.setattr(Shoot, "step", step)
+        wait(lambda: loop.paused)
+        assert "KeyError" in loop.failure.message and loop.failure.iterations is None
+        assert loop.shoot.t == loop.stable.t == published[-1].t
+        assert loop.shoot is not loop.stable  # the live shoot is a copy of the published one
+        assert any(level == "error" and "half-way" in msg for level, msg in log.lines)
+        monkeypatch.undo()
+        loop.call(lambda lp: lp.set_paused(False), 2.0)
+        assert loop.failure is None
+        n = len(published)
+        wait(lambda: len(published) > n)
+    finally:
+        assert loop.stop()
+
+
+def test_falling_behind_is_logged_with_the_real_time_factor():
+    loop, published, log = make_loop(rate=50.0, time_scale=1e6, n=24)  # 20000 s per tick
+    loop.start()
+    try:
+        wait(lambda: any(level == "warning" for level, _ in log.lines), 20)
+    finally:
+        assert loop.stop()
+    (msg,) = [m for level, m in log.lines if level == "warning"]
+    assert "cannot keep up" in msg and "x real time of 1e+06x requested" in msg
+
+
+def test_works_with_a_standard_logger():
+    loop = SimulationLoop(Shoot(n_elements=4), 10.0, 600.0, lambda s: None,
+                          logging.getLogger("morphorod.test"))
+    assert loop.call(lambda lp: lp.shoot.t, 1.0).value == 0.0  # not started: runs in the caller
