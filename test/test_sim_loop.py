@@ -47,9 +47,11 @@ def test_ticks_publish_exact_plant_times_and_commands_run_between_sub_steps():
     loop, published, _ = make_loop()
     loop.start()
     try:
-        wait(lambda: len(published) >= 3)
-        times = [s.t for s in published]
-        assert all(b - a == pytest.approx(180.0) for a, b in zip(times, times[1:]))
+        wait(lambda: len(published) >= 6, 30)
+        # a tick of 180 s = 2 sub-steps of 90 s; one that overran its budget (the first, when
+        # numba loads its kernels) was published half-way
+        diffs = {round(b.t - a.t, 6) for a, b in zip(published, published[1:])}
+        assert diffs <= {90.0, 180.0} and 180.0 in diffs, diffs
         seen = []
         command = loop.call(lambda lp: seen.append(threading.current_thread().name) or 7, 2.0)
         assert command.done.is_set() and command.value == 7
