@@ -192,7 +192,11 @@ def residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, scratch4):
 # ----------------------------------------------------------------------------- Jacobian
 @_jit
 def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, scratch33):
-    """rod._jacobian_blocks scattered into LAPACK band storage ``ab`` (3·8+1, 6N), zeroed here."""
+    """rod._jacobian_blocks scattered into band storage ``ab`` (6N, 3·8+1), zeroed here.
+
+    ``ab`` is LAPACK's band storage transposed (``ab[j, kl + ku + i − j] = A[i, j]``), so each
+    matrix column is contiguous, as in LAPACK's Fortran order.
+    """
     n = h.shape[0]
     ab[:, :] = 0.0
     Jri = scratch33[0]
@@ -312,58 +316,59 @@ def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, scratch33):
                 dmu = -0.5 * m_ref * hci * R[j, i]
                 if e > 0:  # δ_0 ≡ 0
                     col = r0 - 3 + j
-                    ab[_KV + r0 + i - col, col] = -Jri[j, i] - GA[i, j]
-                    ab[_KV + r0 + 3 + i - col, col] = DE[i, j]
+                    ab[col, _KV + r0 + i - col] = -Jri[j, i] - GA[i, j]
+                    ab[col, _KV + r0 + 3 + i - col] = DE[i, j]
                 col = r0 + j
-                ab[_KV + r0 + i - col, col] = dmu
-                ab[_KV + r0 + 3 + i - col, col] = -1.0 if i == j else 0.0
+                ab[col, _KV + r0 + i - col] = dmu
+                ab[col, _KV + r0 + 3 + i - col] = -1.0 if i == j else 0.0
                 col = r0 + 3 + j
-                ab[_KV + r0 + i - col, col] = Jri[i, j] - GB[i, j]
-                ab[_KV + r0 + 3 + i - col, col] = DE1[i, j]
+                ab[col, _KV + r0 + i - col] = Jri[i, j] - GB[i, j]
+                ab[col, _KV + r0 + 3 + i - col] = DE1[i, j]
                 if e < n - 1:  # M_N ≡ 0
                     col = r0 + 6 + j
-                    ab[_KV + r0 + i - col, col] = dmu
-                    ab[_KV + r0 + 3 + i - col, col] = 1.0 if i == j else 0.0
+                    ab[col, _KV + r0 + i - col] = dmu
+                    ab[col, _KV + r0 + 3 + i - col] = 1.0 if i == j else 0.0
 
 
 # ----------------------------------------------------------------------------- band LU (LAPACK)
 @_jit
 def band_lu(ab, kl, ku, piv):
-    """In-place LU with partial pivoting of a band matrix (LAPACK dgbtf2, same storage).
+    """In-place LU with partial pivoting of a band matrix (LAPACK dgbtf2; storage transposed as
+    in :func:`band_jacobian`, so ``ab.T`` is what ``dgbtrf`` returns).
 
     Returns 0, or j + 1 if the pivot of column j is exactly zero (LAPACK's info)."""
-    n = ab.shape[1]
+    n = ab.shape[0]
     kv = kl + ku
     info = 0
     ju = 0
     for j in range(n):
         km = min(kl, n - 1 - j)
         jp = 0
-        big = abs(ab[kv, j])
+        big = abs(ab[j, kv])
         for p in range(1, km + 1):
-            v = abs(ab[kv + p, j])
+            v = abs(ab[j, kv + p])
             if v > big:
                 big = v
                 jp = p
         piv[j] = j + jp
-        if ab[kv + jp, j] != 0.0:
+        if ab[j, kv + jp] != 0.0:
             ju = max(ju, min(j + ku + jp, n - 1))
             if jp != 0:
                 for c in range(j, ju + 1):
                     r = kv + j - c
-                    tmp = ab[r + jp, c]
-                    ab[r + jp, c] = ab[r, c]
-                    ab[r, c] = tmp
+                    tmp = ab[c, r + jp]
+                    ab[c, r + jp] = ab[c, r]
+                    ab[c, r] = tmp
             if km > 0:
-                rp = 1.0 / ab[kv, j]
+                rp = 1.0 / ab[j, kv]
                 for p in range(1, km + 1):
-                    ab[kv + p, j] *= rp
+                    ab[j, kv + p] *= rp
                 for c in range(j + 1, ju + 1):
-                    y = ab[kv + j - c, c]
+                    y = ab[c, kv + j - c]
                     if y != 0.0:
                         base = kv + j - c
                         for p in range(1, km + 1):
-                            ab[base + p, c] -= ab[kv + p, j] * y
+                            ab[c, base + p] -= ab[j, kv + p] * y
         elif info == 0:
             info = j + 1
     return info
@@ -372,7 +377,7 @@ def band_lu(ab, kl, ku, piv):
 @_jit
 def band_solve(ab, kl, ku, piv, b):
     """Solve with the factors of :func:`band_lu` in place (LAPACK dgbtrs, no transpose)."""
-    n = ab.shape[1]
+    n = ab.shape[0]
     kv = kl + ku
     for j in range(n - 1):
         lm = min(kl, n - 1 - j)
@@ -384,13 +389,13 @@ def band_solve(ab, kl, ku, piv, b):
         bj = b[j]
         if bj != 0.0:
             for p in range(1, lm + 1):
-                b[j + p] -= ab[kv + p, j] * bj
+                b[j + p] -= ab[j, kv + p] * bj
     for j in range(n - 1, -1, -1):
         if b[j] != 0.0:
-            b[j] /= ab[kv, j]
+            b[j] /= ab[j, kv]
             bj = b[j]
             for i in range(max(0, j - kv), j):
-                b[i] -= ab[kv + i - j, j] * bj
+                b[i] -= ab[j, kv + i - j] * bj
 
 
 # ----------------------------------------------------------------------------- Newton
@@ -414,7 +419,7 @@ def newton(q, m, h, u_rest, K, n_mid, m_ref, tol, max_iter, max_rotation_step):
     res_t = np.empty((n, 6))
     phi_t = np.empty((n, 3))
     Rm_t = np.empty((n, 3, 3))
-    ab = np.zeros((3 * _BAND + 1, size))
+    ab = np.zeros((size, 3 * _BAND + 1))  # LAPACK band storage, transposed
     piv = np.empty(size, np.int64)
     dx = np.empty(size)
     dth = np.zeros((n + 1, 3))

@@ -1,21 +1,27 @@
 #!/usr/bin/env python3
-"""Benchmark of morphorod_core: per-step cost vs N, scaling exponent, and the 40-hour run.
+"""Benchmark of morphorod_core: per-step cost and where it goes, scaling in N, the 40-hour run.
 
-Prints (all measured in this run, on the reduced paper case ℓ0 = 6.8 cm, Table 1):
-  1. wall time per step (mechanics + biology) for N = 64 … 2048, Newton iterations per step,
-     and simulated hours per wall second at the default time step;
-  2. the fitted scaling exponent of the step time between N = 256 and N = 2048;
-  3. a 40-hour run: error of the tip trajectory against a converged run (N = 256,
-     dt = τr/128) for candidate (N, dt), and the wall time of the cheapest one within 1 %.
-Targets (issue #2): ≤ 5 ms/step at N = 128; exponent ≤ 1.2; 40-h run < 20 s.
+Every figure is measured in this run on the reduced paper case (ℓ0 = 6.8 cm, Table 1), with the
+compiled kernels (morphorod_core/kernels.py) and, as the baseline, the numpy code they mirror
+(MORPHOROD_KERNELS=numpy behaviour), alternating the two and keeping the best of k (the machine
+may be shared: the load average is printed with each section):
+  1. wall and CPU time per step for N = 64 … 4096 at the default time step; fitted scaling
+     exponent between N = 256 and 4096 (target ≤ 1.0);
+  2. the per-step breakdown at N = 128: equilibrium (residual + band Jacobian assembly, band LU,
+     solve), growth kinematics, delay histories, memories, statoliths and stimuli, the rest
+     (Python glue);
+  3. the 40-hour run: tip error against a converged run (N = 256, dt = τr/128) for candidate
+     (N, dt), each candidate's wall time, and the cheapest within 1 % of the horizontal tip
+     excursion (target ≤ 0.8 s, 1000× the authors' FEniCS code at ~790 s; milestone 1.6 s).
 
-    ./dev bench            # everything (the converged reference takes about a minute)
-    ./dev bench --quick    # step-time table only
+    ./dev bench            # everything (a few minutes)
+    ./dev bench --quick    # step times and breakdown only
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import sys
 import time
@@ -24,81 +30,283 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from morphorod_core import Shoot, ShootParams  # noqa: E402
+from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
+from morphorod_core import history, rod, shoot as shoot_mod, statoliths  # noqa: E402
+from morphorod_core.growth import GrowthKinematics  # noqa: E402
 
 HOUR = 3600.0
+FENICS_40H = 790.0  # s: the authors' code for the 40 hours (issue 8, measured on this machine)
+COMPILED = kernels.ENABLED  # numba importable and not disabled by MORPHOROD_KERNELS=numpy
 
 
-def step_time(n: int, steps: int, repeats: int = 3) -> tuple[float, float]:
-    """Median wall time per step (s) and mean Newton iterations, after a warm-up hour."""
-    shoot = Shoot(ShootParams.paper_constant(), n_elements=n)
-    shoot.advance(HOUR)
-    best = []
-    iters = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+class use_kernels:
+    """Context manager: run with the compiled kernels on or off."""
+
+    def __init__(self, enabled: bool):
+        self.enabled, self.saved = enabled and COMPILED, kernels.ENABLED
+
+    def __enter__(self):
+        kernels.ENABLED = self.enabled
+
+    def __exit__(self, *exc):
+        kernels.ENABLED = self.saved
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) every kernel before anything is timed."""
+    with use_kernels(True):
+        Shoot(ShootParams.paper_constant(), n_elements=8).advance(HOUR)
+
+
+# ------------------------------------------------------------------------------ 1. step time
+def step_time(n: int, steps: int, compiled: bool) -> tuple[float, float, float]:
+    """Wall and CPU time per step (s) and mean Newton iterations, after a warm-up hour."""
+    with use_kernels(compiled):
+        shoot = Shoot(ShootParams.paper_constant(), n_elements=n)
+        shoot.advance(HOUR)
+        iters = 0
+        w0, c0 = time.perf_counter(), time.process_time()
         for _ in range(steps):
-            iters.append(shoot.step().iterations)
-        best.append((time.perf_counter() - t0) / steps)
-    return float(np.median(best)), float(np.mean(iters))
+            iters += shoot.step().iterations
+        return ((time.perf_counter() - w0) / steps, (time.process_time() - c0) / steps,
+                iters / steps)
 
 
-def tip_trajectory(n: int, dt: float, hours: float, sample: float = 600.0):
-    """Tip positions every `sample` seconds of a reduced paper run, and the wall time."""
-    shoot = Shoot(ShootParams.paper_constant(time_step=dt), n_elements=n)
-    out = [shoot.tip]
-    t0 = time.perf_counter()
-    for _ in range(int(round(hours * HOUR / sample))):
-        shoot.advance(sample)
-        out.append(shoot.tip)
-    return np.array(out), time.perf_counter() - t0
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="only the step-time table")
-    ap.add_argument("--hours", type=float, default=40.0, help="length of the accuracy run")
-    args = ap.parse_args(argv)
-
-    dt_default = ShootParams()["time_step"]  # the step-time table uses the default step
-    print(f"== step time, reduced paper case (dt = {dt_default:g} s) ==")
-    print(f"{'N':>6} {'ms/step':>9} {'Newton it':>10} {'plant h / wall s':>17}")
-    sizes = [64, 128, 256, 512, 1024, 2048]
-    times = {}
+def step_table(sizes, repeats: int) -> dict:
+    dt = ShootParams.paper_constant()["time_step"]
+    print(f"== step time, reduced paper case, dt = {dt:g} s ({load()}) ==")
+    print(f"best of {repeats}, compiled and numpy runs alternating")
+    print(f"{'N':>6} {'ms/step':>9} {'CPU ms':>8} {'numpy ms':>9} {'speed-up':>9} "
+          f"{'Newton it':>10} {'plant h / wall s':>17}")
+    out = {}
     for n in sizes:
-        steps = max(20, int(4000 / n))
-        t, it = step_time(n, steps)
-        times[n] = t
-        print(f"{n:>6} {t * 1e3:>9.3f} {it:>10.2f} {dt_default / t / HOUR:>17.1f}")
+        steps = max(10, int(4000 / n))
+        fast, slow = [], []
+        for _ in range(repeats):
+            fast.append(step_time(n, steps, True))
+            slow.append(step_time(n, steps, False))
+        f = min(fast)
+        s = min(slow)
+        out[n] = f[0]
+        print(f"{n:>6} {f[0] * 1e3:>9.3f} {f[1] * 1e3:>8.3f} {s[0] * 1e3:>9.3f} "
+              f"{s[0] / f[0]:>8.1f}x {f[2]:>10.2f} {dt / f[0] / HOUR:>17.1f}", flush=True)
     big = np.array([n for n in sizes if n >= 256], float)
-    slope = np.polyfit(np.log(big), np.log([times[int(n)] for n in big]), 1)[0]
-    print(f"scaling exponent, N = 256..2048: {slope:.3f}   (target <= 1.2)")
-    print(f"N = 128: {times[128] * 1e3:.3f} ms/step   (target <= 5 ms)")
-    if args.quick:
-        return 0
+    if len(big) >= 2:
+        slope = np.polyfit(np.log(big), np.log([out[int(n)] for n in big]), 1)[0]
+        print(f"scaling exponent, N = {int(big[0])}..{int(big[-1])}: {slope:.3f}   "
+              "(target <= 1.0)")
+    return out
 
-    hours = args.hours
-    print(f"\n== {hours:g}-hour reduced paper run: accuracy vs cost ==")
-    ref, ref_wall = tip_trajectory(256, 720.0 / 128, hours)
+
+# ------------------------------------------------------------------------------ 2. breakdown
+class Breakdown:
+    """Exclusive wall time per category of wrapped functions (time in nested ones subtracted)."""
+
+    def __init__(self):
+        self.total: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+        self._stack: list[float] = []
+        self._undo: list = []
+
+    def wrap(self, owner, name: str, category: str, inclusive: bool = False) -> None:
+        fn = getattr(owner, name)
+        stack, total, calls = self._stack, self.total, self.calls
+
+        @functools.wraps(fn)
+        def timed(*args, **kwargs):
+            stack.append(0.0)
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                dt = time.perf_counter() - t0
+                inner = stack.pop()
+                total[category] = total.get(category, 0.0) + dt - (0.0 if inclusive else inner)
+                calls[category] = calls.get(category, 0) + 1
+                if stack:
+                    stack[-1] += dt
+
+        setattr(owner, name, timed)
+        self._undo.append((owner, name, fn))
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for owner, name, fn in reversed(self._undo):
+            setattr(owner, name, fn)
+
+
+def breakdown(n: int, hours: float, compiled: bool) -> tuple[dict, float, int]:
+    with use_kernels(compiled):
+        shoot = Shoot(ShootParams.paper_constant(), n_elements=n)
+        shoot.advance(HOUR)
+        with Breakdown() as b:
+            equilibrium = "equilibrium (compiled Newton)" if compiled else None
+            if compiled:
+                b.wrap(kernels, "newton", equilibrium)
+            else:
+                b.wrap(rod, "residual", "equilibrium: residual")
+                b.wrap(rod, "_jacobian_blocks", "equilibrium: Jacobian assembly")
+                b.wrap(rod, "_factor", "equilibrium: band LU (LAPACK)")
+                b.wrap(rod, "_lu_solve", "equilibrium: band solve (LAPACK)")
+                b.wrap(rod, "_newton", "equilibrium: Newton glue")
+            for name in ("element_lengths_sigma", "regr_integral_sigma", "exit_time_sigma",
+                         "split_long_elements_sigma"):
+                b.wrap(GrowthKinematics, name, "growth kinematics")
+            for name in ("at", "push", "set_horizon"):
+                b.wrap(history.DelayHistory, name, "delay histories")
+            b.wrap(shoot_mod, "_memory_step", "memories (§6)")
+            b.wrap(shoot_mod, "rest_curvature_increment", "rest curvature (§6)")
+            b.wrap(kernels, "relax_statoliths_lagrange", "statoliths (§7)")
+            b.wrap(statoliths, "relax_statoliths_moving", "statoliths (§7)")
+            b.wrap(statoliths, "relax_statoliths", "statoliths (§7)")
+            b.wrap(Shoot, "_stimuli", "stimuli (§6)")
+            b.wrap(Shoot, "_guess", "warm start")
+            b.wrap(Shoot, "_refresh_geometry", "geometry (centreline)")
+            b.wrap(Shoot, "step", "total", inclusive=True)
+            steps0 = shoot.steps
+            shoot.advance(hours * HOUR)
+        steps = shoot.steps - steps0
+        total = b.total.pop("total")
+        parts = {k: v / steps for k, v in b.total.items()}
+        parts["the rest (Python glue)"] = total / steps - sum(parts.values())
+        return parts, total / steps, steps
+
+
+def print_breakdown(n: int) -> None:
+    print(f"\n== where a step goes, N = {n}, dt = 90 s, 5 plant hours ({load()}) ==")
+    fast, fast_total, _ = breakdown(n, 5.0, True)
+    slow, slow_total, _ = breakdown(n, 5.0, False)
+    print(f"{'':<36} {'compiled':>10} {'numpy':>10}   (ms per step, timers included)")
+    keys = list(dict.fromkeys(list(slow) + list(fast)))
+    keys.sort(key=lambda k: (k == "the rest (Python glue)", -slow.get(k, fast.get(k, 0.0))))
+    for k in keys:
+        f = fast.get(k)
+        s = slow.get(k)
+        print(f"{k:<36} {'' if f is None else f'{f * 1e3:10.3f}':>10} "
+              f"{'' if s is None else f'{s * 1e3:10.3f}':>10}")
+    print(f"{'total':<36} {fast_total * 1e3:10.3f} {slow_total * 1e3:10.3f}")
+    with use_kernels(True):  # the compiled Newton's parts, on a converged state of the run
+        shoot = Shoot(ShootParams.paper_constant(), n_elements=n)
+        shoot.advance(HOUR)
+        parts = kernel_parts(shoot)
+    print("inside the compiled Newton (µs per call): "
+          + ", ".join(f"{k} {v * 1e6:.1f}" for k, v in parts.items()))
+
+
+def kernel_parts(shoot: Shoot, repeats: int = 200) -> dict:
+    """Best-of time of each compiled kernel on the shoot's current equilibrium."""
+    p = shoot.params
+    n = shoot.n_elements
+    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t)
+    n_mid = rod.contact_force_mid(h, loads)
+    m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+    q, m = shoot._rod.quaternions, shoot._rod.moments
+    u_rest = shoot._u_rest
+    res, phi, Rm = np.empty((n, 6)), np.empty((n, 3)), np.empty((n, 3, 3))
+    ab = np.zeros((6 * n, 3 * rod._BAND + 1))
+    piv = np.empty(6 * n, np.int64)
+    b = np.ones(6 * n)
+    s4, s33 = np.empty((4, 4)), np.empty((15, 3, 3))
+
+    def best(fn):
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t0)
+        return min(ts)
+
+    out = {"residual": best(lambda: kernels.residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi,
+                                                     Rm, s4)),
+           "band Jacobian assembly": best(lambda: kernels.band_jacobian(
+               phi, Rm, m, h, K, n_mid, m_ref, ab, s33))}
+    lu = ab.copy()
+    out["band LU"] = best(lambda: (lu.__setitem__(slice(None), ab),
+                                   kernels.band_lu(lu, rod._BAND, rod._BAND, piv)))
+    out["band solve"] = best(lambda: kernels.band_solve(lu, rod._BAND, rod._BAND, piv, b.copy()))
+    out["whole solve from the equilibrium"] = best(lambda: kernels.newton(
+        q, m, h, u_rest, K, n_mid, m_ref, p["solver.tolerance"], p["solver.max_iterations"],
+        0.5))
+    return out
+
+
+# ------------------------------------------------------------------------------ 3. 40-hour run
+def tip_trajectory(n: int, dt: float, hours: float, compiled: bool = True,
+                   sample: float = 600.0):
+    """Tip positions every ``sample`` s of a reduced paper run; wall and CPU time of the run."""
+    with use_kernels(compiled):
+        shoot = Shoot(ShootParams.paper_constant(time_step=dt), n_elements=n)
+        out = [shoot.tip]
+        w0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(int(round(hours * HOUR / sample))):
+            shoot.advance(sample)
+            out.append(shoot.tip)
+        return np.array(out), time.perf_counter() - w0, time.process_time() - c0
+
+
+CANDIDATES = [(24, 120.0), (32, 120.0), (40, 200.0), (48, 200.0), (64, 200.0), (48, 120.0),
+              (64, 90.0), (128, 90.0)]
+
+
+def long_run(hours: float, repeats: int) -> int:
+    print(f"\n== {hours:g}-hour reduced paper run: accuracy and cost ({load()}) ==")
+    ref, ref_wall, _ = tip_trajectory(256, 720.0 / 128, hours)
     scale = float(np.max(np.hypot(ref[:, 0], ref[:, 1])))
-    print(f"converged reference N = 256, dt = 5.625 s: {ref_wall:.1f} s wall; "
-          f"max horizontal tip excursion {scale * 1e3:.3f} mm")
-    print(f"{'N':>5} {'dt [s]':>7} {'max |tip - ref| / excursion':>28} {'wall [s]':>9}")
+    print(f"converged reference N = 256, dt = 5.625 s: {ref_wall:.1f} s wall; max horizontal "
+          f"tip excursion {scale * 1e3:.3f} mm")
+    check, _, _ = tip_trajectory(128, 720.0 / 64, hours)
+    print(f"its own convergence: N = 128, dt = 11.25 s differs from it by "
+          f"{np.max(np.linalg.norm(check - ref, axis=1)) / scale:.4%} of the excursion")
+    print(f"error = max over the run (every 600 s) of |tip - ref| / excursion; wall and CPU: best "
+          f"of {repeats}, compiled and numpy alternating")
+    print(f"{'N':>5} {'dt [s]':>7} {'error':>9} {'wall [s]':>9} {'CPU [s]':>8} {'numpy [s]':>10} "
+          f"{'speed-up':>9} {'vs FEniCS':>10}")
     best = None
-    for n, dt in [(24, 180.0), (32, 120.0), (32, 90.0), (48, 90.0), (64, 90.0), (64, 45.0),
-                  (128, 90.0), (128, 45.0)]:
-        tips, wall = tip_trajectory(n, dt, hours)
+    for n, dt in CANDIDATES:
+        runs, base = [], []
+        for _ in range(repeats):
+            runs.append(tip_trajectory(n, dt, hours, True))
+            base.append(tip_trajectory(n, dt, hours, False)[1])
+        tips = runs[0][0]
+        wall = min(r[1] for r in runs)
+        cpu = min(r[2] for r in runs)
         err = float(np.max(np.linalg.norm(tips - ref, axis=1))) / scale
         ok = err < 0.01
-        print(f"{n:>5} {dt:>7.1f} {err:>28.4%} {wall:>9.2f} {'within 1 %' if ok else ''}")
+        print(f"{n:>5} {dt:>7.1f} {err:>9.4%} {wall:>9.3f} {cpu:>8.3f} {min(base):>10.3f} "
+              f"{min(base) / wall:>8.1f}x {FENICS_40H / wall * 40.0 / hours:>9.0f}x"
+              f"{'  within 1 %' if ok else ''}", flush=True)
         if ok and (best is None or wall < best[2]):
-            best = (n, dt, wall, err)
+            best = (n, dt, wall, err, cpu)
     if best is None:
         print("no candidate within 1 %")
         return 1
     print(f"cheapest within 1 %: N = {best[0]}, dt = {best[1]:g} s: {hours:g} plant hours in "
-          f"{best[2]:.2f} s wall (target < 20 s), error {best[3]:.3%}")
+          f"{best[2]:.3f} s wall, {best[4]:.3f} s CPU (target <= 0.8 s on a quiet machine; "
+          f"milestone 1.6 s), error {best[3]:.3%}   ({load()})")
     return 0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="step times and breakdown only")
+    ap.add_argument("--hours", type=float, default=40.0, help="length of the accuracy run")
+    ap.add_argument("--repeats", type=int, default=3, help="best of k for each timing")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[64, 128, 256, 512, 1024, 2048, 4096])
+    args = ap.parse_args(argv)
+    if not COMPILED:
+        print("note: numba is not installed or MORPHOROD_KERNELS=numpy: both columns are numpy")
+    warm_up()
+    step_table(args.sizes, args.repeats)
+    print_breakdown(128)
+    if args.quick:
+        return 0
+    return long_run(args.hours, args.repeats)
 
 
 if __name__ == "__main__":

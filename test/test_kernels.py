@@ -58,9 +58,9 @@ def test_band_jacobian_matches_numpy_blocks():
         ref = np.zeros((3 * rod._BAND + 1, pat.size))
         ref[pat.band_rows, pat.band_cols] = rod._jacobian_blocks(
             phi, Rm, x, h, K, n_mid, m_ref).reshape(-1)[pat.mask]
-        ab = np.full_like(ref, np.nan)  # the kernel must zero what it does not fill
+        ab = np.full_like(ref.T, np.nan)  # the kernel must zero what it does not fill
         kernels.band_jacobian(phi, Rm, x.moments, h, K, n_mid, m_ref, ab, np.empty((15, 3, 3)))
-        assert np.allclose(ab, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        assert np.allclose(ab.T, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
 def test_band_lu_and_solve_match_lapack():
@@ -77,16 +77,16 @@ def test_band_lu_and_solve_match_lapack():
             ab[kl + ku + i - j, j] = dense[i, j]
     lu_ref, piv_ref, info = lapack.dgbtrf(ab.copy(), kl, ku)
     assert info == 0
-    lu, piv = ab.copy(), np.empty(n, np.int64)
+    lu, piv = ab.T.copy(), np.empty(n, np.int64)  # the kernels' storage is LAPACK's transposed
     assert kernels.band_lu(lu, kl, ku, piv) == 0
     assert np.array_equal(piv, piv_ref) and np.any(piv != np.arange(n))
-    assert np.allclose(lu, lu_ref, rtol=0, atol=1e-10 * np.abs(lu_ref).max())
+    assert np.allclose(lu.T, lu_ref, rtol=0, atol=1e-10 * np.abs(lu_ref).max())
     b = rng.standard_normal(n)
     x = b.copy()
     kernels.band_solve(lu, kl, ku, piv, x)
     assert np.allclose(dense @ x, b, rtol=0, atol=1e-10)
-    singular = ab.copy()
-    singular[:, 5] = 0.0
+    singular = ab.T.copy()
+    singular[5] = 0.0
     assert kernels.band_lu(singular, kl, ku, np.empty(n, np.int64)) == 6  # LAPACK's info
 
 
