@@ -203,6 +203,41 @@ class DelayHistory:
         # convex form: w = 0 and w = 1 reproduce the stored samples bit for bit
         return (1.0 - w) * self._values[start + k] + w * self._values[start + k + 1]
 
+    def at_many(self, t_queries, order: int = 1) -> np.ndarray:
+        """:meth:`at` for several times at once, stacked (len(t_queries), n_points, n_comp).
+
+        Each read is a weighted sum of stored samples; the weights of all reads go into one
+        matrix applied in a single product (a step's Gauss-point reads cost one call, not one per
+        point). Equal to :meth:`at` per time to round-off.
+        """
+        start, stop = self._start, self._stop
+        live = self._times[start:stop]
+        n = stop - start
+        W = np.zeros((len(t_queries), n))
+        for row, t_query in enumerate(t_queries):
+            t = float(t_query)
+            if math.isnan(t):
+                raise ValueError("DelayHistory.at_many: t_query is NaN")
+            if order == 3 and n >= 4 and live[1] <= t < live[n - 2]:
+                k = int(np.searchsorted(live, t, side="right")) - 1
+                W[row, k - 1:k + 3] = self._cubic_weights(live, k, t)
+            elif n == 1 or t <= live[0]:
+                W[row, 0] = 1.0
+            else:
+                k = min(int(np.searchsorted(live, t, side="right")) - 1, n - 2)
+                w = (t - live[k]) / (live[k + 1] - live[k])
+                W[row, k], W[row, k + 1] = 1.0 - w, w
+        return np.tensordot(W, self._values[start:stop], axes=1)
+
+    @staticmethod
+    def _cubic_weights(live, k: int, t: float) -> list:
+        a, b, c, d = (float(x) for x in live[k - 1:k + 3])
+        ta, tb, tc, td = t - a, t - b, t - c, t - d
+        return [tb * tc * td / ((a - b) * (a - c) * (a - d)),
+                ta * tc * td / ((b - a) * (b - c) * (b - d)),
+                ta * tb * td / ((c - a) * (c - b) * (c - d)),
+                ta * tb * tc / ((d - a) * (d - b) * (d - c))]
+
     def _cubic(self, t: float):
         """Cubic Lagrange value at t from samples k−1 … k+2 around it, or None if not bracketed."""
         start, stop = self._start, self._stop
@@ -211,12 +246,7 @@ class DelayHistory:
         if n < 4 or not live[1] <= t < live[n - 2]:
             return None
         k = int(np.searchsorted(live, t, side="right")) - 1  # 1 <= k <= n - 3
-        a, b, c, d = (float(x) for x in live[k - 1:k + 3])
-        ta, tb, tc, td = t - a, t - b, t - c, t - d
-        w = np.array([tb * tc * td / ((a - b) * (a - c) * (a - d)),
-                      ta * tc * td / ((b - a) * (b - c) * (b - d)),
-                      ta * tb * td / ((c - a) * (c - b) * (c - d)),
-                      ta * tb * tc / ((d - a) * (d - b) * (d - c))])
+        w = np.array(self._cubic_weights(live, k, t))
         return np.tensordot(w, self._values[start + k - 1:start + k + 3], axes=1)
 
     # ------------------------------------------------------------------------------ refinement

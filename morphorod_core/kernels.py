@@ -564,3 +564,51 @@ def _rate(e, h, tau_a, out):
         d = e[i, 0] * h[i, 0] + e[i, 1] * h[i, 1] + e[i, 2] * h[i, 2]
         for j in range(3):
             out[i, j] = (e[i, j] - d * h[i, j]) / tau_a
+
+
+# ----------------------------------------------------------------------------- geometry
+@_jit
+def centerline(phi, Rm, h, base):
+    """rod.centerline from the element frames: p_{e+1} = p_e + h_e R_mid,e c(φ_e)."""
+    n = h.shape[0]
+    p = np.empty((n + 1, 3))
+    p[0, 0], p[0, 1], p[0, 2] = base[0], base[1], base[2]
+    a0 = a1 = a2 = 0.0  # running sum from the base, added to it last (as the numpy cumsum)
+    for e in range(n):
+        p0, p1, p2 = phi[e, 0], phi[e, 1], phi[e, 2]
+        theta2, w2, _ = _chord_coefficients(p0, p1, p2)
+        c0 = w2 * p0 * p2
+        c1 = w2 * p1 * p2
+        c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
+        R = Rm[e]
+        he = h[e]
+        a0 += he * (R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2)
+        a1 += he * (R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2)
+        a2 += he * (R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2)
+        p[e + 1, 0] = a0 + base[0]
+        p[e + 1, 1] = a1 + base[1]
+        p[e + 1, 2] = a2 + base[2]
+    return p
+
+
+@_jit
+def extrapolate(q_prev, q_cur, m_prev, m_cur, ratio):
+    """Shoot._guess: frames q_cur exp(ratio log(q_prev⁻¹ q_cur)) (base kept), moments linear."""
+    n = q_cur.shape[0]
+    q = np.empty_like(q_cur)
+    m = np.empty_like(m_cur)
+    qc = np.empty(4)
+    rel = np.empty(4)
+    d = np.empty(3)
+    ex = np.empty(4)
+    for k in range(n):
+        qc[0], qc[1], qc[2], qc[3] = -q_prev[k, 0], -q_prev[k, 1], -q_prev[k, 2], q_prev[k, 3]
+        _quat_mul(qc, q_cur[k], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], d)
+        _quat_exp(ratio * d[0], ratio * d[1], ratio * d[2], ex)
+        _quat_mul(q_cur[k], ex, q[k])
+        for i in range(3):
+            m[k, i] = m_cur[k, i] + ratio * (m_cur[k, i] - m_prev[k, i])
+    for i in range(4):
+        q[0, i] = q_cur[0, i]
+    return q, m

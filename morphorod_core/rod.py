@@ -383,6 +383,9 @@ def centerline(quaternions: np.ndarray, h: np.ndarray, base=(0.0, 0.0, 0.0),
     ``frames`` may pass precomputed :func:`element_frames` to avoid recomputing them.
     """
     phi, Rm = element_frames(quaternions) if frames is None else frames
+    if kernels.ENABLED:  # the compiled twin of the lines below
+        return kernels.centerline(np.ascontiguousarray(phi), np.ascontiguousarray(Rm),
+                                  np.ascontiguousarray(h, float), np.asarray(base, float))
     chord = np.einsum("nij,nj->ni", Rm, _chord(phi))
     p = np.empty((h.shape[0] + 1, 3))
     p[0] = base

@@ -51,14 +51,15 @@ def _memory_step(w0, hist: DelayHistory, start: float, dt: float, tau: float):
     interpolation at Gauss points, the convolution ``w1 = e^{−dt/τ} w0 + ∫ e^{−(t1−t)/τ} s/τ dt``
     by Gauss–Legendre, and the step average from the exact identity ``∫w = ∫s − τ (w1 − w0)``.
     """
-    s = [hist.at(start + c * dt, order=3) for c in _GL_NODES]
+    # one batched read: the three Gauss points, then the step's ends
+    s = hist.at_many([start + c * dt for c in _GL_NODES] + [start, start + dt], order=3)
     mean_s = _GL_WEIGHTS[0] * s[0] + _GL_WEIGHTS[1] * s[1] + _GL_WEIGHTS[2] * s[2]
     if tau == 0.0:
-        return hist.at(start + dt, order=3), mean_s
+        return s[4], mean_s
     a = dt / tau
     if a > 2.0:  # kernel too sharp for the rule: exact integrator for a linear stimulus
         E, wa, wb = _relax_weights(dt, tau)
-        w1 = E * w0 + wa * hist.at(start, order=3) + wb * hist.at(start + dt, order=3)
+        w1 = E * w0 + wa * s[3] + wb * s[4]
     else:
         k = _GL_WEIGHTS * a * np.exp(-a * (1.0 - _GL_NODES))
         w1 = math.exp(-a) * w0 + k[0] * s[0] + k[1] * s[1] + k[2] * s[2]
@@ -96,6 +97,7 @@ class Shoot:
         self._params = params
         self._n_initial = int(n_elements)
         self._light: np.ndarray | None = None
+        self._inputs_cache = None  # (params, σ, (h, K, loads)) of the reduced model
         self._init_state()
 
     # ------------------------------------------------------------------ construction / reset
@@ -133,6 +135,15 @@ class Shoot:
     # ------------------------------------------------------------------ physics inputs
     def _mechanics_inputs(self, sigma: np.ndarray, t: float):
         """Element lengths, stiffnesses (§3, §5) and dead loads (§3) at time t (nodes σ)."""
+        p = self._params
+        cached = self._inputs_cache
+        if cached is not None and cached[0] is p and cached[1] is sigma:
+            return cached[2]  # reduced model: nothing depends on time
+        out = self._mechanics_inputs_at(sigma, t)
+        self._inputs_cache = (p, sigma, out) if p["reduced_model"] else None
+        return out
+
+    def _mechanics_inputs_at(self, sigma: np.ndarray, t: float):
         p = self._params
         h = self._kin.element_lengths_sigma(sigma, t)
         sigma_mid = 0.5 * (sigma[:-1] + sigma[1:])
@@ -186,6 +197,9 @@ class Shoot:
             return cur.copy()
         t_prev, prev = self._prev
         ratio = (t1 - self._t) / (self._t - t_prev)
+        if kernels.ENABLED:  # the compiled twin of the lines below
+            return RodState(*kernels.extrapolate(prev.quaternions, cur.quaternions, prev.moments,
+                                                 cur.moments, ratio))
         dq = quat_log(quat_mul(quat_conj(prev.quaternions), cur.quaternions))
         q = quat_mul(cur.quaternions, quat_exp(ratio * dq))
         q[0] = cur.quaternions[0]
@@ -648,6 +662,7 @@ class Shoot:
                               for k, v in values.items()})
         shoot = cls.__new__(cls)
         shoot._params = params
+        shoot._inputs_cache = None
         shoot._restore(d)
         return shoot
 

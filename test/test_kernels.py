@@ -165,3 +165,23 @@ def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
             out.append(shoot.tip)
         tips[enabled] = np.array(out)
     assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-12)
+
+
+def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
+    from morphorod_core.shoot import Shoot as _Shoot
+
+    x, h, *_ = _problem(13, 8, 0.3)
+    phi, Rm = rod.element_frames(x.quaternions)
+    base = np.array([0.01, -0.02, 0.03])
+    got = kernels.centerline(phi, Rm, h, base)
+    monkeypatch.setattr(kernels, "ENABLED", False)
+    ref = rod.centerline(x.quaternions, h, base=base)
+    assert np.allclose(got, ref, rtol=0, atol=1e-15)
+    prev, *_ = _problem(13, 9, 0.3)
+    shoot = _Shoot.__new__(_Shoot)  # only the fields _guess reads
+    shoot._rod, shoot._prev, shoot._t = x, (10.0, prev), 100.0
+    ref = shoot._guess(190.0)
+    q, m = kernels.extrapolate(prev.quaternions, x.quaternions, prev.moments, x.moments, 1.0)
+    assert np.allclose(q, ref.quaternions, rtol=0, atol=1e-14)
+    assert np.array_equal(q[0], x.quaternions[0])
+    assert np.allclose(m, ref.moments, rtol=0, atol=1e-20)

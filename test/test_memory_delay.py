@@ -283,3 +283,23 @@ def test_push_validates_time_and_shape():
         h.push(np.nan, np.zeros((2, 3)))
     with pytest.raises(ValueError):
         DelayHistory(0.0, np.zeros(3), 1.0)
+
+
+def test_at_many_equals_at_for_every_case():
+    """Batched reads (one product for a step's Gauss points) agree with single reads: before the
+    start, linear near the ends, cubic inside, extrapolated after the last sample."""
+    rng = np.random.default_rng(4)
+    hist = DelayHistory(0.0, rng.standard_normal((5, 2)), horizon=1e9)
+    assert np.array_equal(hist.at_many([3.0], order=3)[0], hist.at(3.0, order=3))
+    times = np.cumsum(rng.uniform(0.5, 2.0, 9))
+    for t in times:
+        hist.push(t, rng.standard_normal((5, 2)))
+    queries = [-1.0, 0.0, 0.3, times[0], times[1] + 0.1, times[4] + 0.4, times[-2] + 0.01,
+               times[-1], times[-1] + 0.7]
+    for order in (1, 3):
+        got = hist.at_many(queries, order=order)
+        assert got.shape == (len(queries), 5, 2)
+        for row, t in zip(got, queries):
+            assert np.allclose(row, hist.at(t, order=order), rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="NaN"):
+        hist.at_many([1.0, float("nan")])
