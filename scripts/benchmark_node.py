@@ -16,7 +16,8 @@ process subscribes to ``tip`` and ``diagnostics`` and measures, after a warm-up:
   the jitter of the tip arrival intervals seen here.
 
 It stops at the first time_scale that is not sustained (unless --all) and prints the highest
-sustained one. Figures depend on the machine and on the plant's age (elements are added as the
+sustained one. First it times one tick's publishing in this process (``--publish-only``: just
+that), the message objects against the serialized messages the node sends, alternating. Figures depend on the machine and on the plant's age (elements are added as the
 shoot grows): the element count at the end of each window is printed.
 """
 
@@ -158,6 +159,72 @@ def measure(time_scale: float, args, domain: int) -> dict:
     }
 
 
+def publishing_cost(n_elements: int, repeats: int, domain: int) -> None:
+    """Per-tick publishing cost in this process: the message objects vs the serialized bytes.
+
+    One tick publishes the centerline (PoseArray), the tip and the marker, each to a topic with a
+    matched subscriber, from a default shoot of ``n_elements`` grown one plant hour. Both ways
+    are timed alternately, best and median of ``repeats`` ticks each.
+    """
+    from geometry_msgs.msg import PoseArray
+    from visualization_msgs.msg import Marker
+
+    from morphorod_core.parameters import ShootParams
+    from morphorod_core.shoot import Shoot
+    from morphorod_ros import ros_conversions as conv
+
+    shoot = Shoot(ShootParams(), n_elements=n_elements)
+    shoot.advance(3600.0)
+    context = rclpy.Context()
+    context.init(domain_id=domain)
+    node = rclpy.node.Node("publish_benchmark", context=context)
+    pubs = {}
+    for kind, topic in ((PoseArray, "centerline"), (PointStamped, "tip"),
+                        (Marker, "centerline_marker")):
+        pubs[topic] = node.create_publisher(kind, topic, 10)
+        node.create_subscription(kind, topic, lambda msg: None, 10)
+    width = 2.0 * shoot.params["radius"]
+
+    def objects():
+        stamp = conv.plant_time_to_msg(shoot.t)
+        positions = shoot.positions
+        pubs["centerline"].publish(conv.pose_array(positions, shoot.quaternions, "world", stamp))
+        pubs["tip"].publish(conv.point_stamped(positions[-1], "world", stamp))
+        pubs["centerline_marker"].publish(conv.centerline_marker(positions, "world", stamp,
+                                                                 width=width))
+
+    def serialized():
+        stamp = conv.plant_time_to_msg(shoot.t)
+        positions = shoot.positions
+        pubs["centerline"].publish(conv.pose_array_cdr(positions, shoot.quaternions, "world",
+                                                       stamp))
+        pubs["tip"].publish(conv.point_stamped(positions[-1], "world", stamp))
+        pubs["centerline_marker"].publish(conv.centerline_marker_cdr(positions, "world", stamp,
+                                                                     width=width))
+
+    times = {objects: [], serialized: []}
+    try:
+        for fn in (objects, serialized):  # warm-up: templates, DDS matching
+            for _ in range(20):
+                fn()
+        for _ in range(repeats):
+            for fn in (objects, serialized):
+                t0 = time.perf_counter()
+                fn()
+                times[fn].append(time.perf_counter() - t0)
+    finally:
+        node.destroy_node()
+        context.try_shutdown()
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg())
+    print(f"publishing per tick (PoseArray + tip + marker), N = {shoot.n_elements}, {repeats} "
+          f"ticks each, alternating (load average {load}):")
+    for fn, label in ((objects, "message objects (before)"), (serialized, "serialized (now)")):
+        print(f"  {label:<26} best {min(times[fn]) * 1e3:7.3f} ms   median "
+              f"{statistics.median(times[fn]) * 1e3:7.3f} ms")
+    print(f"  target <= 2 ms per tick; speed-up (median) "
+          f"{statistics.median(times[objects]) / statistics.median(times[serialized]):.0f}x")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scales", type=float, nargs="+",
@@ -171,8 +238,13 @@ def main(argv=None) -> int:
     parser.add_argument("--all", action="store_true", help="go on after a failing scale")
     parser.add_argument("--age", type=float, default=0.0,
                         help="start from a shoot grown this many plant hours (via ~/load_state)")
+    parser.add_argument("--publish-only", action="store_true",
+                        help="only the in-process publishing cost, no node runs")
     args = parser.parse_args(argv)
     domain = 1 + (os.getpid() * 31) % 229
+    publishing_cost(args.n_elements or 128, 300, domain)
+    if args.publish_only:
+        return 0
     args.state = None
     age_text = ""
     if args.age > 0:
