@@ -87,6 +87,15 @@
       load: [0.0, 1.0e-06, 0.0]
       # apical force P, world frame (§3) [N]; 3 finite numbers, norm <= 1e+150
       tip_force: [1.0e-07, 1.0e-07, 0.0]
+    mesh:
+      # graded mesh: mature elements (out of the growth zone) are merged up to max_element_length + (grading - 1) x their distance below the growing part; 1 = refined everywhere (§4, docs/design.md); [1, 3]; read-only
+      grading: 1.2
+      # longest merged mature element of the graded mesh (docs/design.md) [m]; (0, 10]; read-only
+      max_length: 0.04
+      # length below the growing part kept at max_element_length by the graded mesh (docs/design.md) [m]; [0, 10]; read-only
+      fine_length: 0.005
+      # graded mesh: a merge may move the rest shape by at most this fraction of the merged length (docs/design.md); (0, 1]; read-only
+      shape_tolerance: 0.001
     solver:
       # Newton tolerance on the scaled equilibrium residual [rad]; [1e-15, 0.001]
       tolerance: 1.0e-10

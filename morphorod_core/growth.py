@@ -18,22 +18,22 @@ element length ``h`` this limits S-based runs to about ``τg ln(h / ulp(ℓ0))``
 has a twin ``*_sigma`` indexed by ``σ = ℓ0 − S``, the material distance from the tip (the
 kinematics needs ``x0 = σ/ℓg`` anyway), which keeps full relative precision down to the float
 range: :class:`~morphorod_core.shoot.Shoot` stores σ. σ node arrays are given **base first**
-(σ strictly decreasing), the order of every node field, so element lengths come out positive
-and :class:`Refinement` indices refer to that order.
+(σ strictly decreasing), the order of every node field, so element lengths come out positive.
+The mesh on these points (refinement of the zone, coarsening of the mature part) is
+:mod:`morphorod_core.mesh`.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from typing import Any, Callable, Mapping, NamedTuple
+from typing import Any, Callable, Mapping
 
 import numpy as np
 
 __all__ = [
     "Profile", "UniformProfile", "LinearProfile", "BellProfile", "TabulatedProfile",
-    "make_profile", "PROFILES", "GrowthClock", "GrowthKinematics", "Refinement",
-    "split_long_elements", "split_long_elements_sigma",
+    "make_profile", "PROFILES", "GrowthClock", "GrowthKinematics",
 ]
 
 _EPS = np.finfo(float).eps
@@ -483,37 +483,6 @@ class GrowthClock:
 
 
 # ============================================================================ kinematics (§4)
-class Refinement(NamedTuple):
-    """Result of :func:`split_long_elements` (``nodes`` in S, increasing) or
-    :func:`split_long_elements_sigma` (``nodes`` in σ, decreasing: base first in both cases), the
-    new mesh and how to carry fields onto it.
-
-    A node field ``f`` maps as ``(1 − w) f[left] + w f[right]`` (``w`` = weight in current arc
-    length; kept nodes have ``left == right`` and ``w == 0``, so they copy exactly); new element
-    ``j`` lies inside old element ``element_parent[j]``.
-    """
-
-    nodes: np.ndarray
-    node_left: np.ndarray
-    node_right: np.ndarray
-    node_weight: np.ndarray
-    element_parent: np.ndarray
-
-    def interpolate_nodes(self, values, axis: int = 0) -> np.ndarray:
-        """Carry a node field (old node index along ``axis``) onto the new nodes."""
-        v = np.asarray(values)
-        a = np.take(v, self.node_left, axis=axis)
-        b = np.take(v, self.node_right, axis=axis)
-        shape = [1] * v.ndim
-        shape[axis] = -1
-        w = self.node_weight.reshape(shape)
-        return (1.0 - w) * a + w * b
-
-    def interpolate_elements(self, values, axis: int = 0) -> np.ndarray:
-        """Carry an element field onto the new elements (children copy their parent)."""
-        return np.take(np.asarray(values), self.element_parent, axis=axis)
-
-
 class GrowthKinematics:
     """Closed-form material map of tip growth (§4) for any REGR profile and runtime τg.
 
@@ -535,7 +504,6 @@ class GrowthKinematics:
         self.profile = make_profile(profile)
         self.reduced = bool(reduced)
         self.clock = clock if clock is not None else GrowthClock(growth_time)
-        self._resolution_warned = False
         l0, lg = self.length0, self.zone_length
         self._T_base = float(self.profile.T(l0 / lg))
         if l0 >= lg:  # base starts mature: s = S up to ℓ0 − ℓg, ℓ = ℓ0 + ℓg θ
@@ -788,102 +756,30 @@ class GrowthKinematics:
         """Inverse map σ(s, t) = ℓ0 − S(s, t) for current arc lengths 0 ≤ s ≤ ℓ(t) (§4)."""
         return _out(self._material_from(*self._inverse_inputs(s, t), sigma=True))
 
-    # ------------------------------------------------------------------ refinement (§4)
-    def split_long_elements(self, S_nodes, t, max_length) -> Refinement | None:
-        """Split every element longer than ``max_length`` into the fewest equal pieces in current
-        arc length (§4 refinement); ``None`` if no element is too long. See :class:`Refinement`.
+    # ------------------------------------------------------------------ for the mesh (mesh.py)
+    def positions_sigma(self, sigma, t, S=None):
+        """Arc length s, tip distance d = ℓ − s (accurate near the tip) and the zone mask of the
+        material points σ at time t; ``S`` (same shape) gives the exact s = S of initially mature
+        points (the S-based refinement)."""
+        return self._s_and_d(self._sigma(sigma), t, S)
 
-        Nodes are material coordinates S (strictly increasing). Float S cannot resolve material
-        points closer to the tip than ~ulp(ℓ0): this form warns when that costs more than 0.1 %
-        of an element length and raises ``RuntimeError`` when new nodes would collide (after
-        ~``τg ln(max_length / ulp(ℓ0))``). :meth:`split_long_elements_sigma` has no such limit.
+    def material_from_positions(self, s, d, t, sigma: bool = True) -> np.ndarray:
+        """σ (or S if not ``sigma``) of the points at arc length s and tip distance d = ℓ − s at
+        time t (d is used in the zone, so σ keeps its relative precision at the tip)."""
+        s, d = np.broadcast_arrays(_f64(s), _f64(d))
+        theta = np.full(s.shape, float(self.clock.theta(t)))
+        return self._material_from(s, d, theta, sigma=sigma)
+
+    def mature_exit_time(self, s):
+        """t* of mature points (out of the zone) from their current arc length s (§4, §5).
+
+        A mature point is frozen at ``s = s_frozen0 − ℓg T(x0)`` and left the zone at the clock
+        ``θ* = −T(x0)``, so ``θ* = (s − s_frozen0)/ℓg``: the zone base moves at ℓg per unit θ.
+        Exact, and cheap enough to evaluate at quadrature points inside coarse elements.
         """
-        max_length = self._check_max_length(max_length)
-        S = np.asarray(S_nodes, dtype=float)
-        if S.ndim != 1 or S.size < 2 or np.any(np.diff(S) <= 0.0):
-            raise ValueError("split_long_elements: nodes must be a strictly increasing 1-D array")
-        S = self._material(S)
-        t = float(t)
-        ref = self._split(self.length0 - S, t, max_length, S)
-        if ref is not None:
-            self._check_resolution(S, t, max_length)
-            if np.any(np.diff(ref.nodes) <= 0.0):
-                raise RuntimeError(
-                    "split_long_elements: material coordinates can no longer resolve the tip (new "
-                    "nodes closer than ulp(ℓ0)); the run has outgrown float material coordinates: "
-                    "use split_long_elements_sigma")
-        return ref
-
-    def split_long_elements_sigma(self, sigma_nodes, t, max_length) -> Refinement | None:
-        """:meth:`split_long_elements` on nodes σ = ℓ0 − S given base first, i.e. **strictly
-        decreasing** (the order of every node field, tip last); ``Refinement.nodes`` are σ in the
-        same order and its indices refer to that order. σ keeps full relative precision at the
-        tip, so the refinement holds for arbitrarily long runs (MODEL §4)."""
-        max_length = self._check_max_length(max_length)
-        sigma = np.asarray(sigma_nodes, dtype=float)
-        if sigma.ndim != 1 or sigma.size < 2 or np.any(np.diff(sigma) >= 0.0):
-            raise ValueError("split_long_elements_sigma: nodes σ must be a strictly decreasing "
-                             "1-D array (base first)")
-        ref = self._split(self._sigma(sigma), float(t), max_length)
-        if ref is not None and np.any(np.diff(ref.nodes) >= 0.0):
-            raise RuntimeError("split_long_elements_sigma: new nodes coincide with old ones "
-                               "(σ below the float range)")
-        return ref
-
-    @staticmethod
-    def _check_max_length(max_length) -> float:
-        max_length = float(max_length)
-        if not (math.isfinite(max_length) and max_length > 0.0):
-            raise ValueError(f"max_length must be finite and > 0 m, got {max_length!r}")
-        return max_length
-
-    def _split(self, sigma: np.ndarray, t: float, max_length: float,
-               S: np.ndarray | None = None) -> Refinement | None:
-        """The refinement on base-first nodes σ; new nodes as S if ``S`` (the nodes in S) is given,
-        else as σ. Monotonicity of the result is checked by the caller."""
-        s, d, zone = self._s_and_d(sigma, t, S)
-        both = zone[:-1] & zone[1:]
-        L = np.where(both, d[:-1] - d[1:], np.diff(s))
-        long_ = L > max_length
-        if not np.any(long_):
-            return None
-        k = np.where(long_, np.maximum(np.ceil(L / max_length), 2.0), 1.0)
-        k = k + (L / k > max_length)  # rounding in the ceil
-        k = k.astype(np.intp)
-        N = sigma.size - 1
-        M = int(k.sum())
-        parent = np.repeat(np.arange(N), k)
-        first = np.cumsum(k) - k
-        i = np.arange(M) - first[parent]
-        w = i / k[parent]
-        new = i > 0
-        left = np.append(parent, N)
-        right = np.append(np.where(new, parent + 1, parent), N)
-        weight = np.append(w, 0.0)
-        X = sigma if S is None else S
-        nodes = np.append(X[parent], X[-1])
-        if np.any(new):
-            p, wn = parent[new], w[new]
-            s_new = (1.0 - wn) * s[p] + wn * s[p + 1]
-            d_new = (1.0 - wn) * d[p] + wn * d[p + 1]
-            theta = np.full(p.shape, float(self.clock.theta(t)))
-            X_new = self._material_from(s_new, d_new, theta, sigma=S is None)
-            lo, hi = (X[p + 1], X[p]) if S is None else (X[p], X[p + 1])
-            nodes[np.flatnonzero(new)] = np.clip(X_new, lo, hi)
-        return Refinement(nodes, left, right, weight, parent)
-
-    def _check_resolution(self, S: np.ndarray, t: float, max_length: float) -> None:
-        """Warn once when float material coordinates make element lengths uncertain by > 0.1 %
-        (error ≈ ulp(ℓ0) γ / h, γ ≈ e^{t/τg} at the tip for the uniform profile)."""
-        if self._resolution_warned:
-            return
-        err = np.spacing(self.length0) * float(np.max(self.stretch(S, t))) / max_length
-        if err > 1e-3:
-            self._resolution_warned = True
-            warnings.warn(f"growth refinement: material coordinates near the tip resolve element "
-                          f"lengths only to {err:.1e} (t = {t:g} s); float S runs out after about "
-                          "τg ln(max_length / ulp(ℓ0)): use the σ-based methods", RuntimeWarning,
-                          stacklevel=3)
+        if self.reduced:
+            return _out(np.full(_f64(s).shape, math.inf))
+        return self.clock.time((_f64(s) - self._s_frozen0) / self.zone_length)
 
     # ------------------------------------------------------------------ save / load
     def state_dict(self) -> dict[str, Any]:
@@ -916,14 +812,3 @@ class GrowthKinematics:
         return (f"GrowthKinematics(length0={self.length0!r}, zone_length={self.zone_length!r}, "
                 f"profile={self.profile.name!r}, reduced={self.reduced!r}, clock={self.clock!r})")
 
-
-def split_long_elements(kinematics: GrowthKinematics, S_nodes, t, max_length) -> Refinement | None:
-    """Module-level form of :meth:`GrowthKinematics.split_long_elements` (§4 refinement)."""
-    return kinematics.split_long_elements(S_nodes, t, max_length)
-
-
-def split_long_elements_sigma(kinematics: GrowthKinematics, sigma_nodes, t,
-                              max_length) -> Refinement | None:
-    """Module-level form of :meth:`GrowthKinematics.split_long_elements_sigma` (σ nodes, base
-    first)."""
-    return kinematics.split_long_elements_sigma(sigma_nodes, t, max_length)

@@ -233,6 +233,16 @@ PARAMETERS: tuple[Spec, ...] = (
     Spec("max_element_length", 1e-3, "m", "elements longer than this are split (growth refinement, "
          f"§4); a run stops with StepError beyond {MAX_ELEMENTS} elements",
          low=0.0, high=1.0, low_open=True, floor=1e-5),
+    Spec("mesh.grading", 1.2, "-", "graded mesh: mature elements (out of the growth zone) are "
+         "merged up to max_element_length + (grading - 1) x their distance below the growing part; "
+         "1 = refined everywhere (§4, docs/design.md)", low=1.0, high=3.0, runtime=False),
+    Spec("mesh.max_length", 0.04, "m", "longest merged mature element of the graded mesh "
+         "(docs/design.md)", low=0.0, high=10.0, low_open=True, runtime=False),
+    Spec("mesh.fine_length", 5e-3, "m", "length below the growing part kept at max_element_length "
+         "by the graded mesh (docs/design.md)", low=0.0, high=10.0, runtime=False),
+    Spec("mesh.shape_tolerance", 1e-3, "-", "graded mesh: a merge may move the rest shape by at "
+         "most this fraction of the merged length (docs/design.md)", low=0.0, high=1.0,
+         low_open=True, runtime=False),
     Spec("solver.tolerance", 1e-10, "rad", "Newton tolerance on the scaled equilibrium residual",
          low=1e-15, high=1e-3),
     Spec("solver.max_iterations", 30, "-", "Newton iterations before the solve is declared failed",

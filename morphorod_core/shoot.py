@@ -1,4 +1,4 @@
-"""The growing shoot: state, the staggered time step, refinement, runtime changes, save/load.
+"""The growing shoot: state, the staggered time step, the mesh, runtime changes, save/load.
 
 One step from t_n to t_{n+1} (docs/design.md, NUMERICS "Structure to exploit"): growth map and
 stiffness at t_{n+1} (§4, §5) → delayed stimuli from the histories → memory variables (exact
@@ -22,6 +22,7 @@ from .gravitropism import gravitropic_stimulus
 from .growth import GrowthKinematics
 from .history import DelayHistory
 from .errors import MorphorodError, SolverError, StepError
+from .mesh import coarsen_mature, split_long_elements_sigma
 from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
 from .phototropism import normalize_light, phototropic_stimulus
 from .proprioception import proprioceptive_stimulus
@@ -75,7 +76,10 @@ def _lagrange_weights(nodes, t: float) -> np.ndarray:
             if i != j:
                 w[i] *= (t - nodes[j]) / (nodes[i] - nodes[j])
     return w
-_FORMAT = "morphorod-shoot-2"  # 2: nodes stored as σ = ℓ0 − S (key "sigma") instead of S
+# 2: nodes stored as σ = ℓ0 − S (key "sigma") instead of S; 3: memories, statoliths and
+# histories only for the elements from the first growing one on (graded mesh). 2 still loads.
+_FORMAT = "morphorod-shoot-3"
+_READS = ("morphorod-shoot-2", _FORMAT)
 
 
 class Shoot:
@@ -116,7 +120,7 @@ class Shoot:
         self._q0 = quat_from_two_vectors(_Z, base / np.linalg.norm(base))
         self._u_rest = np.zeros((n, 3))
         self._w = {name: np.zeros((n, 2)) for name in _TROPISMS}
-        h, K, loads = self._mechanics_inputs(self._sigma, 0.0)
+        h, K, loads = self._mechanics_inputs(self._sigma, 0.0, 0)
         self._rod, self._last_solve = self._continuation_solve(
             straight_state(n, self._q0), h, np.zeros((n, 3)), K, loads)
         self._prev: tuple[float, RodState] | None = None
@@ -127,32 +131,45 @@ class Shoot:
                       for name in _TROPISMS}
         self._hist["vertical"] = DelayHistory(0.0, self._statoliths,
                                               3.5 * self._params["time_step"])
+        self._drop_mature()
 
     def reset(self) -> None:
         """Back to the initial state of the current parameters (t = 0, straight rest shape)."""
         self._init_state()
 
     # ------------------------------------------------------------------ physics inputs
-    def _mechanics_inputs(self, sigma: np.ndarray, t: float):
-        """Element lengths, stiffnesses (§3, §5) and dead loads (§3) at time t (nodes σ)."""
+    def _mechanics_inputs(self, sigma: np.ndarray, t: float, k: int):
+        """Element lengths, stiffnesses (§3, §5) and dead loads (§3) at time t (nodes σ; the
+        elements before ``k`` are mature).
+
+        Growing elements take E at their midpoint. A mature element, possibly merged from many
+        (mesh.py), takes the law at its own material points: the harmonic mean of E by 3-point
+        Gauss in arc length (series springs: the element's compliance ∫ ds / EI), with the exact
+        exit times of mature points ``kin.mature_exit_time(s)``.
+        """
         p = self._params
         cached = self._inputs_cache
         if cached is not None and cached[0] is p and cached[1] is sigma:
             return cached[2]  # reduced model: nothing depends on time
-        out = self._mechanics_inputs_at(sigma, t)
+        out = self._mechanics_inputs_at(sigma, t, k)
         self._inputs_cache = (p, sigma, out) if p["reduced_model"] else None
         return out
 
-    def _mechanics_inputs_at(self, sigma: np.ndarray, t: float):
+    def _mechanics_inputs_at(self, sigma: np.ndarray, t: float, k: int):
         p = self._params
         h = self._kin.element_lengths_sigma(sigma, t)
-        sigma_mid = 0.5 * (sigma[:-1] + sigma[1:])
         if p["reduced_model"]:
             E = np.full(h.shape, p["youngs_modulus"])
         else:
-            E = lignification.youngs_modulus(self._kin.exit_time_sigma(sigma_mid), t,
-                                             p["youngs_modulus"], p["youngs_modulus_mature"],
-                                             p["lignification_time"])
+            law = (p["youngs_modulus"], p["youngs_modulus_mature"], p["lignification_time"])
+            sigma_mid = 0.5 * (sigma[k:-1] + sigma[k + 1:])
+            E = np.empty(h.shape)
+            E[k:] = lignification.youngs_modulus(self._kin.exit_time_sigma(sigma_mid), t, *law)
+            if k:
+                s0 = np.concatenate([[0.0], np.cumsum(h[:k - 1])])
+                s_gauss = s0[:, None] + h[:k, None] * _GL_NODES[None, :]
+                E_g = lignification.youngs_modulus(self._kin.mature_exit_time(s_gauss), t, *law)
+                E[:k] = 1.0 / ((1.0 / E_g) @ _GL_WEIGHTS)
         EI = E * p.second_moment
         K = np.stack([EI, EI, EI * p.torsion_ratio], axis=1)
         f = np.asarray(p["perturbation.load"], float) - p.weight_per_length * _Z
@@ -210,8 +227,9 @@ class Shoot:
         p = self._params
         t0, t1 = self._t, self._t + dt
         sigma = self._sigma
-        sigma_mid = 0.5 * (sigma[:-1] + sigma[1:])
-        h1, K, loads = self._mechanics_inputs(sigma, t1)
+        k = self._first_active  # elements before k are mature: no growth, no biology fields
+        sigma_mid = 0.5 * (sigma[k:-1] + sigma[k + 1:])
+        h1, K, loads = self._mechanics_inputs(sigma, t1, k)
 
         # delayed stimuli and memory variables (§6): fourth-order step (cubic history reads,
         # Gauss–Legendre convolution, exact step averages), or the reference's backward Euler
@@ -230,7 +248,8 @@ class Shoot:
         # rest curvature (§6): step averages of the memories, exact REGR and oscillator integrals
         # (backward Euler: end-of-step values, oscillator sampled at t1)
         G_int = self._kin.regr_integral_sigma(sigma_mid, t0, t1)
-        u_rest = self._u_rest + rest_curvature_increment(
+        u_rest = self._u_rest.copy()
+        u_rest[k:] += rest_curvature_increment(
             G_int, p["radius"], t0, t1,
             w_grav=mean["gravitropism"], w_prop=mean["proprioception"],
             w_light=mean["phototropism"], beta=p["gravitropism.sensitivity"],
@@ -239,7 +258,7 @@ class Shoot:
             sense=p["oscillator.sense"])
         if euler and p["oscillator.sensitivity"]:
             v1 = oscillator.oscillator(t1, p["oscillator.period"], p["oscillator.sense"])
-            u_rest[:, :2] += (p["oscillator.sensitivity"] * G_int / p["radius"])[:, None] * v1
+            u_rest[k:, :2] += (p["oscillator.sensitivity"] * G_int / p["radius"])[:, None] * v1
 
         # equilibrium (§3); ``snap``: the branch was lost (a fold), look for a stable one afresh
         if snap:
@@ -251,7 +270,7 @@ class Shoot:
         # statoliths (§7): RK4 under the vertical interpolated (cubic in time) through the last
         # steps; for a stiff ratio dt/τa the exact update with the midpoint vertical
         frames = rod.frames if rod.frames is not None else element_frames(rod.quaternions)
-        R0, R1 = self._frames[1], frames[1]
+        R0, R1 = self._frames[1][k:], frames[1][k:]
         e1 = statoliths.vertical_in_directors(R1)
         tau_a = p["statolith_time"]
         if p["gravity"] == 0.0:
@@ -279,7 +298,7 @@ class Shoot:
 
                 h_stat = statoliths.relax_statoliths_moving(self._statoliths, vertical, t0, dt,
                                                             tau_a)
-        u1 = frames[0] / h1[:, None]
+        u1 = frames[0][k:] / h1[k:, None]
         stimuli = self._stimuli(h_stat, u1, R1)
         stimuli["vertical"] = e1
         return dict(t=t1, rod=rod, info=info, u_rest=u_rest, w=w_new, statoliths=h_stat,
@@ -299,7 +318,11 @@ class Shoot:
         if 3.5 * dt > self._hist["vertical"].horizon:  # keep the last three steps' verticals
             self._hist["vertical"].set_horizon(3.5 * dt)
         self._steps += 1
-        if not self._refine():
+        refined = self._refine()
+        self._drop_mature()
+        if self._coarsen() or refined:
+            self._refresh_geometry(None)
+        else:
             self._refresh_geometry(new["h"], new["frames"])
 
     def step(self, dt: float | None = None) -> SolveInfo:
@@ -344,8 +367,10 @@ class Shoot:
             return 1
         t1 = self._t + dt
         max_len = p["max_element_length"]
-        h1 = self._kin.element_lengths_sigma(self._sigma, t1)
-        est = int(np.sum(np.ceil(h1 / max_len)))
+        # only growing elements get longer; merged mature ones are long on purpose (mesh.py)
+        start = self._first_active if self._graded else 0
+        h1 = self._kin.element_lengths_sigma(self._sigma[start:], t1)
+        est = start + int(np.sum(np.ceil(h1 / max_len)))
         if est > MAX_ELEMENTS:
             raise StepError(f"growth to t = {t1:g} s needs about {est} elements of at most "
                             f"max_element_length = {max_len:g} m (limit {MAX_ELEMENTS}): shorten "
@@ -360,7 +385,7 @@ class Shoot:
         longest = float(np.max(h1))
         if longest <= 2.0 * max_len:
             return 1
-        ratio = float(np.max(h1 / self._h))
+        ratio = float(np.max(h1 / self._h[start:]))
         return max(1, math.ceil(math.log(ratio) / math.log(2.0)))
 
     def _step_once(self, dt: float) -> None:
@@ -420,44 +445,113 @@ class Shoot:
             count += 1
         return count
 
-    # ------------------------------------------------------------------ refinement (§4)
+    # ------------------------------------------------------------------ the mesh (§4, mesh.py)
+    @property
+    def _first_active(self) -> int:
+        """Index of the first element that still grows (its tip-side node is in the zone):
+        memories, statoliths and histories are kept from here on (they act only through G)."""
+        return self._sigma.shape[0] - 1 - self._statoliths.shape[0]
+
+    @property
+    def _graded(self) -> bool:
+        return self._params["mesh.grading"] > 1.0 and not self._params["reduced_model"]
+
     def _refine(self) -> bool:
-        """Split elements longer than ``max_element_length``; carry every field and history."""
+        """Split elements longer than ``max_element_length``; carry every field and history.
+
+        On the graded mesh only the growing elements are checked (merged mature ones are long
+        on purpose); on the refined mesh every element is, as the initial mesh may be coarse.
+        """
         if self._params["reduced_model"]:
             return False
-        split = self._kin.split_long_elements_sigma(self._sigma, self._t,
-                                                    self._params["max_element_length"])
+        k = self._first_active
+        start = k if self._graded else 0
+        split = split_long_elements_sigma(self._kin, self._sigma[start:], self._t,
+                                          self._params["max_element_length"])
         if split is None:
             return False
-        if split.nodes.shape[0] - 1 > MAX_ELEMENTS:
-            raise StepError(f"refinement needs {split.nodes.shape[0] - 1} elements (limit "
+        sigma_new = np.concatenate([self._sigma[:start], split.nodes])
+        if sigma_new.shape[0] - 1 > MAX_ELEMENTS:
+            raise StepError(f"refinement needs {sigma_new.shape[0] - 1} elements (limit "
                             f"{MAX_ELEMENTS}): raise max_element_length")
-        sigma_new, node_lo, node_hi, node_w = (split.nodes, split.node_left, split.node_right,
-                                               split.node_weight)
+        head = np.arange(start)
+        node_lo = np.concatenate([head, split.node_left + start])
+        node_hi = np.concatenate([head, split.node_right + start])
+        node_w = np.concatenate([np.zeros(start), split.node_weight])
+        k_new = start + int(np.count_nonzero(split.element_parent < k - start))
         q = self._rod.quaternions
         # node frames: geodesic interpolation between the bracketing old nodes
         rel = quat_log(quat_mul(quat_conj(q[node_lo]), q[node_hi]))
         q_new = quat_mul(q[node_lo], quat_exp(node_w[:, None] * rel))
-        m_new = split.interpolate_nodes(self._rod.moments)
+        m_new = (1.0 - node_w)[:, None] * self._rod.moments[node_lo] \
+            + node_w[:, None] * self._rod.moments[node_hi]
         # element fields: linear interpolation in material coordinate between old midpoints
         # (bracketed in −σ, increasing base to tip like S, negation exact)
         mid_old = -0.5 * (self._sigma[:-1] + self._sigma[1:])
         mid_new = -0.5 * (sigma_new[:-1] + sigma_new[1:])
-        lo, hi, w = _bracket(mid_old, mid_new)
 
-        def interp(a):
+        def interp(a, i_old, i_new):
+            lo, hi, w = _bracket(mid_old[i_old:], mid_new[i_new:])
             return (1.0 - w)[:, None] * a[lo] + w[:, None] * a[hi]
 
-        self._u_rest = interp(self._u_rest)
-        self._w = {k: interp(v) for k, v in self._w.items()}
-        hs = interp(self._statoliths)
+        self._u_rest = np.concatenate([self._u_rest[:start],
+                                       interp(self._u_rest[start:], start, start)])
+        self._w = {name: interp(v, k, k_new) for name, v in self._w.items()}
+        hs = interp(self._statoliths, k, k_new)
         self._statoliths = hs / np.linalg.norm(hs, axis=1, keepdims=True)
+        lo, hi, w = _bracket(mid_old[k:], mid_new[k_new:])
         for hist in self._hist.values():
             hist.remap_points(lo, hi, w)
         self._sigma = sigma_new
         self._rod = RodState(q_new, m_new)
         self._prev = None  # node count changed: no extrapolation across a refinement
-        self._refresh_geometry(None)
+        return True
+
+    def _drop_mature(self) -> None:
+        """Forget memories, statoliths and histories of elements that left the growth zone for
+        good (their tip-side node is out; exit is monotone in time): with G = 0 they can no
+        longer change the rest curvature (§6)."""
+        k = self._first_active
+        if self._params["reduced_model"]:
+            return
+        growing = self._kin.in_zone_sigma(self._sigma[k + 1:], self._t)
+        drop = int(np.argmax(growing))  # the tip node (σ = 0) is always in the zone
+        if drop == 0:
+            return
+        self._w = {name: v[drop:] for name, v in self._w.items()}
+        self._statoliths = self._statoliths[drop:]
+        n = self._statoliths.shape[0]
+        keep = np.arange(drop, drop + n)
+        for hist in self._hist.values():
+            hist.remap_points(keep, keep, np.zeros(n))
+
+    def _coarsen(self) -> bool:
+        """Merge mature elements up to the graded length (mesh.py); the rest rotation of each
+        merged element is the composition of its parts, the frames and moments of the kept
+        nodes (and of the previous step, for the warm start) are kept as they are."""
+        if not self._graded:
+            return False
+        p = self._params
+        k = self._first_active
+        if k < 2:
+            return False
+        h = self._kin.element_lengths_sigma(self._sigma[:k + 1], self._t)  # frozen in time
+        s_nodes = np.concatenate([[0.0], np.cumsum(h)])
+        c = coarsen_mature(s_nodes, self._u_rest[:k], k, p["max_element_length"],
+                           p["mesh.grading"], p["mesh.max_length"], p["mesh.fine_length"],
+                           p["mesh.shape_tolerance"])
+        if c is None:
+            return False
+        keep = np.concatenate([c.keep, np.arange(k + 1, self._sigma.shape[0])])
+        self._sigma = self._sigma[keep]
+        self._u_rest = np.concatenate([c.rest_curvature, self._u_rest[k:]])
+        self._rod = RodState(self._rod.quaternions[keep], self._rod.moments[keep])
+        if self._prev is not None:
+            t_prev, prev = self._prev
+            if prev.quaternions.shape[0] == keep[-1] + 1:
+                self._prev = (t_prev, RodState(prev.quaternions[keep], prev.moments[keep]))
+            else:
+                self._prev = None
         return True
 
     # ------------------------------------------------------------------ geometry cache
@@ -533,13 +627,26 @@ class Shoot:
 
     @property
     def statoliths(self) -> np.ndarray:
-        """Statolith normal h per element (N, 3), director components (§7)."""
-        return self._statoliths.copy()
+        """Statolith normal h per element (N, 3), director components (§7); NaN for mature
+        elements (before :attr:`first_growing_element`), where it can no longer act."""
+        return self._pad(self._statoliths)
 
     @property
     def memory(self) -> dict:
-        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), (N, 2)."""
-        return {k: v.copy() for k, v in self._w.items()}
+        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), (N, 2);
+        NaN for mature elements, where they are no longer kept."""
+        return {k: self._pad(v) for k, v in self._w.items()}
+
+    @property
+    def first_growing_element(self) -> int:
+        """Index of the first element whose tip-side node is still in the growth zone (§4):
+        the biology (memories, statoliths, delay histories) is kept from here to the tip."""
+        return self._first_active
+
+    def _pad(self, active: np.ndarray) -> np.ndarray:
+        out = np.full((self.n_elements,) + active.shape[1:], np.nan)
+        out[self._first_active:] = active
+        return out
 
     @property
     def light(self) -> np.ndarray | None:
@@ -625,6 +732,11 @@ class Shoot:
         ls = d["last_solve"]
         self._last_solve = SolveInfo(int(ls[0]), float(ls[1]), bool(ls[2]), float(ls[3]))
         self._w = {name: np.array(d[f"w.{name}"]) for name in _TROPISMS}
+        n_el, n_active = self._sigma.shape[0] - 1, self._statoliths.shape[0]
+        if not (1 <= n_active <= n_el and self._u_rest.shape[0] == n_el
+                and all(w.shape[0] == n_active for w in self._w.values())):
+            raise ValueError(f"state file: inconsistent mesh ({n_el} elements, statoliths for "
+                             f"{n_active}, rest curvature for {self._u_rest.shape[0]})")
         self._hist = {}
         for name in _HISTORIES:
             prefix = f"hist.{name}."
@@ -651,7 +763,7 @@ class Shoot:
         with np.load(path, allow_pickle=False) as data:
             d = {k: data[k] for k in data.files}
         fmt = str(d.get("format", ""))
-        if fmt != _FORMAT:
+        if fmt not in _READS:
             if fmt.startswith("morphorod-shoot-"):
                 raise ValueError(f"{path}: state file format {fmt!r} is no longer supported (this "
                                  f"version reads {_FORMAT!r}, which stores material points by "

@@ -202,7 +202,7 @@ def test_growth_refinement_keeps_elements_short_for_ten_growth_times():
     p = ShootParams.paper_growing(max_element_length=4e-3, time_step=1800.0, **{
         "gravitropism.sensitivity": 0.0, "proprioception.sensitivity": 0.0,
         "perturbation.load": (0, 0, 0), "perturbation.tip_force": (0, 0, 0),
-        "youngs_modulus": 1e12, "youngs_modulus_mature": 1e12})
+        "youngs_modulus": 1e12, "youngs_modulus_mature": 1e12, "mesh.grading": 1.0})
     shoot = Shoot(p, n_elements=20)
     shoot.advance(10 * tau_g)
     lengths = np.diff(shoot.arclength)
@@ -211,6 +211,8 @@ def test_growth_refinement_keeps_elements_short_for_ten_growth_times():
     assert shoot.positions[-1, 2] == pytest.approx(shoot.length, rel=1e-9)  # straight, vertical
     assert shoot.n_elements > 150
     assert shoot.memory["gravitropism"].shape == (shoot.n_elements, 2)
+    active = slice(shoot.first_growing_element, None)
+    assert np.all(np.isfinite(shoot.memory["gravitropism"][active]))
 
 
 def test_growth_refinement_keeps_full_precision_for_forty_growth_times(tmp_path):
@@ -220,7 +222,7 @@ def test_growth_refinement_keeps_full_precision_for_forty_growth_times(tmp_path)
     p = ShootParams.paper_growing(max_element_length=4e-3, time_step=3600.0, **{
         "gravitropism.sensitivity": 0.0, "proprioception.sensitivity": 0.0,
         "perturbation.load": (0, 0, 0), "perturbation.tip_force": (0, 0, 0),
-        "youngs_modulus": 1e12, "youngs_modulus_mature": 1e12})
+        "youngs_modulus": 1e12, "youngs_modulus_mature": 1e12, "mesh.grading": 1.0})
     shoot = Shoot(p, n_elements=20)
     for _ in range(4):
         shoot.advance(10 * tau_g)
