@@ -1,6 +1,7 @@
 """Signal handling and clean shutdown shared by the executables (rclpy imported lazily)."""
 
 import contextlib
+import re
 import signal
 import types
 
@@ -39,6 +40,19 @@ def install_sigint_guard() -> None:
     signal.signal(signal.SIGINT, _SigintGuard())
 
 
+class RosArgumentsError(ValueError):
+    """``rclpy.init`` refused the command line; the message is one line naming what."""
+
+
+def _one_line(exc: BaseException) -> str:
+    """rcl's error text without its source locations (``, at /project/src/...c:271``)."""
+    if type(exc).__name__ == "UnknownROSArgsError":
+        unknown = re.findall(r"'([^']*)'", str(exc)) or [str(exc)]
+        return f"unknown ROS argument(s): {' '.join(unknown)}"
+    text = re.sub(r",? at [^,]*?:\d+", "", " ".join(str(exc).split()))
+    return text.replace("failed to initialize rcl: ", "")
+
+
 @contextlib.contextmanager
 def ros_session(args=None):
     """``rclpy.init`` … clean stop, shared by the executables: yields a holder for the node
@@ -55,7 +69,10 @@ def ros_session(args=None):
     from rclpy.executors import SingleThreadedExecutor
 
     install_sigint_guard()  # before rclpy.init, which chains its handler to this one
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # UnknownROSArgsError, RCLError (a params file rcl cannot read)
+        raise RosArgumentsError(_one_line(exc)) from None
     holder = types.SimpleNamespace(node=None, executor=None)
     try:
         # built at once: an executor built after a signal shut the context down fails half-way

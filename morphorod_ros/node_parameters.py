@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 from types import MappingProxyType
-from typing import Any, Iterator, Mapping
+from typing import Any, Iterable, Iterator, Mapping
 
 from morphorod_core.parameters import BOOL, DEFAULTS, FLOAT, INT, PARAMETERS, STR, VECTOR3, Spec
 from morphorod_core.scenarios import NAMES, scenario_params
@@ -102,17 +102,20 @@ def preset_values(preset: str) -> dict[str, Any]:
     return {k: v for k, v in params.items() if v != DEFAULTS[k]}
 
 
-def initial_values(preset: str, given: Mapping[str, Any]) -> dict[str, Any]:
+def initial_values(preset: str, given: Mapping[str, Any],
+                   explicit: Iterable[str] = ()) -> dict[str, Any]:
     """Starting values of the core parameters: table defaults, then the preset, then ``given``.
 
-    A value in ``given`` (from a params file or ``-p``) that equals the table default does not
-    mask the preset, so that a params file listing every default (``config/shoot.yaml``) can be
-    combined with ``preset:=...``. Values in ``given`` must already be validated core values.
+    A value in ``given`` that equals the table default does not mask the preset unless its
+    name is in ``explicit`` (a ``-p``): so a params file listing every default
+    (``config/shoot.yaml``) can be combined with ``preset:=...``, and ``-p length:=0.068``
+    still wins over the preset. Values in ``given`` must already be validated core values.
     """
+    explicit = set(explicit)
     values = dict(DEFAULTS)
     values.update(preset_values(preset))
     for name, value in given.items():
-        if name in CORE_SPECS and value != DEFAULTS[name]:
+        if name in CORE_SPECS and (value != DEFAULTS[name] or name in explicit):
             values[name] = value
     return values
 

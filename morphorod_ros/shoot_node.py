@@ -27,7 +27,7 @@ import re
 import sys
 import threading
 import time
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -46,8 +46,10 @@ from morphorod_core.parameters import ShootParams
 from morphorod_core.shoot import Shoot
 from morphorod_core.phototropism import normalize_light
 
+from . import ros_args
 from . import ros_conversions as conv
-from ._signals import ros_session
+from ._signals import RosArgumentsError, ros_session
+from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, NODE_SPECS, all_specs, find_spec, initial_values, \
     validate_value
 from .sim_loop import SimulationLoop, tick_plan
@@ -73,11 +75,19 @@ LIGHT_LOG_PERIOD = 5.0
 class ShootNode(Node):
     """The ``shoot`` node. Raises :class:`ConfigError` if its start-up parameters are invalid."""
 
-    def __init__(self, node_name: str = "shoot", **node_kwargs: Any):
-        super().__init__(node_name, **node_kwargs)
+    def __init__(self, node_name: str = "shoot", *, ros_argv: Sequence[str] | None = None,
+                 **node_kwargs: Any):
+        """``ros_argv``: the process's command line (``main`` passes ``sys.argv``), read for
+        the params files and ``-p`` given to every node; ``node_kwargs`` go to ``Node``."""
+        services = node_kwargs.pop("start_parameter_services", True)
+        node_kwargs["automatically_declare_parameters_from_overrides"] = True
+        super().__init__(node_name, start_parameter_services=False, **node_kwargs)
         self._closed = False
+        use_global = node_kwargs.get("use_global_arguments", True)
         try:
-            values = self._declare_parameters()
+            values = self._declare_parameters(
+                ros_argv if use_global and ros_argv is not None else [],
+                node_kwargs.get("cli_args"), node_kwargs.get("parameter_overrides") or [])
             try:
                 params = ShootParams({name: values[name] for name in CORE_SPECS})
                 tick_plan(values["time_scale"], values["rate"], params["time_step"])
@@ -113,6 +123,8 @@ class ShootNode(Node):
 
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        if services:
+            AtomicParameterServices(self, self._check_request)
 
         self._loop = SimulationLoop(shoot, values["rate"], values["time_scale"],
                                     self._publish_state, self.get_logger())
@@ -141,28 +153,58 @@ class ShootNode(Node):
         super().destroy_node()
 
     # ------------------------------------------------------------------ parameters
-    def _declare_parameters(self) -> dict[str, Any]:
+    def _declare_parameters(self, ros_argv: Sequence[str], cli_args: Sequence[str] | None,
+                            overrides: Sequence[Parameter]) -> dict[str, Any]:
         """Declare every node and core parameter; return their validated start-up values.
 
-        Overrides (params file, ``-p``) are read and coerced here (an integer for a double is
-        accepted), the preset is applied under them, and the parameters are then declared with
-        those values. All problems are collected into one :class:`ConfigError`.
+        The values given are, in order: what rcl parsed (declared automatically from the
+        overrides, read through the public API), the ROS arguments read again here in
+        command-line order (``ros_args``: rcl drops a later value of another type), then the
+        constructor's ``parameter_overrides``; the last valid one wins. Every value is checked
+        (an integer for a double is accepted), the preset is applied under them, and all
+        problems are collected into one :class:`ConfigError`.
         """
-        overrides = dict(getattr(self, "_parameter_overrides", {}) or {})
-        given: dict[str, Any] = {}
-        errors = []
-        for spec in all_specs():
-            if spec.name not in overrides:
-                continue
-            param = overrides[spec.name]
-            try:
-                value = conv.ros_value_to_core(spec, param.type_.value, param.value)
-                given[spec.name] = validate_value(spec, value)
-            except ValueError as exc:
-                errors.append(str(exc))
-        node_values = {s.name: given.get(s.name, s.default) for s in NODE_SPECS.values()}
+        given: list[ros_args.Given] = []
+        for name in self.list_parameters([], 0).names:
+            if find_spec(name) is not None:
+                param = self.get_parameter(name)
+                given.append(ros_args.Given(name, param.type_.value, param.value,
+                                            "ROS arguments", explicit=False))
+                self.undeclare_parameter(name)
+            elif name not in _FOREIGN_PARAMETERS and not name.startswith("qos_overrides."):
+                self._warn_unknown(name)
+                self.undeclare_parameter(name)
+        fqn = self.get_fully_qualified_name()
+        local = list(cli_args or [])
+        if local and "--ros-args" not in local:
+            local = ["--ros-args", *local]
         try:
-            core_values = initial_values(node_values["preset"], given)
+            given += ros_args.given_values(list(ros_argv), fqn) + ros_args.given_values(local, fqn)
+        except ros_args.ArgsError as exc:
+            raise ConfigError(str(exc)) from None
+        given += [ros_args.Given(p.name, p.type_.value, p.value, "parameter_overrides", True)
+                  for p in overrides]
+        errors = []
+        final: dict[str, Any] = {}
+        explicit: dict[str, bool] = {}
+        for item in given:
+            spec = find_spec(item.name)
+            if spec is None:
+                continue
+            try:
+                value = validate_value(spec, conv.ros_value_to_core(spec, item.ros_type,
+                                                                    item.value))
+            except ValueError as exc:
+                message = f"{exc} ({item.source})"
+                if message not in errors:
+                    errors.append(message)
+                continue
+            final[spec.name] = value
+            explicit[spec.name] = item.explicit
+        node_values = {s.name: final.get(s.name, s.default) for s in NODE_SPECS.values()}
+        try:
+            core_values = initial_values(node_values["preset"], final,
+                                         explicit=[n for n, e in explicit.items() if e])
         except ValueError as exc:
             errors.append(str(exc))
             core_values = {s.name: s.default for s in CORE_SPECS.values()}
@@ -172,15 +214,13 @@ class ShootNode(Node):
         for spec in all_specs():
             self.declare_parameter(spec.name, conv.to_ros_value(spec, values[spec.name]),
                                    conv.spec_to_descriptor(spec), ignore_override=True)
-        unknown = sorted(n for n in overrides
-                         if find_spec(n) is None and n not in _FOREIGN_PARAMETERS
-                         and not n.startswith("qos_overrides."))
-        for name in unknown:
-            import difflib
-            close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)
-            hint = f" (did you mean {', '.join(close)}?)" if close else ""
-            self.get_logger().warn(f"ignoring unknown parameter '{name}'{hint}")
         return values
+
+    def _warn_unknown(self, name: str) -> None:
+        import difflib
+        close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        self.get_logger().warn(f"ignoring unknown parameter '{name}'{hint}")
 
     def _coerce_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
         """Pre-set callback: ``2`` for a double, ``"1e-3"`` (``ros2 param set`` guesses a string)
@@ -253,42 +293,52 @@ class ShootNode(Node):
                                f"{changes}{later}")
         return SetParametersResult(successful=True)
 
-    # rclpy checks a descriptor's numeric range before any callback, with a generic message
-    # ("Parameter radius out of range Min: 0.0, Max: 0.1, value: -1.0"); give the table's reason
-    # instead ("parameter 'radius': must be > 0 m, got -1.0"). The verdict stays rclpy's.
-    def _apply_floating_point_range(self, parameter, floating_point_range):
-        return self._table_reason(
-            parameter, super()._apply_floating_point_range(parameter, floating_point_range))
-
-    def _apply_integer_range(self, parameter, integer_range):
-        return self._table_reason(parameter,
-                                  super()._apply_integer_range(parameter, integer_range))
-
-    def _apply_descriptor(self, parameter, descriptor=None, check_read_only=True):
-        result = super()._apply_descriptor(parameter, descriptor, check_read_only)
-        spec = find_spec(parameter.name)
-        if result.successful or spec is None:
-            return result
-        if result.reason.startswith("Wrong parameter type"):  # rclpy keys on this prefix
+    def _check_request(self, parameters: list[Parameter]) -> tuple[str, str] | None:
+        """A whole ``set_parameters`` request judged with the table's reasons, before rclpy's own
+        descriptor checks (whose messages are generic): ``(name, reason)`` of the first refusal."""
+        core_changes: dict[str, Any] = {}
+        rates = dict(self._node_values)
+        names = []
+        for param in parameters:
+            name = param.name
+            spec = find_spec(name)
+            if spec is None:
+                if self.has_parameter(name):
+                    continue  # use_sim_time & co: rclpy judges them
+                import difflib
+                close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                return name, f"parameter '{name}' is not declared by this node{hint}"
+            names.append(name)
+            if not spec.runtime:
+                return name, (f"Trying to set a read-only parameter: {name} fixes the initial "
+                              f"configuration; restart the node with it (-p {name}:=... or a "
+                              "params file)")
+            ros_type, value = conv.coerce_ros_value(spec, param.type_.value, param.value)
+            if ros_type != conv.ROS_TYPES[spec.kind]:
+                try:
+                    conv.ros_value_to_core(spec, param.type_.value, param.value)
+                except ValueError as exc:
+                    return name, f"Wrong parameter type: {exc}"
             try:
-                conv.ros_value_to_core(spec, parameter.type_.value, parameter.value)
+                value = validate_value(spec, conv.ros_value_to_core(spec, ros_type, value))
             except ValueError as exc:
-                result.reason = f"Wrong parameter type: {exc}"
-        elif result.reason.startswith("Trying to set a read-only parameter"):
-            result.reason = (f"Trying to set a read-only parameter: {spec.name} fixes the initial "
-                             f"configuration; restart the node with it (-p {spec.name}:=... or a "
-                             "params file)")
-        return result
-
-    @staticmethod
-    def _table_reason(parameter, result):
-        spec = find_spec(parameter.name)
-        if not result.successful and spec is not None:
-            try:
-                validate_value(spec, parameter.value)
-            except ValueError as exc:
-                result.reason = str(exc)
-        return result
+                return name, str(exc)
+            if name in CORE_SPECS:
+                core_changes[name] = value
+            elif name in rates:
+                rates[name] = value
+        try:
+            params = self._params.replace(**core_changes)
+        except ValueError as exc:
+            reason = str(exc)
+            return next((n for n in names if f"'{n}'" in reason), names[0]), reason
+        try:
+            tick_plan(rates["time_scale"], rates["rate"], params["time_step"])
+        except ValueError as exc:
+            name = next(n for n in ("rate", "time_scale", "time_step") if n in names)
+            return name, f"parameter '{name}': {exc}"
+        return None
 
     # ------------------------------------------------------------------ simulation
     @property
@@ -657,15 +707,22 @@ def _pid_alive(pid: int) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``shoot_node``: spin until SIGINT/SIGTERM, then exit 0."""
-    with ros_session(args) as session:
-        try:
-            session.node = ShootNode()
-        except ConfigError as exc:
-            print(f"shoot_node: {exc}", file=sys.stderr)
-            return 2
-        session.executor.add_node(session.node)
-        session.executor.spin()
+    """Entry point of ``shoot_node``: spin until SIGINT/SIGTERM, then exit 0; exit 2 with one
+    line for a bad command line or start-up parameter."""
+    argv = list(sys.argv if args is None else args)
+    try:
+        ros_args.check_files(argv)  # before rclpy.init, whose errors are tracebacks
+        with ros_session(argv) as session:
+            try:
+                session.node = ShootNode(ros_argv=argv)
+            except ConfigError as exc:
+                print(f"shoot_node: {exc}", file=sys.stderr)
+                return 2
+            session.executor.add_node(session.node)
+            session.executor.spin()
+    except (ros_args.ArgsError, RosArgumentsError) as exc:
+        print(f"shoot_node: {exc}", file=sys.stderr)
+        return 2
     return 0
 
 

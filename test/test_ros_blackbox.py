@@ -160,3 +160,43 @@ def test_sigterm_ends_the_node_while_a_tick_needs_minutes():
             assert time.monotonic() - start < 3.0
     finally:
         graph.close()
+
+
+def _start_fails(args, tmp_path):
+    result = subprocess.run([sys.executable, "-m", "morphorod_ros.shoot_node", *args],
+                            env=ros_env(fresh_domain()), capture_output=True, text=True,
+                            timeout=60, cwd=ROOT)
+    lines = result.stderr.strip().splitlines()
+    return result.returncode, lines
+
+
+@pytest.mark.parametrize("case", ["radius_abc", "ten_million", "after_file", "before_file"])
+def test_a_wrongly_typed_start_up_value_is_refused_whatever_the_order(case, tmp_path):
+    """rcl keeps the first type it saw (config/shoot.yaml's), so a later `-p radius:=abc` used to
+    vanish and the node started on defaults, exit 0."""
+    shoot_yaml = str(ROOT / "config" / "shoot.yaml")
+    ten = tmp_path / "ten.yaml"
+    ten.write_text('/**:\n  ros__parameters:\n    youngs_modulus: "ten million"\n')
+    args = {"radius_abc": ["--ros-args", "--params-file", shoot_yaml, "-p", "radius:=abc"],
+            "ten_million": ["--ros-args", "--params-file", shoot_yaml, "--params-file", str(ten)],
+            "after_file": ["--ros-args", "--params-file", shoot_yaml, "-p", "n_elements:=many"],
+            "before_file": ["--ros-args", "-p", "radius:=abc", "--params-file", shoot_yaml]}[case]
+    code, lines = _start_fails(args, tmp_path)
+    assert code == 2 and len(lines) == 1, lines
+    name = {"ten_million": "youngs_modulus", "after_file": "n_elements"}.get(case, "radius")
+    assert f"parameter '{name}'" in lines[0] and "expected" in lines[0], lines
+
+
+@pytest.mark.parametrize("case", ["missing", "malformed", "unknown_flag", "bad_p"])
+def test_a_bad_command_line_is_one_line_and_exit_2(case, tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("shoot:\n  ros__parameters:\n    radius: [1\n")
+    args, needle = {
+        "missing": (["--ros-args", "--params-file", str(tmp_path / "nope.yaml")], "nope.yaml"),
+        "malformed": (["--ros-args", "--params-file", str(bad)], "bad.yaml"),
+        "unknown_flag": (["--ros-args", "--frobnicate"], "--frobnicate"),
+        "bad_p": (["--ros-args", "-p", "radius"], "radius"),
+    }[case]
+    code, lines = _start_fails(args, tmp_path)
+    assert code == 2 and len(lines) == 1 and needle in lines[0], lines
+    assert "Traceback" not in lines[0]

@@ -225,3 +225,63 @@ def test_light_bursts_log_changes_of_state_only(graph):
     light_lines = [line for line in lines if "light toward" in line or "darkness" in line]
     assert len(light_lines) == 2, light_lines  # the first direction, then darkness
     assert shoot_node.LIGHT_LOG_PERIOD >= 1.0
+
+
+def set_many(graph, tester, node, values, atomic=False):
+    from rcl_interfaces.srv import SetParametersAtomically
+    kind, suffix = ((SetParametersAtomically, "set_parameters_atomically") if atomic
+                    else (SetParameters, "set_parameters"))
+    client = tester.create_client(kind, f"{node.get_fully_qualified_name()}/{suffix}")
+    request = kind.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                       for k, v in values.items()])
+    response = graph.call(client, request)
+    return [response.result] if atomic else list(response.results)
+
+
+def test_a_parameter_request_is_all_or_nothing(graph):
+    from morphorod_core.parameters import DEFAULTS
+    node = start(graph)
+    tester = graph.node()
+    e0, e1 = DEFAULTS["youngs_modulus"], DEFAULTS["youngs_modulus_mature"]
+    # valid together, not one by one (E0 alone would exceed the old E1)
+    results = set_many(graph, tester, node, {"youngs_modulus": 3 * e1,
+                                             "youngs_modulus_mature": 4 * e1})
+    assert all(r.successful for r in results), [r.reason for r in results]
+    assert (node.get_parameter("youngs_modulus").value,
+            node.get_parameter("youngs_modulus_mature").value) == (3 * e1, 4 * e1)
+    graph.spin_until(lambda: node.shoot.params["youngs_modulus"] == 3 * e1, 10, "applied")
+    # invalid together: both refused, with the reason; nothing changes
+    before = node.shoot.params
+    for atomic in (False, True):
+        results = set_many(graph, tester, node, {"growth_time": 1234.0,
+                                                 "youngs_modulus": 2 * e0,
+                                                 "youngs_modulus_mature": e0}, atomic)
+        assert not any(r.successful for r in results)
+        assert all("youngs_modulus" in r.reason for r in results), [r.reason for r in results]
+        if not atomic:
+            assert "not applied: a request is all or nothing" in results[0].reason
+    assert node.shoot.params == before
+    assert node.get_parameter("growth_time").value == before["growth_time"]
+    # an unknown or read-only name refuses the whole request too
+    for bad in ({"growth_tim": 1.0}, {"length": 0.05}):
+        results = set_many(graph, tester, node, {"growth_time": 1234.0, **bad})
+        assert not any(r.successful for r in results)
+        name = next(iter(bad))
+        assert name in results[1].reason, results[1].reason
+    assert node.get_parameter("growth_time").value == before["growth_time"]
+
+
+def test_an_explicit_value_wins_over_the_preset_even_if_it_is_the_default(graph):
+    from morphorod_core.parameters import DEFAULTS
+    from morphorod_ros.node_parameters import preset_values
+    from ros_helpers import ROOT
+    node = start(graph, cli_args=["--ros-args", "--params-file", str(ROOT / "config/shoot.yaml"),
+                                  "-p", "preset:=graviceptive",
+                                  "-p", f"length:={DEFAULTS['length']}"])
+    assert node.shoot.params["length"] == DEFAULTS["length"]
+    preset = preset_values("graviceptive")
+    assert "length" in preset and len(preset) > 1
+    assert all(node.shoot.params[k] == v for k, v in preset.items() if k != "length")
+    other = start(graph, cli_args=["--ros-args", "--params-file", str(ROOT / "config/shoot.yaml"),
+                                   "-p", "preset:=graviceptive"])
+    assert other.shoot.params["length"] != DEFAULTS["length"]  # the file's default does not mask
