@@ -635,10 +635,12 @@ def check_loaded_state(shoot: Shoot) -> None:
         conv.plant_time_to_msg(t)
     except ValueError as exc:
         raise ValueError(f"t = {t!r}: {exc}") from None
+    first = shoot.first_growing_element  # the biology is kept from here to the tip
     fields = {"positions": shoot.positions, "quaternions": shoot.quaternions,
               "rest_curvature": shoot.rest_curvature, "curvature": shoot.curvature,
-              "statoliths": shoot.statoliths, "material_coordinates": shoot.material_coordinates,
-              **{f"memory.{k}": v for k, v in shoot.memory.items()}}
+              "statoliths": shoot.statoliths[first:],
+              "material_coordinates": shoot.material_coordinates,
+              **{f"memory.{k}": v[first:] for k, v in shoot.memory.items()}}
     for name, value in fields.items():
         if not np.all(np.isfinite(value)):
             raise ValueError(f"{name} has non-finite values")
