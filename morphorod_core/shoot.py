@@ -590,6 +590,11 @@ class Shoot:
         return self._sigma.shape[0] - 1
 
     @property
+    def initial_elements(self) -> int:
+        """Number of elements at t = 0 (what :meth:`reset` starts from again)."""
+        return self._n_initial
+
+    @property
     def positions(self) -> np.ndarray:
         """Node positions (N+1, 3) in m, base first."""
         return self._positions.copy()

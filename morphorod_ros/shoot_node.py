@@ -591,6 +591,9 @@ class ShootNode(Node):
         fixed = [f"{name}={loaded.params[name]!r} (node: {current[name]!r})"
                  for name, spec in CORE_SPECS.items()
                  if not spec.runtime and loaded.params[name] != current[name]]
+        n_node = self.get_parameter("n_elements").value
+        if loaded.initial_elements != n_node:  # ~/reset would start from the file's count
+            fixed.append(f"n_elements={loaded.initial_elements} (node: {n_node})")
         if fixed:
             response.success = False
             response.message = (f"{path} was saved with other read-only parameters: "

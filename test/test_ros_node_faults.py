@@ -285,3 +285,57 @@ def test_an_explicit_value_wins_over_the_preset_even_if_it_is_the_default(graph)
     other = start(graph, cli_args=["--ros-args", "--params-file", str(ROOT / "config/shoot.yaml"),
                                    "-p", "preset:=graviceptive"])
     assert other.shoot.params["length"] != DEFAULTS["length"]  # the file's default does not mask
+
+
+def _tampered(src, dst, **changes):
+    with np.load(src, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    for key, fn in changes.items():
+        arrays[key] = fn(arrays[key].copy())
+    with open(dst, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _nan_first(a):
+    a.flat[0] = np.nan
+    return a
+
+
+@pytest.mark.parametrize("case, changes, reason", [
+    ("t_negative", {"t": lambda a: np.float64(-5.0)}, "t = -5.0"),
+    ("t_huge", {"t": lambda a: np.float64(3e9)}, "t = 3000000000.0"),
+    ("t_nan", {"t": lambda a: np.float64(np.nan)}, "t = nan"),
+    ("q_nan", {"q": _nan_first}, "non-finite"),
+    ("u_rest_nan", {"u_rest": _nan_first}, "rest_curvature has non-finite"),
+    ("zero_light", {"light": lambda a: np.zeros(3)}, "light must be a unit vector"),
+])
+def test_a_bad_state_file_is_refused_and_the_old_state_kept(graph, tmp_path, case, changes,
+                                                             reason):
+    good = tmp_path / "good.npz"
+    bad = tmp_path / f"{case}.npz"
+    node = start(graph, state_file=str(bad))
+    tester = graph.node()
+    graph.spin_until(lambda: node.shoot.t > 0, 10, "a tick")
+    save_atomically = shoot_node.save_atomically
+    save_atomically(node.loop.stable, str(good))
+    _tampered(good, bad, **changes)
+    t_before = node.shoot.t
+    response = graph.call(tester.create_client(Trigger, f"{node.get_fully_qualified_name()}"
+                                                        "/load_state"), Trigger.Request())
+    assert not response.success and reason in response.message and str(bad) in response.message, \
+        response.message
+    assert node.shoot.t >= t_before and math.isfinite(node.shoot.t)
+    graph.spin_until(lambda: node.shoot.t > t_before, 10, "the old run to go on")
+
+
+def test_a_state_saved_with_another_element_count_is_refused_naming_it(graph, tmp_path):
+    state = tmp_path / "s.npz"
+    small = start(graph, state_file=str(state), n_elements=12)
+    tester = graph.node()
+    assert graph.call(tester.create_client(Trigger, f"{small.get_fully_qualified_name()}"
+                                                    "/save_state"), Trigger.Request()).success
+    node = start(graph, state_file=str(state))  # n_elements 24
+    response = graph.call(tester.create_client(Trigger, f"{node.get_fully_qualified_name()}"
+                                                        "/load_state"), Trigger.Request())
+    assert not response.success and "n_elements=12 (node: 24)" in response.message
+    assert node.get_parameter("n_elements").value == node.shoot.initial_elements == 24
