@@ -12,7 +12,7 @@ may be shared: the load average is printed with each section):
      (Python glue);
   3. the 40-hour run: tip error against a converged run (N = 256, dt = τr/128) for candidate
      (N, dt), each candidate's wall time, and the cheapest within 1 % of the horizontal tip
-     excursion (target ≤ 0.8 s, 1000× the authors' FEniCS code at ~790 s; milestone 1.6 s).
+     excursion, allowing for the reference's own error (its distance to N = 128, dt = τr/64) (target ≤ 0.8 s, 1000× the authors' FEniCS code at ~790 s; milestone 1.6 s).
 
     ./dev bench            # everything (a few minutes)
     ./dev bench --quick    # step times and breakdown only
@@ -261,8 +261,9 @@ def long_run(hours: float, repeats: int) -> int:
     print(f"converged reference N = 256, dt = 5.625 s: {ref_wall:.1f} s wall; max horizontal "
           f"tip excursion {scale * 1e3:.3f} mm")
     check, _, _ = tip_trajectory(128, 720.0 / 64, hours)
-    print(f"its own convergence: N = 128, dt = 11.25 s differs from it by "
-          f"{np.max(np.linalg.norm(check - ref, axis=1)) / scale:.4%} of the excursion")
+    ref_err = float(np.max(np.linalg.norm(check - ref, axis=1))) / scale
+    print(f"its own convergence: N = 128, dt = 11.25 s differs from it by {ref_err:.4%} of the "
+          f"excursion; a candidate counts as within 1 % if its error + {ref_err:.4%} < 1 %")
     print(f"error = max over the run (every 600 s) of |tip - ref| / excursion; wall and CPU: best "
           f"of {repeats}, compiled and numpy alternating")
     print(f"{'N':>5} {'dt [s]':>7} {'error':>9} {'wall [s]':>9} {'CPU [s]':>8} {'numpy [s]':>10} "
@@ -277,7 +278,7 @@ def long_run(hours: float, repeats: int) -> int:
         wall = min(r[1] for r in runs)
         cpu = min(r[2] for r in runs)
         err = float(np.max(np.linalg.norm(tips - ref, axis=1))) / scale
-        ok = err < 0.01
+        ok = err + ref_err < 0.01  # within 1 % of the exact solution, not just of the reference
         print(f"{n:>5} {dt:>7.1f} {err:>9.4%} {wall:>9.3f} {cpu:>8.3f} {min(base):>10.3f} "
               f"{min(base) / wall:>8.1f}x {FENICS_40H / wall * 40.0 / hours:>9.0f}x"
               f"{'  within 1 %' if ok else ''}", flush=True)
