@@ -18,6 +18,8 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools", "numpy", "scipy"],
+    # `pip install .[sweep]` on every Dask worker machine (docs/sweeps.md)
+    extras_require={"sweep": ["dask[distributed]", "pandas", "xarray"]},
     zip_safe=True,
     maintainer="morphorod developers",
     maintainer_email="morphorod@example.org",

@@ -266,7 +266,7 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
     import logging
 
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.ERROR,
+                      dashboard_address=None, silence_logs=logging.CRITICAL,
                       env=dict(WORKER_ENV)) as cluster, Client(cluster) as c:
         yield c
 
@@ -475,26 +475,43 @@ def write_results(table, out, figure: bool = True, log_axes: Sequence[str] = ())
 # ------------------------------------------------------------------------------------------------
 # stability maps through the same engine
 # ------------------------------------------------------------------------------------------------
-def _spectrum_point(task) -> tuple:
-    """Leading growth rate and frequency of one map point, with its CPU time."""
+def _spectrum_points(task) -> list[tuple]:
+    """Leading growth rate and frequency of a chunk of map points, each with its CPU time
+    (``nan`` where the eigenvalue cannot be computed)."""
     from .stability import spectrum
 
-    cpu = time.process_time()
-    s = spectrum(ShootParams(task["params"]), k=1, n_s=task["n_s"], n_delay=task["n_delay"],
-                 statoliths=task["statoliths"])
-    return s.growth_rate, s.frequency, time.process_time() - cpu
+    out = []
+    for values in task["points"]:
+        cpu = time.process_time()
+        try:
+            s = spectrum(ShootParams(values), k=1, n_s=task["n_s"], n_delay=task["n_delay"],
+                         statoliths=task["statoliths"])
+            rate, freq = s.growth_rate, s.frequency
+        except (ValueError, RuntimeError, np.linalg.LinAlgError):
+            rate = freq = math.nan
+        out.append((rate, freq, time.process_time() - cpu))
+    return out
+
+
+#: A stability-map point costs ~15 ms of CPU, a few times the scheduler's cost per task: map
+#: points go in chunks of at least MAP_MIN_CHUNK points, about MAP_CHUNKS_PER_WORKER chunks per
+#: worker when there are enough points (load balance; docs/sweeps.md).
+MAP_CHUNKS_PER_WORKER = 16
+MAP_MIN_CHUNK = 16
 
 
 def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, client=None,
                   scheduler: str | None = None, workers: int | None = None,
                   progress: Callable[[int, int], None] | None = None, n_s: int | None = None,
                   n_delay: int | None = None, statoliths: bool = True,
-                  cpu_seconds: list | None = None):
-    """:func:`morphorod_core.stability.stability_map` with one Dask task per grid point.
+                  chunk: int | None = None, cpu_seconds: list | None = None):
+    """:func:`morphorod_core.stability.stability_map` on the sweep engine.
 
     Same arguments and result (a :class:`~morphorod_core.stability.StabilityMap`); a point whose
-    eigenvalue cannot be computed is ``nan``. ``cpu_seconds``, if a list, receives the CPU time
-    of every task (for the benchmark).
+    eigenvalue cannot be computed is ``nan``. Each task takes ``chunk`` points (default: about
+    :data:`MAP_CHUNKS_PER_WORKER` tasks per worker, at least :data:`MAP_MIN_CHUNK` points
+    each); ``progress(done, total)`` counts points.
+    ``cpu_seconds``, if a list, receives the CPU time of every point (for the benchmark).
     """
     from .stability import DEFAULT_N_DELAY, DEFAULT_N_S, StabilityMap, _as_params
 
@@ -507,40 +524,40 @@ def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, clien
         raise SweepError(str(exc)) from None
     xs = np.asarray(x_values, dtype=float).ravel()
     ys = np.asarray(y_values, dtype=float).ravel()
-    tasks = []
+    points = []
     for yv in ys:
         py = sy(p, float(yv))
-        for xv in xs:
-            tasks.append({"params": sx(py, float(xv)).to_dict(),
-                          "n_s": DEFAULT_N_S if n_s is None else int(n_s),
-                          "n_delay": DEFAULT_N_DELAY if n_delay is None else int(n_delay),
-                          "statoliths": bool(statoliths)})
-    rate = np.full(len(tasks), np.nan)
-    freq = np.full(len(tasks), np.nan)
+        points.extend(sx(py, float(xv)).to_dict() for xv in xs)
+    n = len(points)
+    rate = np.full(n, np.nan)
+    freq = np.full(n, np.nan)
     done = [0]
-
-    def on_result(i, result):
-        if result is not None:
-            rate[i], freq[i] = result[0], result[1]
-            if cpu_seconds is not None:
-                cpu_seconds.append(result[2])
-        done[0] += 1
-        if progress:
-            progress(done[0], len(tasks))
-
-    tag = _token()
-    keys = [f"morphorod-map-{tag}-{i}" for i in range(len(tasks))]
     with engine(client, scheduler, workers) as c:
-        _gather(c, _failsafe_spectrum, tasks, keys, on_result)
+        if chunk is None:
+            n_workers = max(1, len(c.scheduler_info().get("workers", {})))
+            chunk = max(MAP_MIN_CHUNK, math.ceil(n / (MAP_CHUNKS_PER_WORKER * n_workers)))
+        starts = list(range(0, n, int(chunk)))
+        common = {"n_s": DEFAULT_N_S if n_s is None else int(n_s),
+                  "n_delay": DEFAULT_N_DELAY if n_delay is None else int(n_delay),
+                  "statoliths": bool(statoliths)}
+        tasks = [{"points": points[a:a + int(chunk)], **common} for a in starts]
+
+        def on_result(j, result):
+            a = starts[j]
+            if result is not None:
+                for k, (r, f, cpu) in enumerate(result):
+                    rate[a + k], freq[a + k] = r, f
+                    if cpu_seconds is not None:
+                        cpu_seconds.append(cpu)
+            done[0] += len(tasks[j]["points"])
+            if progress:
+                progress(done[0], n)
+
+        tag = _token()
+        _gather(c, _spectrum_points, tasks, [f"morphorod-map-{tag}-{j}" for j in range(len(tasks))],
+                on_result)
     shape = (len(ys), len(xs))
     return StabilityMap(x_name, xs, y_name, ys, rate.reshape(shape), freq.reshape(shape))
-
-
-def _failsafe_spectrum(task):
-    try:
-        return _spectrum_point(task)
-    except (ValueError, RuntimeError, np.linalg.LinAlgError):
-        return (math.nan, math.nan, 0.0)
 
 
 class ProgressBar:

@@ -152,12 +152,15 @@ def test_dataset_csv_and_phase_diagram(client, tmp_path):
 def test_stability_map_on_the_engine_equals_the_serial_map(client):
     p = ShootParams.paper_constant()
     xs, ys = np.linspace(0.05, 0.075, 3), np.array([1e-5, 1e-4])
-    cpu = []
-    m = sw.stability_map(p, "length", xs, "growth_rate", ys, client=client, cpu_seconds=cpu)
     ref = stability.stability_map(p, "length", xs, "growth_rate", ys)
-    assert np.array_equal(m.growth_rate, ref.growth_rate)
-    assert np.array_equal(m.frequency, ref.frequency)
-    assert len(cpu) == 6 and all(c > 0 for c in cpu)
+    for chunk in (None, 4):  # one task of all 6 points (the minimum chunk), or 4 + 2 points
+        cpu, seen = [], []
+        m = sw.stability_map(p, "length", xs, "growth_rate", ys, client=client, chunk=chunk,
+                             cpu_seconds=cpu, progress=lambda d, n: seen.append(d))
+        assert np.array_equal(m.growth_rate, ref.growth_rate)
+        assert np.array_equal(m.frequency, ref.frequency)
+        assert len(cpu) == 6 and all(c > 0 for c in cpu)
+        assert seen[-1] == 6 and len(seen) == (1 if chunk is None else 2)
 
 
 # ------------------------------------------------------------------------------------------------
