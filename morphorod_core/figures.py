@@ -253,7 +253,7 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
     per = table["period_h"].to_numpy(float)
     lin = table["sigma_linear"].to_numpy(float)
     bad = ~table["status"].isin(["ok"]).to_numpy()
-    fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5))
+    fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5), sharex=len(names) == 1)
     panels = ((axs[0], amp, "amplitude [cm]"), (axs[1], per, "period [h]"))
     neutral = False
     if len(names) == 1:
@@ -277,7 +277,9 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
         L = lin.reshape(shape)
         neutral = bool(min(shape) >= 2 and np.isfinite(L).all() and L.min() < 0 < L.max())
         for ax, z, lab in panels:
-            pc = ax.pcolormesh(x, y, z.reshape(shape), shading="auto", cmap="viridis")
+            cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+            pc = ax.pcolormesh(x, y, np.ma.masked_invalid(z.reshape(shape)), shading="auto",
+                               cmap=cmap)
             fig.colorbar(pc, ax=ax, label=lab)
             if neutral:
                 ax.contour(x, y, L, levels=[0.0], colors="w", linewidths=1.5)
@@ -292,11 +294,13 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
             if names[0] in log_axes:
                 ax.set_yscale("log")
     text = f"{table.attrs['base']}, {table.attrs['hours']:g} h per point"
+    if len(names) == 2 and not np.isfinite(per).all():
+        text += "; grey: no oscillation"
     if bad.any():
         text += "; x: failed points"
     if neutral:
-        text += ("; " + ("dashed" if len(names) == 1 else "white")
-                 + ": linear neutral curve Re λ = 0 (docs/model.md §10)")
+        text += ("; dashed: linear onset" if len(names) == 1 else "; white: linear neutral curve")
+        text += " Re λ = 0 (docs/model.md §10)"
     fig.suptitle(text, fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
