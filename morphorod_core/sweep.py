@@ -37,8 +37,8 @@ import numpy as np
 from .parameters import HOUR, ShootParams, spec
 
 __all__ = ["sweep", "stability_map", "engine", "run_point", "orbit_metrics", "point_key",
-           "grid_points", "to_dataset", "write_results", "ProgressBar", "METRICS", "STATUSES",
-           "SweepError"]
+           "grid_points", "to_dataset", "write_results", "map_chunk", "ProgressBar", "METRICS",
+           "STATUSES", "SweepError"]
 
 #: Result columns after the grid's, in order (units in the names; docs/sweeps.md defines each).
 METRICS = ("period_h", "amplitude_m", "offset_m", "axis_ratio", "sense", "sigma",
@@ -500,6 +500,11 @@ MAP_CHUNKS_PER_WORKER = 16
 MAP_MIN_CHUNK = 16
 
 
+def map_chunk(n_points: int, n_workers: int) -> int:
+    """Stability-map points per task for ``n_points`` points on ``n_workers`` workers."""
+    return max(MAP_MIN_CHUNK, math.ceil(n_points / (MAP_CHUNKS_PER_WORKER * max(1, n_workers))))
+
+
 def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, client=None,
                   scheduler: str | None = None, workers: int | None = None,
                   progress: Callable[[int, int], None] | None = None, n_s: int | None = None,
@@ -534,8 +539,7 @@ def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, clien
     done = [0]
     with engine(client, scheduler, workers) as c:
         if chunk is None:
-            n_workers = max(1, len(c.scheduler_info().get("workers", {})))
-            chunk = max(MAP_MIN_CHUNK, math.ceil(n / (MAP_CHUNKS_PER_WORKER * n_workers)))
+            chunk = map_chunk(n, len(c.scheduler_info().get("workers", {})))
         starts = list(range(0, n, int(chunk)))
         common = {"n_s": DEFAULT_N_S if n_s is None else int(n_s),
                   "n_delay": DEFAULT_N_DELAY if n_delay is None else int(n_delay),

@@ -20,6 +20,7 @@ Target (issue 9): speedup >= 1.7 on 2 cores for both. docs/sweeps.md extrapolate
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import subprocess
 import sys
@@ -31,7 +32,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core import sweep as sw  # noqa: E402
 from morphorod_core.scenarios import run_scenario, scenario_params  # noqa: E402
-from morphorod_core.sweep import MAP_MIN_CHUNK  # noqa: E402
+from morphorod_core.sweep import MAP_MIN_CHUNK, map_chunk  # noqa: E402
 
 
 def _uptime() -> str:
@@ -120,7 +121,12 @@ def main(argv=None) -> int:
     print(f"  1 worker: wall outside the tasks {outside * 1e3:.1f} ms per point "
           "(submission, scheduling, result transfer, table)")
     print(f"{n_map}x{n_map} stability map (paper_constant, length x growth_rate):")
-    _report(results[("map", 1)], results[("map", 2)], n_map * n_map, overhead[2])
+    n_points = n_map * n_map
+    print(f"  ({n_points} points in tasks of {map_chunk(n_points, 1)} points on 1 worker, "
+          f"{map_chunk(n_points, 2)} on 2)")
+    _report(results[("map", 1)], results[("map", 2)], n_points, overhead[2],
+            tasks=(math.ceil(n_points / map_chunk(n_points, 1)),
+                   math.ceil(n_points / map_chunk(n_points, 2))))
     print(f"scheduler overhead per task (2000 empty tasks): {overhead[1] * 1e3:.2f} ms with 1 "
           f"worker, {overhead[2] * 1e3:.2f} ms with 2")
     # one point at a scenario's own resolution, and what a cluster would do with 10000 of them
@@ -149,7 +155,9 @@ def _makespan(cpu: np.ndarray, workers: int) -> float:
     return float(free.max())
 
 
-def _report(one, two, n_tasks: int, overhead: float) -> None:
+def _report(one, two, n_tasks: int, overhead: float, tasks: tuple | None = None) -> None:
+    """Wall times, speedup, CPU per task (per point) and the idle-core projection; ``tasks`` the
+    number of Dask tasks on 1 and 2 workers when points are chunked."""
     (w1, cpu1), (w2, cpu2) = one, two
     print(f"  wall: 1 worker {w1:.2f} s, 2 workers {w2:.2f} s; speedup {w1 / w2:.2f}x "
           "(target >= 1.7x)")
@@ -157,8 +165,13 @@ def _report(one, two, n_tasks: int, overhead: float) -> None:
           f"(2 workers); CPU busy per wall second {cpu1.sum() / w1:.2f} of 1, "
           f"{cpu2.sum() / w2:.2f} of 2")
     cpu = 0.5 * (cpu1 + cpu2) if len(cpu1) == len(cpu2) else cpu1
-    ideal1 = cpu.sum() + n_tasks * overhead
-    ideal2 = _makespan(cpu, 2) + n_tasks * overhead / 2
+    t1, t2 = tasks or (n_tasks, n_tasks)
+    if tasks:  # replay whole chunks, not points
+        cpu2 = np.array([c.sum() for c in np.array_split(cpu, t2)])
+    else:
+        cpu2 = cpu
+    ideal1 = cpu.sum() + t1 * overhead
+    ideal2 = _makespan(cpu2, 2) + t2 * overhead / 2
     print(f"  on idle cores (measured CPU per task + scheduler overhead): 1 worker {ideal1:.2f} s, "
           f"2 workers {ideal2:.2f} s, speedup {ideal1 / ideal2:.2f}x")
 
