@@ -11,7 +11,8 @@ Started by the node when ``foxglove_port`` is not 0 (``./dev run`` uses 8765); c
 
 Log and server time are the plant time (like the ROS stamps and ``/clock``); when it jumps back
 (reset, load) the session is cleared so that Foxglove drops the old plots. Building a message
-costs nothing while no client subscribes to its channel.
+costs nothing while no client subscribes to its channel. A failure here is logged and never
+stops the simulation.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ class FoxgloveSink:
     """A Foxglove WebSocket server with the shoot's channels; the node feeds it every tick."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", namespace: str = "/",
-                 name: str = "morphorod shoot"):
+                 name: str = "morphorod shoot", logger: Any = None):
         try:
             import foxglove
             from foxglove.channels import Point3InFrameChannel, SceneUpdateChannel
@@ -39,7 +40,6 @@ class FoxgloveSink:
                                 "it with `pip install foxglove-sdk` (pinned in requirements.txt) "
                                 "or set foxglove_port to 0") from None
         self._fc = fc
-        self._foxglove = foxglove
         self._namespace = namespace
         self._context = foxglove.Context()
         try:
@@ -55,8 +55,22 @@ class FoxgloveSink:
                                          context=self._context)
         self._tip = Point3InFrameChannel(fc.channel_topic(namespace, fc.TIP),
                                          context=self._context)
-        self._diagnostics = None  # created with the first figures (its schema lists them)
+        # every channel exists before any client connects (one created later can be advertised
+        # before the server accepts subscriptions to it)
+        self._diagnostics = foxglove.Channel(fc.channel_topic(namespace, fc.DIAGNOSTICS),
+                                             schema=fc.diagnostics_schema(),
+                                             context=self._context)
         self._last_t: float | None = None
+        self._logger = logger
+        self.errors = 0  # failed publish calls (each distinct message is logged once)
+        self._logged: set[str] = set()
+
+    def _failed(self, what: str, exc: Exception) -> None:
+        self.errors += 1
+        text = f"Foxglove {what} not sent: {type(exc).__name__}: {exc}"
+        if self._logger is not None and text not in self._logged:
+            self._logged.add(text)
+            self._logger.error(text)
 
     @property
     def url(self) -> str:
@@ -81,25 +95,27 @@ class FoxgloveSink:
     def publish_state(self, t: float, positions: Any, quaternions: Any, curvature: Any,
                       width: float, light: Sequence[float] | None, frame_id: str) -> None:
         """Log the scene and the tip of one state (plant time ``t``, arrays as the core's)."""
-        ns = self._clock(t)
         fc = self._fc
-        if self._scene.has_sinks():
-            self._scene.log(fc.scene_update(t, positions, quaternions, curvature, width, light,
-                                            frame_id), log_time=ns)
-        if self._tip.has_sinks():
-            self._tip.log(fc.tip_point(t, positions[-1], frame_id), log_time=ns)
+        try:
+            ns = self._clock(t)
+            if self._scene.has_sinks():
+                self._scene.log(fc.scene_update(t, positions, quaternions, curvature, width,
+                                                light, frame_id), log_time=ns)
+            if self._tip.has_sinks():
+                self._tip.log(fc.tip_point(t, positions[-1], frame_id), log_time=ns)
+        except Exception as exc:  # a view must not stop the simulation
+            self._failed("scene", exc)
 
     def publish_diagnostics(self, t: float, level: int, message: str,
                             values: Mapping[str, Any]) -> None:
         """Log the diagnostics figures as one flat JSON object."""
         fc = self._fc
-        msg = fc.diagnostics_message(t, level, message, values)
-        if self._diagnostics is None:
-            self._diagnostics = self._foxglove.Channel(
-                fc.channel_topic(self._namespace, fc.DIAGNOSTICS),
-                schema=fc.diagnostics_schema(msg), context=self._context)
-        if self._diagnostics.has_sinks():
-            self._diagnostics.log(msg, log_time=fc.plant_time_ns(t))
+        try:
+            if self._diagnostics.has_sinks():
+                self._diagnostics.log(fc.diagnostics_message(t, level, message, values),
+                                      log_time=fc.plant_time_ns(t))
+        except Exception as exc:  # a view must not stop the simulation
+            self._failed("diagnostics", exc)
 
     def close(self) -> None:
         self._server.stop()

@@ -208,20 +208,37 @@ def diagnostics_message(t: float, level: int, message: str,
     """The diagnostics figures as a flat JSON object (numbers stay numbers, for the Plot panel);
     ``timestamp`` is the plant time as ``{sec, nsec}``, ``level`` the DiagnosticStatus level."""
     sec, nsec = divmod(plant_time_ns(t), 1_000_000_000)
+    if isinstance(level, (bytes, bytearray)):  # DiagnosticStatus.OK etc. are bytes in rclpy
+        level = level[0]
     return {"timestamp": {"sec": sec, "nsec": nsec}, "level": int(level), "message": str(message),
             **{str(k): _json_value(v) for k, v in values.items()}}
 
 
-def diagnostics_schema(example: Mapping[str, Any]) -> dict[str, Any]:
-    """JSON schema of :func:`diagnostics_message` objects, the properties typed after ``example``
-    (Foxglove offers them as message paths); other keys are allowed."""
-    kinds = {bool: "boolean", int: "integer", float: "number", str: "string", type(None): "number"}
+#: The node's diagnostics figures and their JSON types (morphorod_ros.shoot_node); a test checks
+#: that the node sends no other key. Solver figures are strings ("n/a") after a failure.
+DIAGNOSTICS_FIELDS = {
+    "plant_time": "number", "plant_time_hours": "number", "length": "number",
+    "n_elements": "integer", "time_scale": "number", "rate": "number",
+    "real_time_factor": "number", "tick_rate": "number", "step_wall_time": "number",
+    "tick_compute_time": "number", "publish_wall_time": "number", "tick_latency_max": "number",
+    "cpu_fraction": "number", "solver_iterations": ["integer", "string"],
+    "solver_residual": ["number", "string"], "solver_converged": "boolean",
+    "solver_wall_time": ["number", "string"], "step_in_progress": "number", "paused": "boolean",
+    "error": "string", "light": "string", "light_rejections": "integer",
+}
+
+
+def diagnostics_schema() -> dict[str, Any]:
+    """JSON schema of :func:`diagnostics_message` objects (Foxglove offers the properties as
+    message paths); other keys are allowed. Non-finite numbers are sent as null."""
     properties: dict[str, Any] = {
         "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                       "nsec": {"type": "integer"}}}}
-    for key, value in example.items():
-        if key != "timestamp":
-            properties[key] = {"type": kinds.get(type(value), "string")}
+                                                       "nsec": {"type": "integer"}}},
+        "level": {"type": "integer"}, "message": {"type": "string"}}
+    for key, kind in DIAGNOSTICS_FIELDS.items():
+        kinds = [kind] if isinstance(kind, str) else list(kind)
+        properties[key] = {"type": kinds + ["null"] if "number" in kinds else
+                           (kinds[0] if len(kinds) == 1 else kinds)}
     return {"type": "object", "title": "morphorod.Diagnostics", "properties": properties}
 
 

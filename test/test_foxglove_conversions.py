@@ -131,9 +131,10 @@ def test_tip_and_diagnostics():
         "timestamp": {"sec": 3600, "nsec": 0}, "level": 1, "message": "falling behind",
         "real_time_factor": 512.5, "n_elements": 130, "paused": False, "light": "dark",
         "solver_residual": None}
-    schema = fc.diagnostics_schema(msg)["properties"]
-    assert schema["real_time_factor"] == {"type": "number"}
+    schema = fc.diagnostics_schema()["properties"]
+    assert schema["real_time_factor"] == {"type": ["number", "null"]}
     assert schema["n_elements"] == {"type": "integer"} and schema["paused"] == {"type": "boolean"}
+    assert schema["solver_iterations"] == {"type": ["integer", "string"]}
 
 
 def _strings(obj):
@@ -163,3 +164,8 @@ def test_shipped_layout_is_the_generated_one_and_names_the_channels():
     topics = {s.split(".")[0] for s in _strings(shipped) if s.startswith("/")}
     assert topics == {"/scene", "/tip", "/diagnostics"}
     assert fc.channel_topic("/lab1/", "tip") == "/lab1/tip" and fc.channel_topic("/", "tip") == "/tip"
+
+
+def test_diagnostics_level_of_rclpy_is_a_byte():
+    from diagnostic_msgs.msg import DiagnosticStatus
+    assert fc.diagnostics_message(0.0, DiagnosticStatus.ERROR, "x", {})["level"] == 2
