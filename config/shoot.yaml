@@ -20,6 +20,10 @@
     preset: "default"
     # file written by ~/save_state and read by ~/load_state (relative to the working directory, ~ expanded); non-empty string
     state_file: "shoot_state.npz"
+    # TCP port of the Foxglove WebSocket server (the live 3D view without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server; [0, 65535]; read-only
+    foxglove_port: 0
+    # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string; read-only
+    foxglove_host: "127.0.0.1"
     # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only
     length: 0.068
     # length ℓg of the apical growth zone (§4) [m]; [0.0001, 10]; read-only

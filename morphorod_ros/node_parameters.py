@@ -39,6 +39,11 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          kind=STR, choices=PRESETS, runtime=False),
     Spec("state_file", "shoot_state.npz", "-", "file written by ~/save_state and read by "
          "~/load_state (relative to the working directory, ~ expanded)", kind=STR),
+    Spec("foxglove_port", 0, "-", "TCP port of the Foxglove WebSocket server (the live 3D view "
+         "without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server",
+         kind=INT, low=0, high=65535, runtime=False),
+    Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
+         "every interface, reachable from other machines)", kind=STR, runtime=False),
 )
 
 NODE_SPECS: Mapping[str, Spec] = MappingProxyType({s.name: s for s in NODE_PARAMETERS})
@@ -58,7 +63,7 @@ def find_spec(name: str) -> Spec | None:
     return NODE_SPECS.get(name) or CORE_SPECS.get(name)
 
 
-_NON_EMPTY = ("frame_id", "state_file")
+_NON_EMPTY = ("frame_id", "state_file", "foxglove_host")
 
 
 def range_text(spec: Spec) -> str:

@@ -49,6 +49,7 @@ from morphorod_core.phototropism import normalize_light
 from . import ros_args
 from . import ros_conversions as conv
 from ._signals import RosArgumentsError, ros_session
+from .foxglove import FoxgloveError, FoxgloveSink
 from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, NODE_SPECS, all_specs, find_spec, initial_values, \
     validate_value
@@ -56,6 +57,10 @@ from .sim_loop import SimulationLoop, tick_plan
 
 #: Parameters rclpy itself declares or that apply to every node of a params file (``/**``).
 _FOREIGN_PARAMETERS = ("use_sim_time", "start_type_description_service")
+
+#: While paused the last state is published again at this period (s), so that a late subscriber
+#: with volatile QoS (RViz's default) still sees the shoot and /clock keeps ticking.
+PAUSED_REPUBLISH_PERIOD = 1.0
 
 MARKER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -107,11 +112,13 @@ class ShootNode(Node):
         self._light_rejections = 0
         self._light_logged: tuple[float, Any] | None = None  # (wall time, direction) last logged
         self._io_lock = threading.Lock()  # publishers vs destroy_node
+        self._foxglove = self._start_foxglove(values)  # ConfigError if it cannot start
 
         self._pub_centerline = self.create_publisher(PoseArray, "centerline", 5)
         self._pub_tip = self.create_publisher(PointStamped, "tip", 10)
         self._pub_marker = self.create_publisher(Marker, "centerline_marker", MARKER_QOS)
-        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", 10)
+        # absolute, where diagnostic_aggregator and rqt_robot_monitor listen
+        self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pub_clock = (self.create_publisher(ClockMsg, "/clock", 10)
                            if values["publish_clock"] else None)
         self.create_subscription(Vector3Stamped, "light_direction", self._on_light, 10)
@@ -130,6 +137,7 @@ class ShootNode(Node):
                                     self._publish_state, self.get_logger())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self.create_timer(PAUSED_REPUBLISH_PERIOD, self._republish_paused, clock=self._steady)
         self._publish_state(self._loop.stable)
         duration, n_sub, sub = tick_plan(values["time_scale"], values["rate"],
                                          shoot.params["time_step"])
@@ -150,7 +158,26 @@ class ShootNode(Node):
         loop = getattr(self, "_loop", None)
         if loop is not None:
             loop.stop(timeout=0.5)
+        sink = getattr(self, "_foxglove", None)
+        if sink is not None:  # nothing publishes to it any more: _closed is set
+            sink.close()
         super().destroy_node()
+
+    def _start_foxglove(self, values: dict[str, Any]) -> FoxgloveSink | None:
+        """The Foxglove server if ``foxglove_port`` is set; ConfigError if it cannot start."""
+        if not values["foxglove_port"]:
+            return None
+        try:
+            sink = FoxgloveSink(values["foxglove_port"], values["foxglove_host"],
+                                self.get_namespace(), name=self.get_fully_qualified_name(),
+                                logger=self.get_logger())
+        except FoxgloveError as exc:
+            self.destroy_node()
+            raise ConfigError(str(exc)) from None
+        self.get_logger().info(
+            f"Foxglove: connect to {sink.url} (Open connection > Foxglove WebSocket), layout "
+            f"config/foxglove_layout.json; channels {', '.join(sink.topics)}")
+        return sink
 
     # ------------------------------------------------------------------ parameters
     def _declare_parameters(self, ros_argv: Sequence[str], cli_args: Sequence[str] | None,
@@ -359,10 +386,12 @@ class ShootNode(Node):
         running = "" if since is None else f" (running for {time.monotonic() - since:.1f} s)"
         return f"after the step in progress{running}"
 
-    def _publish_state(self, shoot: Shoot) -> None:
-        """Publish /clock, centerline, tip and marker, all stamped with the shoot's plant time.
+    def _publish_state(self, shoot: Shoot, again: bool = False) -> None:
+        """Publish /clock, centerline, tip and marker (and the Foxglove scene), all stamped with
+        the shoot's plant time.
 
-        Called by the physics worker with a copy that nobody mutates; nothing once closed."""
+        Called by the physics worker with a copy that nobody mutates; nothing once closed.
+        ``again``: a republication of the paused state, dropped if a newer state went out."""
         stamp = conv.plant_time_to_msg(shoot.t)
         frame = self._frame_id
         positions = shoot.positions
@@ -377,8 +406,27 @@ class ShootNode(Node):
         with self._io_lock:
             if self._closed or not self.context.ok():  # a signal shut rclpy down
                 return
+            if again and shoot is not self._loop.stable:
+                return
             for publisher, msg in messages:
                 publisher.publish(msg)
+            if self._foxglove is not None:
+                self._foxglove.publish_state(shoot.t, positions, shoot.quaternions,
+                                             shoot.curvature, 2.0 * shoot.params["radius"],
+                                             shoot.light, frame)
+
+    def _republish_paused(self) -> None:
+        """While paused (or stopped by a failure), publish the frozen state again."""
+        if self._loop.paused:
+            self._publish_state(self._loop.stable, again=True)
+
+    def _log_time_jump(self, before: float, after: float, why: str) -> None:
+        """Say that plant time (the stamps and /clock) jumped, as reset and load make it."""
+        if after != before:
+            self.get_logger().info(
+                f"plant time jumped {'back' if after < before else 'forward'} from t = "
+                f"{before:g} s to t = {after:g} s ({why}): stamps"
+                + (" and /clock" if self._pub_clock is not None else "") + " jump too")
 
     def _on_light(self, msg: Vector3Stamped) -> None:
         try:
@@ -480,8 +528,10 @@ class ShootNode(Node):
             "light_rejections": self._light_rejections,
         }
         self._pub_diagnostics.publish(conv.diagnostic_array(
-            conv.plant_time_to_msg(shoot.t), f"{self.get_name()}: simulation", "morphorod",
+            conv.plant_time_to_msg(shoot.t), self.get_fully_qualified_name(), "morphorod",
             level, message, values))
+        if self._foxglove is not None:
+            self._foxglove.publish_diagnostics(shoot.t, level, message, values)
         loop.restart_window(rates=False)
 
     def achieved_rates(self) -> tuple[float, float, int]:
@@ -493,7 +543,9 @@ class ShootNode(Node):
         def reset(loop: SimulationLoop) -> float:
             new = copy.deepcopy(loop.shoot)  # a failed initial solve leaves the old one intact
             new.reset()
+            before = loop.stable.t  # the last published plant time
             loop.replace_shoot(new)
+            self._log_time_jump(before, new.t, "reset")
             return new.length
 
         command = self._loop.call(reset, REPLY_WAIT)
@@ -608,7 +660,12 @@ class ShootNode(Node):
             response.message = f"cannot load state from {path}: {exc}"
             self.get_logger().error(response.message)
             return response
-        command = self._loop.call(lambda loop: loop.replace_shoot(loaded), REPLY_WAIT)
+        def load(loop: SimulationLoop) -> None:
+            before = loop.stable.t  # the last published plant time
+            loop.replace_shoot(loaded)
+            self._log_time_jump(before, loaded.t, f"loaded {path}")
+
+        command = self._loop.call(load, REPLY_WAIT)
         changed = [CORE_SPECS[name] for name in sorted(loaded.params.changed(current))]
         if changed:
             # adopt the file's runtime parameters so that `ros2 param get` tells the truth

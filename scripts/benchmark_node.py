@@ -89,8 +89,9 @@ def measure(time_scale: float, args, domain: int) -> dict:
     diags: list[dict] = []
     node.create_subscription(PointStamped, f"{ns}/tip", lambda m: tips.append(
         (time.perf_counter(), m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec)), 50)
-    node.create_subscription(DiagnosticArray, f"{ns}/diagnostics", lambda m: diags.append(
-        {kv.key: kv.value for kv in m.status[0].values}), 10)
+    node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: diags.append(
+        {kv.key: kv.value for kv in m.status[0].values})
+        if m.status[0].name == f"{ns}/shoot" else None, 10)
     log = open(os.devnull, "w")
     proc = subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT)
     try:

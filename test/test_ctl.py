@@ -31,7 +31,7 @@ def shoot(tmp_path_factory):
         tester.create_subscription(PointStamped, f"{ns}/tip", tips.append, 10)
         graph.spin_until(lambda: tips, 40, "the node's first tip")
         try:
-            yield domain, ns, graph, tester, state, tips
+            yield domain, ns, graph, tester, state, tips, node
         finally:
             graph.close()
             assert node.stop() == 0, node.output()
@@ -95,6 +95,11 @@ def test_services_pause_step_resume_reset_save_load(shoot, capsys, monkeypatch):
     graph.spin_until(lambda: msg_to_seconds(tips[-1].header.stamp) == 0.0, 10, "the reset tip")
     code, out, _ = run(shoot, capsys, monkeypatch, "load")
     assert code == 0 and out.startswith(f"loaded t = {t_paused + 180:g} s")
+    node = shoot[6]
+    saved = f"{t_paused + 180:g}"
+    graph.spin_until(lambda: f"plant time jumped forward from t = 0 s to t = {saved} s "
+                     f"(loaded {state})" in node.output(), 10, "the load's jump line")
+    assert f"plant time jumped back from t = {saved} s to t = 0 s (reset)" in node.output()
     code, out, _ = run(shoot, capsys, monkeypatch, "resume")
     assert code == 0 and out.startswith("running from t = ")
     graph.spin_until(lambda: msg_to_seconds(tips[-1].header.stamp) > t_paused + 180, 20,

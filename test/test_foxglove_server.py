@@ -1,6 +1,7 @@
 """The Foxglove WebSocket server seen by a real WebSocket client (``websockets``)."""
 
 import asyncio
+import json
 import socket
 import threading
 
@@ -102,3 +103,79 @@ def test_a_taken_port_is_a_clear_error(sink):
 
 def test_scene_schema_is_the_sdk_one():
     assert SceneUpdate.get_schema().name == "foxglove.SceneUpdate"
+
+
+# ------------------------------------------------------------------------------------ the node
+def test_node_serves_the_scene_of_its_pose_array():
+    from geometry_msgs.msg import PoseArray
+    from rclpy.parameter import Parameter
+
+    from morphorod_ros.ros_conversions import msg_to_seconds
+    from morphorod_ros.shoot_node import ShootNode
+    from ros_helpers import RosGraph, fresh_namespace
+
+    graph = RosGraph()
+    port = free_port()
+    ns = fresh_namespace("fox")
+    overrides = [Parameter(k, value=v) for k, v in dict(
+        n_elements=24, rate=20.0, time_scale=3600.0, foxglove_port=port).items()]
+    node = graph.add(ShootNode(context=graph.context, namespace=ns,
+                               parameter_overrides=overrides))
+    poses = {}  # stamp (ns) → positions of the PoseArray
+    tester = graph.node()
+    tester.create_subscription(PoseArray, f"{ns}/centerline", lambda m: poses.__setitem__(
+        round(msg_to_seconds(m.header.stamp) * 1e9),
+        [(p.position.x, p.position.y, p.position.z) for p in m.poses]), 10)
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: graph.spin_until(stop.is_set, 120, "the test"),
+                               daemon=True)
+    spinner.start()
+    topics = [f"{ns}/scene", f"{ns}/tip", f"{ns}/diagnostics"]
+
+    async def session():
+        client = FoxgloveClient(f"ws://127.0.0.1:{port}")
+        await client.connect()
+        try:
+            await client.wait_for_channels(topics)
+            await client.subscribe(topics)
+            return client, await client.messages({topics[0]: 10, topics[2]: 1}, timeout=40)
+        finally:
+            await client.close()
+
+    try:
+        client, got = asyncio.run(session())
+    finally:
+        node_errors = node._foxglove.errors if node._foxglove is not None else None
+        stop.set()
+        spinner.join(10)
+        graph.close()
+    assert client.channels[topics[0]]["schemaName"] == "foxglove.SceneUpdate"
+    assert client.channels[topics[1]]["schemaName"] == "foxglove.Point3InFrame"
+    matched = 0
+    for log_time, scene in got[topics[0]]:
+        (shoot,) = [e for e in scene.entities if e.id == "shoot"]
+        assert shoot.frame_id == "world"
+        if log_time in poses:
+            matched += 1
+            assert [(p.x, p.y, p.z) for p in shoot.lines[0].points] == poses[log_time]
+    assert matched >= 3, (sorted(poses)[:5], [t for t, _ in got[topics[0]]][:5])
+    (_, diag), = got[topics[2]][:1]
+    assert diag["n_elements"] >= 24 and diag["real_time_factor"] >= 0.0
+    schema = json.loads(client.channels[topics[2]]["schema"])
+    assert set(diag) <= set(schema["properties"]), set(diag) - set(schema["properties"])
+    assert node_errors == 0
+
+
+def test_node_refuses_a_taken_foxglove_port(sink):
+    from rclpy.parameter import Parameter
+
+    from morphorod_ros.shoot_node import ConfigError, ShootNode
+    from ros_helpers import RosGraph
+
+    graph = RosGraph()
+    try:
+        with pytest.raises(ConfigError, match=f"cannot serve Foxglove on 127.0.0.1:{sink.port}"):
+            ShootNode(context=graph.context, parameter_overrides=[
+                Parameter("n_elements", value=8), Parameter("foxglove_port", value=sink.port)])
+    finally:
+        graph.close()

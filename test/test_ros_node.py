@@ -42,6 +42,15 @@ def collect(graph, tester, msg_type, topic, qos=10):
     return box
 
 
+def collect_diagnostics(graph, tester, node):
+    """The node's DiagnosticArrays on the absolute /diagnostics (its status named after it)."""
+    box = []
+    name = node.get_fully_qualified_name()
+    tester.create_subscription(DiagnosticArray, "/diagnostics",
+                               lambda m: box.append(m) if m.status[0].name == name else None, 10)
+    return box
+
+
 def service(graph, tester, node, srv_type, name, request):
     client = tester.create_client(srv_type, f"{node.get_fully_qualified_name()}/{name}")
     return graph.call(client, request)
@@ -64,7 +73,7 @@ def test_topics_carry_well_formed_messages(graph):
     tester = graph.node()
     tips = collect(graph, tester, PointStamped, f"{ns}/tip")
     lines = collect(graph, tester, PoseArray, f"{ns}/centerline")
-    diags = collect(graph, tester, DiagnosticArray, f"{ns}/diagnostics")
+    diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: len(tips) >= 6 and len(lines) >= 6 and diags, 20, "messages")
 
     tick = FAST["time_scale"] / FAST["rate"]
@@ -378,7 +387,7 @@ def test_bad_light_is_refused_and_changes_nothing(graph):
     tester = graph.node()
     ns = node.get_namespace()
     pub = tester.create_publisher(Vector3Stamped, f"{ns}/light_direction", 10)
-    diags = collect(graph, tester, DiagnosticArray, f"{ns}/diagnostics")
+    diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: pub.get_subscription_count() > 0, 10, "the light subscription")
     pub.publish(_light(0, 1, 0))
     graph.spin_until(lambda: node.shoot.light is not None, 10, "the light")
@@ -396,7 +405,7 @@ def test_solver_failure_is_an_error_and_the_state_is_kept(graph):
     tester = graph.node()
     target = node.get_fully_qualified_name()
     ns = node.get_namespace()
-    diags = collect(graph, tester, DiagnosticArray, f"{ns}/diagnostics")
+    diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: node.shoot.t > 0, 10, "a tick")
     # one Newton iteration cannot follow a sudden 10 mN sideways pull on the tip
     for name, text in [("solver.max_iterations", "1"), ("perturbation.tip_force", "[1e-2, 0, 0]")]:

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 import pytest
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PointStamped
 from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
@@ -17,7 +17,7 @@ from morphorod_core.shoot import Shoot
 from morphorod_ros import shoot_node
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
 from ros_helpers import set_parameter_like_cli
-from test_ros_node import collect, graph, start  # noqa: F401 (graph is a fixture)
+from test_ros_node import collect, collect_diagnostics, graph, start  # noqa: F401 (graph is a fixture)
 
 #: The node must answer within this (the requirement of issue 7, item 6).
 ANSWER = 1.0
@@ -91,7 +91,7 @@ def test_a_tick_of_36000_sub_steps_keeps_publishing_and_says_it_is_behind(graph)
     tester = graph.node()
     ns = node.get_namespace()
     tips = collect(graph, tester, PointStamped, f"{ns}/tip")
-    diags = collect(graph, tester, DiagnosticArray, f"{ns}/diagnostics")
+    diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: len(tips) >= 6, 20, "tips while the first tick is computed")
     stamps = [msg_to_seconds(m.header.stamp) for m in tips]
     assert np.all(np.diff(stamps) > 0) and stamps[-1] < 180.0  # progress inside one tick
@@ -108,7 +108,7 @@ def test_any_exception_in_a_step_restores_the_last_good_state_pauses_and_reports
                                                                                   monkeypatch):
     node = start(graph)
     tester = graph.node()
-    diags = collect(graph, tester, DiagnosticArray, f"{node.get_namespace()}/diagnostics")
+    diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: node.shoot.t > 0, 10, "a tick")
     real = Shoot.step
 
