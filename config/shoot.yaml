@@ -98,8 +98,10 @@
       max_length: 0.04
       # length below the growing part kept at max_element_length by the graded mesh (docs/design.md) [m]; [0, 10]; read-only
       fine_length: 0.005
+      # graded mesh: a merged element turns by at most this at rest and under load; mature elements that bend beyond twice this are split again (docs/design.md) [rad]; (0, 1]; read-only
+      max_rotation: 0.1
       # graded mesh: a merge may move the rest shape by at most this fraction of the merged length (docs/design.md); (0, 1]; read-only
-      shape_tolerance: 0.01
+      shape_tolerance: 0.05
     solver:
       # Newton tolerance on the scaled equilibrium residual [rad]; [1e-15, 0.001]
       tolerance: 1.0e-10

@@ -206,12 +206,15 @@ class Coarsening(NamedTuple):
 
 def coarsen_mature(s_nodes, u_rest, n_mature: int, fine_length: float, ratio: float,
                    cap: float, fine_band: float = 0.0, shape_tolerance: float = np.inf,
+                   max_rotation: float = np.inf, rotation=None,
                    max_passes: int = 64) -> Coarsening | None:
     """Merge pairs of adjacent elements among the first ``n_mature`` (base side, no growth)
     while the merged length stays ≤ :func:`graded_length` of the pair's upper node distance
     below node ``n_mature`` and the rest shape moves by at most ``shape_tolerance`` times the
-    merged length (``h_a h_b |u*_a − u*_b| / 2``, module docstring); ``None`` if no pair
-    qualifies.
+    merged length (``h_a h_b |u*_a − u*_b| / 2``, module docstring) and the merged element
+    turns by at most ``max_rotation`` (rad) at rest and, if the current element rotations
+    ``rotation`` (|φ| per element) are given, under load (the box scheme is accurate, and Newton
+    well-behaved, for small element rotations); ``None`` if no pair qualifies.
 
     Vectorized passes over pairs (2i, 2i+1), then (2i+1, 2i+2), … until neither parity merges.
     The result has no two adjacent mature elements that could merge, so mature elements average
@@ -230,9 +233,14 @@ def coarsen_mature(s_nodes, u_rest, n_mature: int, fine_length: float, ratio: fl
     s_top = s[m]
     h = np.diff(s[:m + 1])
 
+    turn = np.zeros(m) if rotation is None else np.asarray(rotation, float)[:m].copy()
+
     def mergeable(h, s_up, u):
         L = h[:-1] + h[1:]
         ok = L <= graded_length(s_top - s_up, fine_length, ratio, cap, fine_band)
+        if np.isfinite(max_rotation):
+            rest = h * np.linalg.norm(u, axis=1)
+            ok &= (rest[:-1] + rest[1:] <= max_rotation) & (turn[:-1] + turn[1:] <= max_rotation)
         if np.isfinite(shape_tolerance):
             offset = 0.5 * h[:-1] * h[1:] * np.linalg.norm(u[1:] - u[:-1], axis=1)
             ok &= offset <= shape_tolerance * L
@@ -258,9 +266,10 @@ def coarsen_mature(s_nodes, u_rest, n_mature: int, fine_length: float, ratio: fl
         rot[first] = quat_mul(rot[first], rot[first + 1])
         h[first] += h[first + 1]
         u[first] = quat_log(rot[first]) / h[first, None]
+        turn[first] += turn[first + 1]
         merged[first] = True
         gone = first + 1
-        rot, h, merged, u = (np.delete(a, gone, axis=0) for a in (rot, h, merged, u))
+        rot, h, merged, u, turn = (np.delete(a, gone, axis=0) for a in (rot, h, merged, u, turn))
         keep = np.delete(keep, gone)
     keep_all = np.concatenate([keep, np.arange(m + 1, s.shape[0])])
     # unmerged elements keep their u* bit for bit; merged ones take the composed rotation

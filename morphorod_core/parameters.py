@@ -240,7 +240,10 @@ PARAMETERS: tuple[Spec, ...] = (
          "(docs/design.md)", low=0.0, high=10.0, low_open=True, runtime=False),
     Spec("mesh.fine_length", 5e-3, "m", "length below the growing part kept at max_element_length "
          "by the graded mesh (docs/design.md)", low=0.0, high=10.0, runtime=False),
-    Spec("mesh.shape_tolerance", 1e-2, "-", "graded mesh: a merge may move the rest shape by at "
+    Spec("mesh.max_rotation", 0.1, "rad", "graded mesh: a merged element turns by at most this "
+         "at rest and under load; mature elements that bend beyond twice this are split again "
+         "(docs/design.md)", low=0.0, high=1.0, low_open=True, runtime=False),
+    Spec("mesh.shape_tolerance", 0.05, "-", "graded mesh: a merge may move the rest shape by at "
          "most this fraction of the merged length (docs/design.md)", low=0.0, high=1.0,
          low_open=True, runtime=False),
     Spec("solver.tolerance", 1e-10, "rad", "Newton tolerance on the scaled equilibrium residual",

@@ -537,9 +537,13 @@ class Shoot:
             return False
         h = self._kin.element_lengths_sigma(self._sigma[:k + 1], self._t)  # frozen in time
         s_nodes = np.concatenate([[0.0], np.cumsum(h)])
+        q = self._rod.quaternions
+        turn = np.linalg.norm(quat_log(quat_mul(quat_conj(q[:k]), q[1:k + 1])), axis=1)
+        if self._bisect_bent(s_nodes, turn, 2.0 * p["mesh.max_rotation"]):
+            return True
         c = coarsen_mature(s_nodes, self._u_rest[:k], k, p["max_element_length"],
                            p["mesh.grading"], p["mesh.max_length"], p["mesh.fine_length"],
-                           p["mesh.shape_tolerance"])
+                           p["mesh.shape_tolerance"], p["mesh.max_rotation"], turn)
         if c is None:
             return False
         keep = np.concatenate([c.keep, np.arange(k + 1, self._sigma.shape[0])])
@@ -552,6 +556,28 @@ class Shoot:
                 self._prev = (t_prev, RodState(prev.quaternions[keep], prev.moments[keep]))
             else:
                 self._prev = None
+        return True
+
+    def _bisect_bent(self, s_nodes: np.ndarray, turn: np.ndarray, limit: float) -> bool:
+        """Halve the mature elements that the load bent beyond ``limit`` (rad): each half keeps
+        the element's u*, which subdivides its rest helix exactly; frames are interpolated
+        geodesically, moments linearly, the new node's σ is the material point at mid-length."""
+        long_ = np.diff(s_nodes) > self._params["max_element_length"]
+        bent = np.flatnonzero((turn > limit) & long_)
+        if bent.size == 0:
+            return False
+        s_mid = 0.5 * (s_nodes[bent] + s_nodes[bent + 1])
+        sigma_mid = np.clip(self._kin.material_coordinate_sigma(s_mid, self._t),
+                            self._sigma[bent + 1], self._sigma[bent])
+        q, m = self._rod.quaternions, self._rod.moments
+        rel = quat_log(quat_mul(quat_conj(q[bent]), q[bent + 1]))
+        q_mid = quat_mul(q[bent], quat_exp(0.5 * rel))
+        m_mid = 0.5 * (m[bent] + m[bent + 1])
+        at = bent + 1  # insert before the element's upper node
+        self._sigma = np.insert(self._sigma, at, sigma_mid)
+        self._rod = RodState(np.insert(q, at, q_mid, axis=0), np.insert(m, at, m_mid, axis=0))
+        self._u_rest = np.insert(self._u_rest, at, self._u_rest[bent], axis=0)
+        self._prev = None
         return True
 
     # ------------------------------------------------------------------ geometry cache

@@ -25,7 +25,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from morphorod_core import Shoot, ShootParams  # noqa: E402
+from morphorod_core import MorphorodError, Shoot, ShootParams  # noqa: E402
 from morphorod_core.parameters import DAY, HOUR  # noqa: E402
 
 
@@ -41,8 +41,10 @@ def rss_mb() -> float:
     return 0.0
 
 
-def run(params: ShootParams, days: float, n_elements: int, compare_days: float, log=True):
-    """Advance hour by hour; per-day rows, hourly tips over the comparison window, final shape."""
+def run(params: ShootParams, days: float, n_elements: int, compare_days: float, log=True,
+        save_dir: str | None = None):
+    """Advance hour by hour; per-day rows, hourly tips over the comparison window, final shape.
+    A failed step ends the run (reported); ``save_dir`` gets a state file every plant day."""
     shoot = Shoot(params, n_elements=n_elements)
     rows, tips, shape = [], [], None
     hours_total = int(round(days * 24))
@@ -50,9 +52,15 @@ def run(params: ShootParams, days: float, n_elements: int, compare_days: float, 
     for hour in range(1, hours_total + 1):
         t0, c0 = time.perf_counter(), time.process_time()
         end = hour * HOUR
-        while shoot.t < end - 1e-6:
-            day_iters += shoot.step(min(params["time_step"], end - shoot.t)).iterations
-            day_steps += 1
+        try:
+            while shoot.t < end - 1e-6:
+                day_iters += shoot.step(min(params["time_step"], end - shoot.t)).iterations
+                day_steps += 1
+        except MorphorodError as exc:
+            print(f"  run stopped at {shoot.t / DAY:.3f} days: {exc}", flush=True)
+            if save_dir:
+                shoot.save(os.path.join(save_dir, "failed.npz"))
+            break
         day_wall += time.perf_counter() - t0
         day_cpu += time.process_time() - c0
         day_counts.append(shoot.n_elements)
@@ -74,6 +82,8 @@ def run(params: ShootParams, days: float, n_elements: int, compare_days: float, 
                       f"  {row['iters']:4.2f} it/step  RSS {row['rss']:6.1f} MB"
                       f"  length {row['length']:.3f} m", flush=True)
             day_counts, day_wall, day_cpu, day_steps, day_iters = [], 0.0, 0.0, 0, 0
+            if save_dir:
+                shoot.save(os.path.join(save_dir, f"day{round(shoot.t / DAY):02d}.npz"))
     return rows, tips, shape
 
 
@@ -90,6 +100,7 @@ def main(argv=None) -> int:
     ap.add_argument("--compare-days", type=float, default=3.0,
                     help="plant days compared against the fully refined run (0: skip)")
     ap.add_argument("--n-elements", type=int, default=128, help="initial elements")
+    ap.add_argument("--save", metavar="DIR", help="write the graded run's state every plant day")
     ap.add_argument("--set", nargs="*", default=[], metavar="NAME=VALUE",
                     help="parameter overrides for both runs (numbers)")
     args = ap.parse_args(argv)
@@ -101,7 +112,8 @@ def main(argv=None) -> int:
     print(f"graded mesh: mesh.grading {params['mesh.grading']:g}, mesh.max_length "
           f"{params['mesh.max_length']:g} m, mesh.fine_length {params['mesh.fine_length']:g} m, "
           f"max_element_length {params['max_element_length']:g} m, dt {params['time_step']:g} s")
-    rows, tips_g, shape_g = run(params, args.days, args.n_elements, args.compare_days)
+    rows, tips_g, shape_g = run(params, args.days, args.n_elements, args.compare_days,
+                                save_dir=args.save)
     ok = True
     day1 = next((r for r in rows if abs(r["day"] - 1.0) < 1e-9), rows[0])
     last = rows[-1]

@@ -62,6 +62,41 @@ def test_merging_keeps_the_integrated_rest_rotation_of_every_group():
                           0.02) is None
 
 
+def test_merged_elements_turn_by_at_most_the_rotation_limit():
+    s, h, u = _chain(300)
+    u[:] = [40.0, 0.0, 0.0]  # 0.02-0.04 rad per fine element
+    turn = np.linalg.norm(h[:, None] * u, axis=1)
+    c = coarsen_mature(s, u, 260, 1e-3, 1.5, 0.05, max_rotation=0.1, rotation=turn)
+    h_new = np.diff(s[c.keep])
+    assert c.n_removed > 50
+    assert np.all(h_new * np.linalg.norm(c.rest_curvature, axis=1) <= 0.1 + 1e-12)
+    free = coarsen_mature(s, u, 260, 1e-3, 1.5, 0.05)
+    assert np.max(np.diff(s[free.keep]) * np.linalg.norm(free.rest_curvature, axis=1)) > 0.5
+
+
+def test_mature_elements_bent_by_the_load_are_halved_exactly():
+    p = ShootParams.paper_growing(**CHEAP)
+    shoot = Shoot(p, n_elements=20)
+    shoot.advance(6 * TAU)
+    n, k = shoot.n_elements, shoot.first_growing_element
+    s_old, u_old = shoot.arclength, shoot.rest_curvature
+    shoot.update_params(**{"perturbation.tip_force": (3e-3, 0.0, 0.0)})  # bends the mature part
+    shoot.step(1.0)
+    assert shoot.n_elements > n  # the first step already halved the most bent ones
+    for _ in range(5):  # one halving per step
+        shoot.step(1.0)
+    h = np.diff(shoot.arclength)
+    k1 = shoot.first_growing_element
+    turn = np.linalg.norm(shoot.curvature * h[:, None], axis=1)
+    assert shoot.n_elements > n and k1 > k
+    assert np.all(turn[:k1][h[:k1] > 4e-3] <= 2 * p["mesh.max_rotation"] * (1 + 1e-9))
+    # the halves keep their element's u*: the rest rotation over the old element is unchanged
+    s_new, u_new = shoot.arclength, shoot.rest_curvature
+    for e in range(k):
+        inside = (s_new[:-1] >= s_old[e] - 1e-12) & (s_new[1:] <= s_old[e + 1] + 1e-12)
+        assert np.all(u_new[inside] == u_old[e])
+
+
 def test_merging_composes_in_the_body_frame():
     u_a, u_b = np.array([[10.0, 0, 0]]), np.array([[0, 20.0, 0]])
     u = compose_rest_curvature(u_a, [1e-2], u_b, [2e-2])
