@@ -110,6 +110,7 @@ class ShootNode(Node):
         self._node_values = {"rate": values["rate"], "time_scale": values["time_scale"]}
         self._adopting = False  # set_parameters from ~/load_state: values already in the shoot
         self._light_rejections = 0
+        self._light_messages = 0
         self._light_logged: tuple[float, Any] | None = None  # (wall time, direction) last logged
         self._io_lock = threading.Lock()  # publishers vs destroy_node
         self._foxglove = self._start_foxglove(values)  # ConfigError if it cannot start
@@ -330,8 +331,14 @@ class ShootNode(Node):
             name = param.name
             spec = find_spec(name)
             if spec is None:
-                if self.has_parameter(name):
-                    continue  # use_sim_time & co: rclpy judges them
+                if self.has_parameter(name):  # use_sim_time & co: rclpy judges the value
+                    want = self.get_parameter(name).type_
+                    if param.type_ != want and not self.describe_parameter(name).dynamic_typing:
+                        return name, (f"Wrong parameter type: parameter '{name}': expected "
+                                      f"{conv.ROS_TYPE_NAMES.get(want.value, want.name)}, got "
+                                      f"{conv.ROS_TYPE_NAMES.get(param.type_.value, '?')} "
+                                      f"{param.value!r}")
+                    continue
                 import difflib
                 close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)
                 hint = f" (did you mean {', '.join(close)}?)" if close else ""
@@ -359,7 +366,12 @@ class ShootNode(Node):
             params = self._params.replace(**core_changes)
         except ValueError as exc:
             reason = str(exc)
-            return next((n for n in names if f"'{n}'" in reason), names[0]), reason
+            named = next((n for n in names if f"'{n}'" in reason), None)
+            if named is not None:
+                return named, reason
+            name = next(n for n in names if n in core_changes)  # a rule naming the other one
+            return name, (f"parameter '{name}' = {core_changes[name]!r} breaks a rule of the "
+                          f"table: {reason}")
         try:
             tick_plan(rates["time_scale"], rates["rate"], params["time_step"])
         except ValueError as exc:
@@ -428,7 +440,13 @@ class ShootNode(Node):
                 f"{before:g} s to t = {after:g} s ({why}): stamps"
                 + (" and /clock" if self._pub_clock is not None else "") + " jump too")
 
+    @property
+    def light_messages(self) -> int:
+        """``light_direction`` messages received (accepted or refused)."""
+        return self._light_messages
+
     def _on_light(self, msg: Vector3Stamped) -> None:
+        self._light_messages += 1
         try:
             direction = conv.light_from_msg(msg, self._frame_id)
             normalize_light(direction)  # the core's own check, before it reaches the worker
@@ -526,6 +544,7 @@ class ShootNode(Node):
             "error": "" if failure is None else failure.message,
             "light": "dark" if light is None else " ".join(f"{v:.4g}" for v in light),
             "light_rejections": self._light_rejections,
+            "light_messages": self._light_messages,
         }
         self._pub_diagnostics.publish(conv.diagnostic_array(
             conv.plant_time_to_msg(shoot.t), self.get_fully_qualified_name(), "morphorod",

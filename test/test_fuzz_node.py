@@ -1,0 +1,236 @@
+"""Property-based fuzzing of the live node through its parameter services and light_direction.
+
+Requests mix valid, boundary, subnormal, huge, NaN and infinite values, wrong types, read-only
+and unknown names. Properties: the node answers within a second and never dies; a request is
+all or nothing; every refusal names a parameter of the request and says why; a refusal changes
+nothing; an accepted value reads back as sent (after the documented coercions); nothing
+non-finite is ever published. The CI budget is about a minute; ``MORPHOROD_FUZZ_EXAMPLES=1000``
+runs 1000 requests and 1000 light messages.
+"""
+
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PointStamped, PoseArray, Vector3Stamped
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from std_srvs.srv import SetBool
+
+from morphorod_core.parameters import BOOL, FLOAT, INT, STR, VECTOR3
+from morphorod_ros import ros_conversions as conv
+from morphorod_ros.node_parameters import all_specs, find_spec
+from morphorod_ros.shoot_node import ShootNode
+from ros_helpers import RosGraph, fresh_namespace
+
+EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "200"))
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize="MORPHOROD_FUZZ_EXAMPLES" not in
+                os.environ, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                   HealthCheck.too_slow])
+ANSWER = 1.0
+SPECS = list(all_specs())
+UNKNOWN = ["growth_tim", "radius.x", "does_not_exist", "gravitropism"]
+
+
+class Rig:
+    """One node for the whole module (starting one per example would be the whole budget)."""
+
+    def __init__(self):
+        self.graph = RosGraph()
+        self.node = self.graph.add(ShootNode(
+            context=self.graph.context, namespace=fresh_namespace("fz"),
+            parameter_overrides=[Parameter("n_elements", value=16),
+                                 Parameter("rate", value=20.0),
+                                 Parameter("time_scale", value=3600.0)]))
+        self.tester = self.graph.node()
+        fq, ns = self.node.get_fully_qualified_name(), self.node.get_namespace()
+        self.set_client = self.tester.create_client(SetParameters, f"{fq}/set_parameters")
+        self.pause_client = self.tester.create_client(SetBool, f"{fq}/pause")
+        self.light_pub = self.tester.create_publisher(Vector3Stamped, f"{ns}/light_direction", 10)
+        self.numbers = []
+        self.tester.create_subscription(PointStamped, f"{ns}/tip", lambda m: self.numbers.append(
+            (m.point.x, m.point.y, m.point.z)), 50)
+        self.tester.create_subscription(PoseArray, f"{ns}/centerline", lambda m: self.numbers.append(
+            tuple(v for p in m.poses for v in (p.position.x, p.position.y, p.position.z,
+                                               p.orientation.w))), 50)
+        for client in (self.set_client, self.pause_client):
+            self.graph.spin_until(client.service_is_ready, 20, client.srv_name)
+        self.graph.spin_until(lambda: self.light_pub.get_subscription_count() > 0, 20, "light")
+        self.original = {n: self.node.get_parameter(n).value
+                         for n in [s.name for s in SPECS] + ["use_sim_time"]}
+
+    def set(self, parameters):
+        request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in parameters])
+        start = time.monotonic()
+        future = self.set_client.call_async(request)
+        self.graph.spin_until(future.done, 10, "set_parameters")
+        return list(future.result().results), time.monotonic() - start
+
+    def check_published(self):
+        self.graph.executor.spin_once(timeout_sec=0.0)
+        for values in self.numbers:
+            assert all(math.isfinite(v) for v in values), values
+        self.numbers.clear()
+
+    def restore(self, names):
+        runtime = [n for n in names if n == "use_sim_time"
+                   or find_spec(n) is not None and find_spec(n).runtime]
+        if runtime:
+            results, _ = self.set([Parameter(n, value=self.original[n]) for n in runtime])
+            assert all(r.successful for r in results), [r.reason for r in results]
+        if self.node.paused:
+            future = self.pause_client.call_async(SetBool.Request(data=False))
+            self.graph.spin_until(future.done, 10, "resume")
+
+
+@pytest.fixture(scope="module")
+def rig():
+    r = Rig()
+    yield r
+    r.graph.close()
+
+
+# ------------------------------------------------------------------------------ strategies
+SPECIAL = [0.0, -0.0, 5e-324, -1e-310, 2.2250738585072014e-308, 1e-300, 1e308, -1e308,
+           math.nan, math.inf, -math.inf]
+
+
+def floats_for(spec):
+    out = [st.sampled_from(SPECIAL), st.floats(allow_nan=True, allow_infinity=True)]
+    if spec.low is not None and spec.high is not None:
+        lo, hi = float(spec.low), float(spec.high)
+        out.append(st.floats(lo, hi))
+        out.append(st.sampled_from([lo, hi, np.nextafter(lo, -math.inf),
+                                    np.nextafter(hi, math.inf), np.nextafter(lo, math.inf)]))
+    out.append(st.just(float(spec.default)) if spec.kind == FLOAT else st.nothing())
+    return st.one_of(*out)
+
+
+WRONG = st.one_of(st.text(max_size=8), st.booleans(), st.integers(-2**63, 2**63 - 1),
+                  st.sampled_from(["1e-3", "nan", "inf", " 2 ", "[0, 1, 0]", "", "abc"]),
+                  st.lists(st.booleans(), min_size=1, max_size=3),
+                  st.lists(st.text(max_size=3), min_size=1, max_size=3), st.none())
+
+
+def values_for(spec):
+    if spec.kind == FLOAT:
+        right = floats_for(spec)
+    elif spec.kind == INT:
+        right = st.one_of(st.integers(-2**63, 2**63 - 1), st.sampled_from(
+            [int(c) for c in spec.choices] or [int(spec.default)]),
+            st.integers(int(spec.low if spec.low is not None else -10),
+                        int(spec.high if spec.high is not None else 10)),
+            st.sampled_from([2.0, 64.0, 0.5, math.nan]))
+    elif spec.kind == BOOL:
+        right = st.booleans()
+    elif spec.kind == STR:
+        right = st.one_of(st.sampled_from(list(spec.choices) or [spec.default, "world"]),
+                          st.text(max_size=12))
+    else:
+        assert spec.kind == VECTOR3
+        component = st.one_of(st.sampled_from(SPECIAL), st.floats(-1e3, 1e3), st.integers(-5, 5))
+        right = st.one_of(st.lists(component, min_size=3, max_size=3),
+                          st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+                          st.lists(st.floats(allow_nan=False), min_size=1, max_size=5))
+    return st.one_of(right, right, WRONG)
+
+
+def parameter(name, value):
+    if isinstance(value, list) and value and all(isinstance(v, (int, float)) and
+                                                 not isinstance(v, bool) for v in value) \
+            and any(isinstance(v, float) for v in value):
+        value = [float(v) for v in value]
+    return Parameter(name, value=value)
+
+
+@st.composite
+def requests(draw):
+    count = draw(st.integers(1, 4))
+    out = {}
+    for _ in range(count):
+        if draw(st.integers(0, 9)) == 0:
+            name = draw(st.sampled_from(UNKNOWN + ["use_sim_time"]))
+            value = draw(st.one_of(st.booleans(), WRONG))
+        else:
+            spec = draw(st.sampled_from(SPECS))
+            name, value = spec.name, draw(values_for(spec))
+        out[name] = value
+    return [parameter(n, v) for n, v in out.items()]
+
+
+# ------------------------------------------------------------------------------ properties
+def names_of(reason, names):
+    return [n for n in names if f"'{n}'" in reason or f": {n} " in reason
+            or reason.endswith(f": {n}.")]
+
+
+@FUZZ
+@given(request=requests())
+def test_parameter_requests(rig, request):
+    node = rig.node
+    names = [p.name for p in request]
+    before = {n: node.get_parameter(n).value for n in names if node.has_parameter(n)}
+    params_before = node._params
+    results, took = rig.set(request)
+    assert took < ANSWER, (took, request)
+    assert len(results) == len(request)
+    ok = [r.successful for r in results]
+    assert all(ok) or not any(ok), [r.reason for r in results]  # all or nothing
+    try:
+        if all(ok):
+            for p in request:
+                spec = find_spec(p.name)
+                if spec is None:
+                    continue
+                got = node.get_parameter(p.name)
+                want = conv.ros_value_to_core(spec, p.type_.value, p.value)
+                assert conv.ros_value_to_core(spec, got.type_.value, got.value) == want, p.name
+        else:
+            for r in results:
+                assert r.reason and names_of(r.reason, names), (r.reason, names)
+            assert {n: node.get_parameter(n).value for n in before} == before
+            assert node._params is params_before
+        assert node.loop.alive
+        rig.check_published()
+    finally:
+        rig.restore(names)
+
+
+@FUZZ
+@given(vector=st.lists(st.one_of(st.sampled_from(SPECIAL), st.floats(-1e6, 1e6),
+                                 st.floats(allow_nan=True, allow_infinity=True)),
+                       min_size=3, max_size=3),
+       frame=st.sampled_from(["world", "", "/world", "map", "world "]))
+def test_light_messages(rig, vector, frame):
+    node = rig.node
+    rejections, received = node._light_rejections, node.light_messages
+    light_before = node.shoot.light
+    msg = Vector3Stamped()
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in vector)
+    rig.light_pub.publish(msg)
+    start = time.monotonic()
+    rig.graph.spin_until(lambda: node.light_messages > received, 5, "the light message")
+    assert time.monotonic() - start < ANSWER
+    assert node.loop.call(lambda loop: None, 5).done.is_set()  # the worker applied it
+    v = np.array(vector, dtype=float)
+    refused = frame not in ("world", "", "/world") or not np.all(np.isfinite(v))
+    if refused:
+        assert node._light_rejections == rejections + 1
+        light = node.shoot.light
+        assert (light is None and light_before is None) or np.array_equal(light, light_before)
+    else:
+        assert node._light_rejections == rejections
+        light = node.shoot.light
+        if not np.any(v):
+            assert light is None
+        else:
+            unit = v / np.max(np.abs(v))
+            unit /= np.linalg.norm(unit)
+            assert light is not None and np.allclose(light, unit, rtol=0, atol=1e-12), (light, v)
+    assert node.loop.alive
+    rig.check_published()
