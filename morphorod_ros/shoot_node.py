@@ -122,12 +122,14 @@ class ShootNode(Node):
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pub_clock = (self.create_publisher(ClockMsg, "/clock", 10)
                            if values["publish_clock"] else None)
-        self.create_subscription(Vector3Stamped, "light_direction", self._on_light, 10)
-        self.create_service(Trigger, "~/reset", self._srv_reset)
-        self.create_service(SetBool, "~/pause", self._srv_pause)
-        self.create_service(Trigger, "~/step", self._srv_step)
-        self.create_service(Trigger, "~/save_state", self._srv_save)
-        self.create_service(Trigger, "~/load_state", self._srv_load)
+        self.create_subscription(Vector3Stamped, "light_direction",
+                                 self._contained(self._on_light), 10)
+        for srv_type, name, callback in [(Trigger, "reset", self._srv_reset),
+                                         (SetBool, "pause", self._srv_pause),
+                                         (Trigger, "step", self._srv_step),
+                                         (Trigger, "save_state", self._srv_save),
+                                         (Trigger, "load_state", self._srv_load)]:
+            self.create_service(srv_type, f"~/{name}", self._contained(callback, service=True))
 
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -137,8 +139,9 @@ class ShootNode(Node):
         self._loop = SimulationLoop(shoot, values["rate"], values["time_scale"],
                                     self._publish_state, self.get_logger())
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
-        self.create_timer(PAUSED_REPUBLISH_PERIOD, self._republish_paused, clock=self._steady)
+        self.create_timer(1.0, self._contained(self._publish_diagnostics), clock=self._steady)
+        self.create_timer(PAUSED_REPUBLISH_PERIOD, self._contained(self._republish_paused),
+                          clock=self._steady)
         self._publish_state(self._loop.stable)
         duration, n_sub, sub = tick_plan(values["time_scale"], values["rate"],
                                          shoot.params["time_step"])
@@ -148,6 +151,26 @@ class ShootNode(Node):
             f"of {sub:g} s, {values['time_scale']:g}x real time), frame '{self._frame_id}'"
             + (", publishing /clock" if self._pub_clock else ""))
         self._loop.start()
+
+    def _contained(self, callback, service: bool = False):
+        """``callback`` for the executor: an exception is logged (and a service answers
+        ``success: false`` with it) instead of ending ``spin`` and so the node."""
+        name = callback.__name__.lstrip("_")
+
+        def contained(*args):
+            try:
+                return callback(*args)
+            except Exception as exc:
+                text = f"{name} failed: {type(exc).__name__}: {exc}"
+                self.get_logger().error(text, throttle_duration_sec=5.0)
+                if not service:
+                    return None
+                response = args[1]
+                response.success = False
+                response.message = text
+                return response
+
+        return contained
 
     def destroy_node(self) -> None:
         """Stop the physics worker (it may still finish a long solve: it is a daemon thread,

@@ -339,3 +339,19 @@ def test_a_state_saved_with_another_element_count_is_refused_naming_it(graph, tm
                                                         "/load_state"), Trigger.Request())
     assert not response.success and "n_elements=12 (node: 24)" in response.message
     assert node.get_parameter("n_elements").value == node.shoot.initial_elements == 24
+
+
+def test_an_unexpected_error_in_a_callback_is_an_answer_not_the_end(graph, monkeypatch):
+    node = start(graph)
+    tester = graph.node()
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk on fire")
+
+    monkeypatch.setattr(shoot_node, "save_atomically", broken)
+    monkeypatch.setattr(shoot_node.conv, "diagnostic_array", broken)
+    response = graph.call(tester.create_client(Trigger, f"{node.get_fully_qualified_name()}"
+                                                        "/save_state"), Trigger.Request())
+    assert not response.success and "RuntimeError: disk on fire" in response.message
+    t0 = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t0 + 7200, 20, "ticks and diagnostics going on")
