@@ -5,11 +5,12 @@ Every name here is accepted everywhere a preset or scenario is asked for: the RO
 :func:`scenario_params`, :func:`run_scenario`). Two entries are the paper's bases (docs/model.md
 §8): ``paper_constant`` (the reduced short-time model, :meth:`ShootParams.paper_constant`) and
 ``paper_growing`` (tip growth and lignification, :meth:`ShootParams.paper_growing`, which is the
-parameter table itself); both start straight and unperturbed. The others are the scenarios of
-docs/model.md §9, each one a base, parameter overrides under the table's names, the initial
-perturbation (again plain parameters: ``perturbation.load``, ``perturbation.tip_force``), a
-suggested duration and resolution, and optional timed parameter changes (:class:`Event`, applied
-through :meth:`Shoot.update_params` like a ``ros2 param set`` would be). :data:`ALIASES` keeps
+parameter table itself); both carry the reference code's small perturbation loads (§8). The
+others are the scenarios of docs/model.md §9, each one a base, parameter overrides under the
+table's names, the initial perturbation (again plain parameters: ``perturbation.load``,
+``perturbation.tip_force``), a suggested duration and resolution, and optional timed parameter
+changes (:class:`Event`, applied through :meth:`Shoot.update_params` like a ``ros2 param set``
+would be). :data:`ALIASES` keeps
 earlier names working (``default`` is the table, ``growing`` the growing shoot with the
 oscillator). The :class:`Shoot` knows nothing about scenarios.
 
@@ -107,14 +108,14 @@ class Scenario:
 _LIST = (
     Scenario(
         "paper_constant",
-        "the paper's reduced model (Table 1, ℓ = 6.8 cm fixed, whole organ active, E = E0), "
-        "straight and unperturbed: perturb it with --set perturbation.tip_force=1e-7,0,0",
+        "the paper's reduced model (Table 1, ℓ = 6.8 cm fixed, whole organ active, E = E0) "
+        "with the reference code's small loads (1 µN/m along y, 0.1 µN at the tip along x, y)",
         "paper_constant", {}, hours=24.0, n_elements=96,
         claim="Base of the short-time scenarios (§4, §8)"),
     Scenario(
         "paper_growing",
-        "the parameter table: the paper's growing shoot (tip growth from ℓ0 = 6.8 cm, "
-        "lignification), straight and unperturbed",
+        "the parameter table: the paper's growing shoot (tip growth in a 6 cm zone from "
+        "ℓ0 = 6.8 cm, lignification), with the reference code's small loads",
         "paper_growing", {}, hours=72.0, n_elements=64,
         claim="Base of the growing scenarios (§4, §5, §8)"),
     Scenario(
