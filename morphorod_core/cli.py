@@ -1,4 +1,4 @@
-"""``morphorod``: the command line of the scenarios of MODEL.md §9.
+"""``morphorod``: the command line of the scenarios of docs/model.md §9.
 
 ::
 
@@ -213,7 +213,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--n-elements", type=_positive(int), help="initial rod elements "
                      "(default: the scenario's)")
     sim.add_argument("--sample", type=_positive(float), metavar="SECONDS",
-                     help="tip sampling interval (default: the time step)")
+                     help="tip sampling interval (default: the time step, at most 1/48 of the "
+                     "oscillator period when the oscillator is on, so that orbits are smooth; "
+                     "a shorter interval shortens the steps to land on every sample)")
     sim.add_argument("--shapes", type=_positive(int), default=12, metavar="K",
                      help="number of sampled shapes (default 12)")
     sim.add_argument("--progress", action="store_true", help="progress bar even if stderr is "
@@ -243,12 +245,12 @@ def _build_parser() -> argparse.ArgumentParser:
     st.add_argument("-k", type=_positive(int), default=4, help="eigenvalues to print (default 4)")
     st.add_argument("--map", metavar="FILE", help="write a stability map PNG (paper Fig. 5)")
     st.add_argument("--x", default="length", metavar="NAME", help="map x axis (default length)")
-    st.add_argument("--x-range", default="0.02:0.078:24", metavar="A:B:N",
-                    help="x values, linearly spaced (default 0.02:0.078:24)")
+    st.add_argument("--x-range", default="0.02:0.078:40", metavar="A:B:N",
+                    help="x values, linearly spaced (default 0.02:0.078:40)")
     st.add_argument("--y", default="growth_rate", metavar="NAME",
                     help="map y axis (default growth_rate = 1/τg in 1/s)")
-    st.add_argument("--y-range", default="2e-6:2e-4:24", metavar="A:B:N",
-                    help="y values, linearly spaced (default 2e-6:2e-4:24)")
+    st.add_argument("--y-range", default="2e-6:2e-4:40", metavar="A:B:N",
+                    help="y values, linearly spaced (default 2e-6:2e-4:40)")
     _engine_arguments(st)
 
     sw = sub.add_parser("sweep", help="run a scenario over a parameter grid on Dask: "
@@ -331,10 +333,10 @@ def _fmt_value(v) -> str:
 # simulate
 # ------------------------------------------------------------------------------------------------
 class _Progress:
-    """A plain stderr progress bar (no dependency)."""
+    """A plain stderr progress bar of a run in plant hours (no dependency)."""
 
-    def __init__(self, hours: float, enabled: bool, width: int = 30):
-        self.hours, self.enabled, self.width = hours, enabled, width
+    def __init__(self, total: float, enabled: bool, width: int = 30):
+        self.total, self.enabled, self.width = total, enabled, width
         self.start = time.perf_counter()
         self.last = -1.0
 
@@ -349,8 +351,9 @@ class _Progress:
         elapsed = now - self.start
         eta = elapsed * (1.0 - fraction) / fraction if fraction > 0 else math.nan
         eta_text = f" eta {eta:5.0f} s" if math.isfinite(eta) else ""
+        where = f"t = {fraction * self.total:7.2f} / {self.total:g} h"
         sys.stderr.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}%"
-                         f"  t = {fraction * self.hours:7.2f} / {self.hours:g} h{eta_text}  ")
+                         f"  {where}{eta_text}  ")
         if fraction >= 1.0:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -380,6 +383,15 @@ def _write_outputs(record, out: Path, bag: bool, figures: bool, prefix: str,
     return summary
 
 
+def default_sample_interval(params: ShootParams) -> float:
+    """The time step, or 1/48 of the oscillator period if that is shorter and the oscillator is
+    on: the endogenous loops are drawn from 48 computed points, not a 16-gon."""
+    dt = params["time_step"]
+    if params["oscillator.sensitivity"] > 0:
+        return min(dt, params["oscillator.period"] / 48.0)
+    return dt
+
+
 def _cmd_simulate(args) -> int:
     from . import scenarios as S
 
@@ -401,7 +413,8 @@ def _cmd_simulate(args) -> int:
     enabled = args.progress or sys.stderr.isatty()
     bar = _Progress(hours, enabled)
     events = tuple(e for e in sc.events if e.time < hours * HOUR)
-    record = S.simulate(params, hours * HOUR, n, args.sample, hours * HOUR / args.shapes,
+    sample = args.sample if args.sample is not None else default_sample_interval(params)
+    record = S.simulate(params, hours * HOUR, n, sample, hours * HOUR / args.shapes,
                         events, bar, scenario_name=sc.name)
     if record.stopped:
         bar.close()
@@ -490,7 +503,7 @@ def _cmd_stability(args) -> int:
         _writable_file("--map", Path(args.map), _figure_formats())
     if not params["reduced_model"]:
         print("note: linear stability is that of the reduced model (length fixed, whole organ "
-              "active, E = E0; MODEL §10)")
+              "active, E = E0; docs/model.md §10)")
     L = params["length"]
     print(f"straight vertical shoot, ℓ = {L * 100:.4g} cm, τg = {params['growth_time'] / HOUR:.4g} "
           f"h, β = {params['gravitropism.sensitivity']:g}, η = "

@@ -17,6 +17,11 @@ __all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phas
 
 #: The figures of `simulate`, in the order they are written.
 PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
+#: Resolution of every PNG: print quality at the figure sizes below (inches, one journal column
+#: to a page width).
+DPI = 200
+#: The stable region of the stability maps.
+STABLE_COLOUR = "#9fd39a"
 
 
 def file_formats() -> tuple[str, ...]:
@@ -33,7 +38,10 @@ def _pyplot():
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
-    plt.rcParams.update({"font.size": 8, "axes.titlesize": 9, "figure.dpi": 100})
+    plt.rcParams.update({"font.size": 9, "axes.titlesize": 9.5, "axes.labelsize": 9,
+                         "legend.fontsize": 8, "xtick.labelsize": 8, "ytick.labelsize": 8,
+                         "figure.dpi": 100, "savefig.dpi": DPI, "lines.linewidth": 1.0,
+                         "axes.grid": False})
     return plt
 
 
@@ -75,22 +83,29 @@ def run_figures(record, out: Path, prefix: str = "", xy_last: float | None = Non
     return files
 
 
-def _save(plt, fig, out, name: str) -> str:
-    """Lay out, write ``out/name`` as a small PNG, close the figure; returns the name."""
-    fig.tight_layout()
-    fig.savefig(out / name, dpi=90)
+def _save(plt, fig, out, name: str, tight: bool = True) -> str:
+    """Lay out, write ``out/name`` at :data:`DPI`, close the figure; returns the name."""
+    if tight:
+        fig.tight_layout()
+    fig.savefig(Path(out) / name, dpi=DPI, bbox_inches="tight", pad_inches=0.05)
     plt.close(fig)
     return name
 
 
+def _length_unit(values_m: np.ndarray) -> tuple[float, str]:
+    """(scale, unit) so that the values read as numbers between ~0.1 and ~1000: mm or cm."""
+    peak = float(np.nanmax(np.abs(values_m))) if np.size(values_m) else 0.0
+    return (1e3, "mm") if peak < 0.01 else (100.0, "cm")
+
+
 def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
-    fig, ax = plt.subplots(figsize=(3.6, 3.4))
+    fig, ax = plt.subplots(figsize=(4.6, 4.0))
     recent = np.ones(t_h.shape, bool)
     if xy_last is not None and t_h[-1] - t_h[0] > xy_last:
         recent = t_h >= t_h[-1] - xy_last
         first = int(np.argmax(recent))
-        ax.plot(xy[:first + 1, 0], xy[:first + 1, 1], color="0.8", lw=0.5)
-    lc = _colored_path(ax, xy[recent], t_h[recent])
+        ax.plot(xy[:first + 1, 0], xy[:first + 1, 1], color="0.82", lw=0.5)
+    lc = _colored_path(ax, xy[recent], t_h[recent], lw=1.0)
     ax.plot(0, 0, "k+", ms=6)
     lo, hi = np.minimum(xy.min(axis=0), 0.0), np.maximum(xy.max(axis=0), 0.0)
     half = 0.55 * max(float(np.max(hi - lo)), 1e-6)
@@ -101,48 +116,68 @@ def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
     ax.set_xlabel("x [cm]")
     ax.set_ylabel("y [cm]")
     ax.set_title(f"tip, top view ({_title(record)})")
-    fig.colorbar(lc, ax=ax, shrink=0.8, label="t [h]")
+    fig.colorbar(lc, ax=ax, shrink=0.85, label="t [h]")
     return _save(plt, fig, out, f"{prefix}tip_xy.png")
 
 
 def _tip_t_figure(plt, record, out, prefix, t_h) -> str:
+    """Tip height (and length) on top, the horizontal components on their own axis below: the
+    millimetre oscillations would vanish next to z on one axis."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.0, 4.4), sharex=True,
+                                      gridspec_kw={"height_ratios": [1, 1.3]})
     cm = 100.0
-    fig, ax = plt.subplots(figsize=(5.0, 2.8))
-    for k, lab in enumerate("xyz"):
-        ax.plot(t_h, record.tips[:, k] * cm, lw=0.8, label=lab)
+    top.plot(t_h, record.tips[:, 2] * cm, color="C2", label="tip z")
     if np.ptp(record.lengths) > 0:
-        ax.plot(t_h, record.lengths * cm, "k--", lw=0.8, label="length ℓ")
-    for e in record.events:
-        ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
-    ax.set_xlabel("t [h]")
-    ax.set_ylabel("tip [cm]")
-    ax.set_title(f"tip coordinates ({_title(record)})")
-    ax.legend(loc="best", fontsize=7, ncol=4)
+        top.plot(t_h, record.lengths * cm, "k--", lw=0.8, label="length ℓ")
+    top.set_ylabel("[cm]")
+    top.legend(loc="best")
+    scale, unit = _length_unit(record.tips[:, :2])
+    for k, lab in enumerate("xy"):
+        bottom.plot(t_h, record.tips[:, k] * scale, color=f"C{k}", label=f"tip {lab}")
+    bottom.axhline(0.0, color="0.7", lw=0.5)
+    bottom.set_ylabel(f"[{unit}]")
+    bottom.set_xlabel("t [h]")
+    bottom.legend(loc="best", ncol=2)
+    for ax in (top, bottom):
+        for e in record.events:
+            ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
+        ax.set_xlim(t_h[0], t_h[-1])
+    top.set_title(f"tip coordinates ({_title(record)})")
     return _save(plt, fig, out, f"{prefix}tip_t.png")
 
 
 def _shapes_figure(plt, record, out, prefix, xy) -> str:
+    """Sampled centrelines coloured by time (colour bar), the tip's path projected on the
+    ground; the view is zoomed out so that the z label stays inside the image."""
     from matplotlib import cm as cmaps
+    from matplotlib.colors import Normalize
 
     cm = 100.0
-    fig = plt.figure(figsize=(3.8, 3.8))
-    ax = fig.add_subplot(projection="3d")
-    colors = cmaps.viridis(np.linspace(0, 1, len(record.shapes)))
-    for c, p in zip(colors, record.shapes):
-        ax.plot(p[:, 0] * cm, p[:, 1] * cm, p[:, 2] * cm, color=c, lw=1.2)
-    ax.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="0.6", lw=0.4)
+    fig = plt.figure(figsize=(5.4, 4.6))
+    ax = fig.add_axes((0.0, 0.02, 0.80, 0.94), projection="3d")
+    times = np.asarray(record.shape_times) / HOUR
+    norm = Normalize(times.min(), times.max() if times.max() > times.min() else times.min() + 1)
+    for t, p in zip(times, record.shapes):
+        ax.plot(p[:, 0] * cm, p[:, 1] * cm, p[:, 2] * cm, color=cmaps.viridis(norm(t)), lw=1.3)
+    ax.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="0.75", lw=0.3)
     allp = np.concatenate(record.shapes) * cm
     half = 0.5 * max(np.ptp(allp[:, 0]), np.ptp(allp[:, 1]), allp[:, 2].max(), 1e-6)
     cx, cy = allp[:, 0].mean(), allp[:, 1].mean()
     ax.set_xlim(cx - half, cx + half)
     ax.set_ylim(cy - half, cy + half)
     ax.set_zlim(0, 2 * half)
-    ax.set_xlabel("x [cm]")
-    ax.set_ylabel("y [cm]")
-    ax.set_zlabel("z [cm]")
-    ax.set_title(f"shapes every {np.diff(record.shape_times).mean() / HOUR:.3g} h"
+    ax.set_box_aspect((1, 1, 1), zoom=0.82)
+    ax.set_xlabel("x [cm]", labelpad=2)
+    ax.set_ylabel("y [cm]", labelpad=2)
+    ax.set_zlabel("z [cm]", labelpad=2)
+    ax.tick_params(pad=1)
+    ax.set_title(f"{record.scenario or 'run'}: shapes every "
+                 f"{np.diff(record.shape_times).mean() / HOUR:.3g} h"
                  if len(record.shapes) > 1 else "shape")
-    return _save(plt, fig, out, f"{prefix}shapes_3d.png")
+    sm = cmaps.ScalarMappable(norm=norm, cmap="viridis")
+    cax = fig.add_axes((0.84, 0.18, 0.03, 0.62))
+    fig.colorbar(sm, cax=cax, label="t [h]")
+    return _save(plt, fig, out, f"{prefix}shapes_3d.png", tight=False)
 
 
 def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
@@ -168,7 +203,7 @@ def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
         return None
     rows = np.array(rows)
     th = rows[:, 0] / HOUR
-    fig, axs = plt.subplots(4, 1, figsize=(5.0, 6.4))
+    fig, axs = plt.subplots(4, 1, figsize=(6.0, 7.6))
     amp = np.maximum(rows[:, 1], 1e-12) * 100
     axs[0].plot(th, amp, lw=1)
     if amp.max() > 20 * amp.min():
@@ -200,34 +235,49 @@ def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
 
 
 def stability_map_figure(m, path: Path, params: ShootParams) -> None:
-    """Leading growth rate over the map grid, the neutral curve in black (paper Fig. 5)."""
-    from matplotlib.colors import TwoSlopeNorm
+    """Leading growth rate over the map grid (paper Fig. 5): the stable region in one flat
+    colour, the unstable one shaded by Re λ, the neutral curve in black, ★ = ``params``."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+    from matplotlib.ticker import MaxNLocator
 
     plt = _pyplot()
     scale = {"length": (100.0, "ℓ [cm]"), "growth_rate": (HOUR, "1/τg [1/h]"),
              "growth_time": (1.0 / HOUR, "τg [h]")}
     fx, lx = scale.get(m.x_name, (1.0, m.x_name))
     fy, ly = scale.get(m.y_name, (1.0, m.y_name))
+    x, y = m.x_values * fx, m.y_values * fy
     rate = m.growth_rate * HOUR
-    lim = float(np.nanpercentile(np.abs(rate), 90)) or 1.0  # the buckling corner saturates
-    fig, ax = plt.subplots(figsize=(4.2, 3.4))
-    pc = ax.pcolormesh(m.x_values * fx, m.y_values * fy, rate, cmap="RdBu_r", shading="auto",
-                       norm=TwoSlopeNorm(0.0, -lim, lim))
-    if np.nanmin(rate) < 0 < np.nanmax(rate):
-        ax.contour(m.x_values * fx, m.y_values * fy, rate, levels=[0.0], colors="k",
-                   linewidths=1.2)
+    fig, ax = plt.subplots(figsize=(5.4, 4.2))
+    finite = rate[np.isfinite(rate)]
+    low = min(float(finite.min()) if finite.size else -1.0, 0.0) - 1.0
+    # the buckling corner saturates: clip the colour scale at the 95th percentile
+    top = float(np.percentile(finite[finite > 0], 95)) if np.any(finite > 0) else 1.0
+    reds = ListedColormap(plt.get_cmap("OrRd")(np.linspace(0.25, 1.0, 256)))
+    ax.contourf(x, y, rate, levels=[low, 0.0], colors=[STABLE_COLOUR])
+    levels = MaxNLocator(14).tick_values(0.0, top)
+    cs = ax.contourf(x, y, rate, levels=levels[levels >= 0], cmap=reds, extend="max")
+    if finite.size and finite.min() < 0 < finite.max():
+        ax.contour(x, y, rate, levels=[0.0], colors="k", linewidths=1.4)
     point = {"length": params["length"], "growth_rate": 1.0 / params["growth_time"],
              "growth_time": params["growth_time"]}
+    handles = [Patch(facecolor=STABLE_COLOUR, edgecolor="0.5", label="stable (Re λ < 0)"),
+               Patch(facecolor=reds(0.5), edgecolor="0.5", label="unstable (Re λ > 0)")]
     if m.x_name in point and m.y_name in point:
-        ax.plot(point[m.x_name] * fx, point[m.y_name] * fy, "k*", ms=7)
-    fig.colorbar(pc, ax=ax, label="Re λ [1/h] (> 0 unstable)", extend="both")
+        (star,) = ax.plot(point[m.x_name] * fx, point[m.y_name] * fy, "k*", ms=9,
+                          label="these parameters")
+        handles.append(star)
+    ax.legend(handles=handles, loc="upper left", framealpha=0.9)
+    fig.colorbar(cs, ax=ax, label="Re λ [1/h], unstable region")
     ax.set_xlabel(lx)
     ax.set_ylabel(ly)
     ax.set_title(f"straight shoot: β = {params['gravitropism.sensitivity']:g}, "
-                 f"η = {params['proprioception.sensitivity']:g}, g = {params['gravity']:g}")
-    fig.tight_layout()
+                 f"η = {params['proprioception.sensitivity']:g}, g = {params['gravity']:g} m/s²; "
+                 f"{len(m.x_values)}×{len(m.y_values)} grid")
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 

@@ -1,4 +1,4 @@
-"""Linear stability of the straight vertical shoot (MODEL.md §10).
+"""Linear stability of the straight vertical shoot (docs/model.md §10).
 
 The reduced model (§4: length fixed, whole organ active, ``E = E0``) is linearized about the
 straight vertical equilibrium. Small deflections in 3D split into two identical planar problems
@@ -817,13 +817,15 @@ def _setter(name: str):
 
 def stability_map(params, x_name: str, x_values: Sequence[float], y_name: str,
                   y_values: Sequence[float], n_s: int = DEFAULT_N_S,
-                  n_delay: int = DEFAULT_N_DELAY, statoliths: bool = True) -> StabilityMap:
+                  n_delay: int = DEFAULT_N_DELAY, statoliths: bool = True,
+                  progress=None) -> StabilityMap:
     """Leading growth rate (1/s) and its angular frequency over a grid of two parameters.
 
     Axis names are parameter-table names (``'length'``, ``'growth_time'``,
     ``'proprioception.sensitivity'``, …) or ``'growth_rate'`` (1/τg, 1/s). As in the paper's
     Fig. 5: ``('growth_time', 'length')`` for the graviceptive case, ``('length',
-    'growth_rate')`` for microgravity and the proprio-graviceptive case.
+    'growth_rate')`` for microgravity and the proprio-graviceptive case. ``progress(fraction)``
+    is called after every grid point.
     """
     p = _as_params(params)
     if x_name == y_name:
@@ -839,4 +841,6 @@ def stability_map(params, x_name: str, x_values: Sequence[float], y_name: str,
             s = spectrum(sx(py, xv), k=1, n_s=n_s, n_delay=n_delay, statoliths=statoliths)
             rate[i, j] = s.growth_rate
             freq[i, j] = s.frequency
+            if progress is not None:
+                progress((i * len(xs) + j + 1) / rate.size)
     return StabilityMap(x_name, xs, y_name, ys, rate, freq)

@@ -16,6 +16,19 @@ from morphorod_core.recording import CENTERLINE_TYPE, TIP_TYPE, read_bag
 TINY = ["--n-elements", "8", "--set", "time_step=300"]
 
 
+def png_size(path):
+    """(width px, height px, dots per inch) of a PNG, from its IHDR and pHYs chunks."""
+    import struct
+
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n", path
+    width, height = struct.unpack(">II", data[16:24])
+    at = data.index(b"pHYs")
+    ppx, _, unit = struct.unpack(">IIB", data[at + 4:at + 13])
+    assert unit == 1  # pixels per metre
+    return width, height, round(ppx * 0.0254)
+
+
 def read_mcap(path):
     """Decode an MCAP file with the reference readers (``mcap`` + ``mcap-ros2-support``)."""
     from mcap.reader import make_reader
@@ -69,7 +82,7 @@ def test_scenario_detail_and_ros_params_file(tmp_path, capsys):
 def test_simulate_writes_trajectory_shapes_bag_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     code = cli.main(["simulate", "endogenous_reversed", "--hours", "3", "--out", str(out),
-                     "--shapes", "4", "--set", "oscillator.period=3600",
+                     "--shapes", "4", "--set", "oscillator.period=3600", "--sample", "300",
                      "--set", "perturbation.load=0,2e-6,0", *TINY])
     assert code == 0
     captured = capsys.readouterr()
@@ -118,8 +131,8 @@ def test_simulate_writes_trajectory_shapes_bag_and_figures(tmp_path, capsys):
     assert np.allclose(mc["shapes"][-1], run["shapes"][-1])
     assert np.allclose(mc["quaternions"][0], q)
     for name in ("tip_xy.png", "tip_t.png", "shapes_3d.png"):
-        data = (out / name).read_bytes()
-        assert data[:8] == b"\x89PNG\r\n\x1a\n" and 5_000 < len(data) < 150_000
+        width, height, dpi = png_size(out / name)
+        assert dpi >= 150 and width >= 4 * dpi and height >= 3.5 * dpi, (name, width, height, dpi)
     # the metrics of a window of that run
     assert cli.main(["analyze", str(out), "--from", "1", "--peaks", "1"]) == 0
     text = capsys.readouterr().out
@@ -138,6 +151,8 @@ def test_selected_figures_go_to_their_own_directory(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("\r[") and "100.0%" in err and err.endswith("\n")  # the stderr bar
     assert sorted(p.name for p in figs.iterdir()) == ["g_orbit_metrics.png", "g_tip_xy.png"]
+    width, height, dpi = png_size(figs / "g_orbit_metrics.png")
+    assert dpi >= 150 and width >= 5 * dpi and height >= 6 * dpi
     assert not list(out.glob("*.png")) and (out / "run.npz").exists()
 
 
@@ -211,7 +226,8 @@ def test_stability_prints_thresholds_and_eigenvalues_and_writes_a_map(tmp_path, 
     assert "critical growth rate (microgravity, §9) 1/τg* = 7.88" in out
     eig = [line for line in out.splitlines() if line.startswith("  +") or line.startswith("  -")]
     assert len(eig) == 2 and "straight shoot: UNSTABLE" in out  # Table 1: ℓ = 6.8 cm > ℓ*
-    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5_000
+    width, height, dpi = png_size(path)
+    assert dpi >= 150 and width >= 4 * dpi
     assert cli.main(["stability", "microgravity"]) == 0
     out = capsys.readouterr().out
     assert "critical length ℓ*: none (no weight" in out and "1/τg* = 7.88" in out
@@ -283,3 +299,23 @@ def test_map_format_is_any_matplotlib_format(tmp_path, capsys):
     assert cli.main(["stability", "-k", "1", "--map", str(path), "--x-range", "0.05:0.07:2",
                      "--y-range", "1e-5:1e-4:2"]) == 0
     assert path.read_bytes()[:5] == b"%PDF-"
+
+
+def test_orbits_are_sampled_densely_enough_to_be_smooth(tmp_path):
+    """The endogenous loops were 16-gons (one sample per 90 s step of a 24 min loop)."""
+    p = scenario_params("endogenous")
+    assert p["time_step"] == 90.0 and cli.default_sample_interval(p) == 30.0
+    assert cli.default_sample_interval(scenario_params("graviceptive")) == 90.0  # no oscillator
+    out = tmp_path / "e"
+    assert cli.main(["simulate", "endogenous", "--hours", "0.4", "--n-elements", "8", "--out",
+                     str(out), "--no-bag", "--no-figures"]) == 0
+    t = np.load(out / "run.npz")["times"]
+    assert np.allclose(np.diff(t), 30.0) and t.size == 49
+
+
+def test_stability_map_shows_a_progress_bar(tmp_path, capsys):
+    path = tmp_path / "m.png"
+    assert cli.main(["stability", "-k", "1", "--map", str(path), "--x-range", "0.05:0.07:3",
+                     "--y-range", "1e-5:1e-4:2", "--progress"]) == 0
+    err = capsys.readouterr().err
+    assert "6/6 points" in err and err.endswith("\n")
