@@ -1,6 +1,6 @@
 """morphorod_core: a growing plant shoot as a 3D morphoelastic Kirchhoff rod (pure numpy/scipy).
 
-See MODEL.md for the physics; the public API is :class:`ShootParams` and :class:`Shoot`.
+See docs/model.md for the physics; the public API is :class:`ShootParams` and :class:`Shoot`.
 """
 
 from .parameters import PARAMETERS, ShootParams, Spec

@@ -1,4 +1,4 @@
-"""Tip-orbit metrics for the scenarios of MODEL.md §9 (used by the tests, the CLI and the docs).
+"""Tip-orbit metrics for the scenarios of docs/model.md §9 (used by the tests, the CLI and the docs).
 
 Every function takes plain numpy arrays: sample times ``t`` (s, increasing) and tip positions
 ``tips`` of shape ``(n, 3)`` (world frame, z up; only the horizontal projection ``(x, y)`` is
@@ -118,7 +118,7 @@ def growth_rate(t, tips, width: float, start: float | None = None, stop: float |
     """Exponential growth rate (1/s) of the horizontal tip offset: least-squares slope of
     ``log(envelope)`` over ``[start, stop]`` (windows of ``width`` s, about one period).
 
-    In the linear regime it estimates Re λ of the leading pair (MODEL §10); negative = decaying.
+    In the linear regime it estimates Re λ of the leading pair (docs/model.md §10); negative = decaying.
     """
     t = _times(t, np.asarray(tips).shape[0])
     mid, env = envelope(t, horizontal_offset(tips, centre), width)
@@ -371,7 +371,7 @@ def damped_modes(t, signal, n_modes: int = 3, pencil: float = 1.0 / 3.0):
 
     For the linear regime of the straight shoot: a real signal (e.g. the tip's x coordinate) with
     ``n_modes = 3`` gives the leading pair ``σ ± iω`` (compare with Re/Im of the eigenvalues of
-    MODEL §10) and the slow offset. ``signal`` may be real or complex; uniform sampling is
+    docs/model.md §10) and the slow offset. ``signal`` may be real or complex; uniform sampling is
     enforced by interpolation.
     """
     t, y = uniform(t, np.asarray(signal))

@@ -1,4 +1,4 @@
-"""Differential growth: the rest-curvature increment over one step (MODEL.md §6).
+"""Differential growth: the rest-curvature increment over one step (docs/model.md §6).
 
 In the growth zone the flexural rest strains evolve as (director frame, fixed material point)::
 

@@ -1,4 +1,4 @@
-"""Gravitropic stimulus and the shared direction-to-curvature map ``c[·]`` (MODEL.md §6).
+"""Gravitropic stimulus and the shared direction-to-curvature map ``c[·]`` (docs/model.md §6).
 
 For a unit stimulus vector ``s`` with director components ``(s1, s2, s3)``::
 

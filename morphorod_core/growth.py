@@ -1,4 +1,4 @@
-"""Tip-growth kinematics (MODEL.md §4) in closed form, on a growth clock whose rate may change.
+"""Tip-growth kinematics (docs/model.md §4) in closed form, on a growth clock whose rate may change.
 
 A material point is followed through its normalized distance from the tip ``x = (ℓ − s)/ℓg``.
 Under the growth law of §4 every point obeys the autonomous ODE ``dx/dθ = Φ(x)`` on the *growth

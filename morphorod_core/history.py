@@ -1,9 +1,9 @@
-"""Past values of a per-material-point stimulus, read at a delayed time (MODEL.md §6).
+"""Past values of a per-material-point stimulus, read at a delayed time (docs/model.md §6).
 
-The tropisms of MODEL.md §6 respond to their stimulus at ``t − τr`` (statolith vector, current
+The tropisms of docs/model.md §6 respond to their stimulus at ``t − τr`` (statolith vector, current
 curvature, light direction). :class:`DelayHistory` stores the samples pushed at the end of every
 step with their times and reads them back by linear interpolation in time, so the delay need not
-be a whole number of steps and the step may change (NUMERICS.md, "Delays and growth").
+be a whole number of steps and the step may change (docs/model.md §6).
 
 Storage is one contiguous ``(capacity, n_points, n_comp)`` float array plus a ``(capacity,)``
 time array; the live samples are the slice ``[start, stop)``. A push writes one slot (O(n_points));
@@ -32,7 +32,7 @@ class DelayHistory:
     """Samples ``(t_k, v_k)`` of a stimulus ``v`` of shape ``(n_points, n_comp)``, times increasing.
 
     ``at(t)`` interpolates linearly between the two samples around ``t``; before the oldest stored
-    sample it returns that sample (MODEL.md §6: constant history before the start of the run);
+    sample it returns that sample (docs/model.md §6: constant history before the start of the run);
     after the newest it extrapolates linearly from the last two (a delay shorter than the step),
     or returns the only sample if there is one.
 

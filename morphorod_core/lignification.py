@@ -1,4 +1,4 @@
-"""Lignification (MODEL.md §5): Young's modulus of a material point vs. time since it left the zone.
+"""Lignification (docs/model.md §5): Young's modulus of a material point vs. time since it left the zone.
 
 ``E = E0`` while the point grows (t ≤ t*), then ``E1 − (E1 − E0) exp(−(t − t*)/τℓ)``. Points that
 start mature have negative exit times (§4), so they start partly lignified; the reduced model

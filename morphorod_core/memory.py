@@ -1,11 +1,11 @@
-"""Exact exponential integrator for the memory variables of the tropisms (MODEL.md §6).
+"""Exact exponential integrator for the memory variables of the tropisms (docs/model.md §6).
 
 Each tropism carries a memory variable ``w`` that low-pass filters its (delayed) stimulus ``s``::
 
-    τ ẇ = −w + s(t)                                   (MODEL.md §6: τm, τ̃m, τLm)
+    τ ẇ = −w + s(t)                                   (docs/model.md §6: τm, τ̃m, τLm)
 
 The equation is linear, so over one step ``[t0, t0 + dt]`` with ``s`` linear in time from ``s0``
-to ``s1`` the solution is known in closed form (NUMERICS.md, "Structure to exploit", item 1)::
+to ``s1`` the solution is known in closed form (docs/model.md §6)::
 
     w1 = E w0 + (φ1 − E) s0 + (1 − φ1) s1,      x = dt/τ,  E = e^{−x},  φ1 = (1 − E)/x.
 
@@ -69,7 +69,7 @@ def relax_weights(dt, tau):
 def relax(w0, s0, s1, dt, tau):
     """State at ``t0 + dt`` of ``τ ẇ = −w + s(t)``, ``s`` linear from ``s0`` to ``s1`` (§6).
 
-    Exact exponential integrator (NUMERICS.md, "Structure to exploit"): exact for a stimulus
+    Exact exponential integrator (docs/model.md §6): exact for a stimulus
     that is linear over the step, second order for a smooth one. ``tau == 0`` means no memory and
     returns ``s1`` (``w`` follows the stimulus instantly). Numerically safe for ``dt/τ → 0``
     (series) and ``dt/τ → ∞`` (``E`` underflows to 0, ``w1 → s1``). All arguments broadcast, so

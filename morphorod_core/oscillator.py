@@ -1,4 +1,4 @@
-"""Endogenous oscillator of the differential-growth law (MODEL.md §6).
+"""Endogenous oscillator of the differential-growth law (docs/model.md §6).
 
 ``v(t) = (cos 2πt/τe, σ sin 2πt/τe)`` in the director frame, ``τe`` the period and ``σ = ±1`` the
 sense of rotation: ``σ = +1`` turns ``v`` from ``d1`` toward ``d2``, counter-clockwise about

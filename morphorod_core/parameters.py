@@ -1,4 +1,4 @@
-"""The one parameter table of morphorod (MODEL.md §8) and the immutable :class:`ShootParams`.
+"""The one parameter table of morphorod (docs/model.md §8) and the immutable :class:`ShootParams`.
 
 Every physical and numerical parameter is declared here exactly once, with its default, SI unit,
 allowed range and meaning. The library validates against it, the ROS node declares its parameters
@@ -175,7 +175,7 @@ def _tropism(group: str, what: str, sensitivity: float, symbol: str) -> list[Spe
     ]
 
 
-#: The parameter table, MODEL.md §8 plus the numerical parameters. Order is the documentation order.
+#: The parameter table, docs/model.md §8 plus the numerical parameters. Order is the documentation order.
 PARAMETERS: tuple[Spec, ...] = (
     # geometry and growth (§2, §4)
     Spec("length", 0.068, "m", "initial shoot length ℓ0 (§4)", low=0.0, high=10.0, low_open=True,

@@ -1,4 +1,4 @@
-"""Phototropic stimulus (MODEL.md §6, extension of the paper's generic directional cue).
+"""Phototropic stimulus (docs/model.md §6, extension of the paper's generic directional cue).
 
 ``τLm ∂t wL = −wL + c[ℓ̂](t − τLr)``: ``ℓ̂`` is the unit vector toward a far light source, in the
 director frame, and ``c[·]`` the map of ``gravitropism.direction_stimulus`` (bend toward ``ℓ̂``).

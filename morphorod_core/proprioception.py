@@ -1,4 +1,4 @@
-"""Proprioceptive stimulus (MODEL.md §6).
+"""Proprioceptive stimulus (docs/model.md §6).
 
 ``τ̃m ∂t ŵ = −ŵ − (u1, u2)(t − τ̃r)``: the stimulus is minus the flexural components of the
 current curvature (Darboux vector ``u`` in the director frame, §2), so with ``η > 0`` the rest

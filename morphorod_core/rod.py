@@ -1,9 +1,9 @@
-"""Kirchhoff rod statics (MODEL §3): quasi-static equilibrium of an inextensible, unshearable rod.
+"""Kirchhoff rod statics (docs/model.md §3): quasi-static equilibrium of an inextensible, unshearable rod.
 
 Unknowns are the director frames at the nodes (unit quaternions, updated multiplicatively so no
 orientation is singular) and the contact moment at the nodes. The contact force is known in closed
 form, ``n(s) = P + ∫_s^ℓ f`` (§3), so per element e (nodes e, e+1, length h) the one-step box
-scheme reads (NUMERICS "The equilibrium solve"):
+scheme reads (docs/model.md §3):
 
     φ_e − h (u*_e + K_e⁻¹ R_mid,eᵀ (M_e + M_{e+1})/2) = 0          (constitutive law, §3)
     M_{e+1} − M_e + h R_mid,e c(φ_e) × n(s_mid,e) = 0                (moment balance m′ + d3 × n = 0)

@@ -1,8 +1,8 @@
 """Vectorized SO(3) and unit-quaternion utilities (quaternions as ``(x, y, z, w)``).
 
-Frames are stored as unit quaternions: singularity-free in any orientation (MODEL §2), unlike the
+Frames are stored as unit quaternions: singularity-free in any orientation (docs/model.md §2), unlike the
 reference's Euler angles. Relative rotations between neighbouring frames go through exp/log maps,
-which keeps frames orthonormal to round-off (NUMERICS "The equilibrium solve").
+which keeps frames orthonormal to round-off (docs/model.md §3).
 """
 
 from __future__ import annotations

@@ -1,10 +1,12 @@
 """The growing shoot: state, the staggered time step, the mesh, runtime changes, save/load.
 
-One step from t_n to t_{n+1} (docs/design.md, NUMERICS "Structure to exploit"): growth map and
-stiffness at t_{n+1} (§4, §5) → delayed stimuli from the histories → memory variables (exact
-exponential integrator) → rest curvature (§6) → equilibrium (§3) → statoliths (§7) → histories.
-Because the coupled step is block-triangular this is the monolithic step solved in order; the
-scheme is second order in time (trapezoidal memory averages, midpoint vertical for statoliths).
+One step from t_n to t_{n+1} (docs/design.md, docs/model.md §6): growth map and
+stiffness at t_{n+1} (§4, §5) → delayed stimuli from the histories → memory variables (kernel
+convolution) → rest curvature (§6) → equilibrium (§3) → statoliths (§7) → histories. The coupled
+step is block-triangular, so it is solved in that order; with the default ``time_scheme =
+high_order`` (cubic delay reads, Gauss–Legendre memory convolution, RK4 statoliths) the observed
+order in time is about 3.2, ``backward_euler`` is the reference's first-order scheme
+(docs/model.md §10, "the time scheme").
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ _READS = ("morphorod-shoot-2", _FORMAT)
 
 
 class Shoot:
-    """A growing shoot (MODEL §2–§7) advanced in plant time; all quantities SI, world z up.
+    """A growing shoot (docs/model.md §2–§7) advanced in plant time; all quantities SI, world z up.
 
     ``Shoot(ShootParams.paper_constant(), n_elements=128)`` builds the initial equilibrium;
     ``advance(3600)`` runs one plant hour; ``positions``/``quaternions`` give the centreline
@@ -208,7 +210,7 @@ class Shoot:
 
     # ------------------------------------------------------------------ the time step
     def _guess(self, t1: float) -> RodState:
-        """Linear extrapolation in time of the last two equilibria (NUMERICS: warm start)."""
+        """Linear extrapolation in time of the last two equilibria (docs/model.md §3: warm start)."""
         cur = self._rod
         if self._prev is None or self._prev[1].quaternions.shape != cur.quaternions.shape:
             return cur.copy()

@@ -1,4 +1,4 @@
-"""Statolith avalanche dynamics (MODEL.md §7).
+"""Statolith avalanche dynamics (docs/model.md §7).
 
 The free-surface normal ``h`` of the statolith pile (a unit vector, director-frame components) is
 carried by the cell and relaxes toward the upward vertical ``e`` (director components
@@ -7,8 +7,7 @@ carried by the cell and relaxes toward the upward vertical ``e`` (director compo
     τa ḣ = e − (e · h) h,        h(0) = e.
 
 For a fixed ``e`` this moves ``h`` along the great circle from ``h0`` toward ``e``; the angle
-``θ`` between ``h`` and ``e`` obeys ``τa θ̇ = −sin θ``, whence (NUMERICS.md, "Structure to
-exploit", item 4)::
+``θ`` between ``h`` and ``e`` obeys ``τa θ̇ = −sin θ``, whence (docs/model.md §7)::
 
     tan(θ/2) = tan(θ0/2) · exp(−t/τa).
 

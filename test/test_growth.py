@@ -1,4 +1,4 @@
-"""Tip-growth kinematics (MODEL.md §4) and lignification (§5) against their closed forms."""
+"""Tip-growth kinematics (docs/model.md §4) and lignification (§5) against their closed forms."""
 
 import io
 import math

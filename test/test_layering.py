@@ -2,6 +2,7 @@
 
 import ast
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -53,3 +54,33 @@ def test_the_command_line_runs_with_morphorod_ros_unimportable(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "g.yaml").exists() and (tmp_path / "run" / "bag" / "metadata.yaml").exists()
     assert (tmp_path / "run" / "tip_xy.png").exists()
+
+
+def test_no_tracked_file_cites_outside_the_repository():
+    """A user who clones the repository has no shared notes beside it: the model is
+    docs/model.md."""
+    outside = ["../" + "shared", "MODEL" + ".md", "NUMERICS" + ".md", "MODEL" + " §"]
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True,
+                             check=True).stdout.split()
+    offending = []
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in (".png", ".npz", ".mcap") or not path.is_file():
+            continue
+        text = path.read_text(encoding="utf-8", errors="ignore")
+        for lineno, line in enumerate(text.splitlines(), 1):
+            if any(word in line for word in outside):
+                offending.append(f"{name}:{lineno}: {line.strip()[:100]}")
+    assert not offending, "cite docs/model.md §N instead:\n" + "\n".join(offending)
+
+
+def test_model_page_has_the_cited_sections():
+    text = (ROOT / "docs" / "model.md").read_text(encoding="utf-8")
+    headings = [line for line in text.splitlines() if line.startswith("## §")]
+    assert [h.split()[1] for h in headings] == [f"§{n}" for n in range(1, 11)]
+    cited = set()
+    for name in subprocess.run(["git", "ls-files", "*.py", "*.md"], cwd=ROOT, capture_output=True,
+                               text=True, check=True).stdout.split():
+        body = (ROOT / name).read_text(encoding="utf-8", errors="ignore")
+        cited |= {int(n) for n in re.findall(r"docs/model\.md §(\d+)", body)}
+    assert cited and cited <= set(range(1, 11)), cited

@@ -1,4 +1,4 @@
-"""Memory variables and delays (MODEL.md §6): exponential integrator + DelayHistory."""
+"""Memory variables and delays (docs/model.md §6): exponential integrator + DelayHistory."""
 
 import io
 
@@ -38,7 +38,7 @@ def _ramp_response(t, start, width, tau):
 
 
 def _step_response(t, tau_r, tau_m):
-    """MODEL §6 memory + delay for a unit step at t = 0: 1 − exp(−(t − τr)/τm) after τr, 0 before."""
+    """docs/model.md §6 memory + delay for a unit step at t = 0: 1 − exp(−(t − τr)/τm) after τr, 0 before."""
     return np.where(t > tau_r, -np.expm1(-(t - tau_r) / tau_m), 0.0)
 
 

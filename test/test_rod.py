@@ -1,4 +1,4 @@
-"""Rod statics (MODEL §3) against closed forms and independent high-accuracy solutions."""
+"""Rod statics (docs/model.md §3) against closed forms and independent high-accuracy solutions."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""The claims of MODEL.md §9, quantitatively, on reduced-resolution runs of the scenario presets.
+"""The claims of docs/model.md §9, quantitatively, on reduced-resolution runs of the scenario presets.
 
 Every test compares the nonlinear Shoot with an independent number (the linear stability module,
 the table's τe, a run without the ingredient under test) and fails if the claim were false.

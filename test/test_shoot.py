@@ -1,4 +1,4 @@
-"""The coupled shoot (MODEL §4–§7 on top of §3): tropisms, runtime changes, save/load, growth."""
+"""The coupled shoot (docs/model.md §4–§7 on top of §3): tropisms, runtime changes, save/load, growth."""
 
 import math
 
@@ -217,7 +217,7 @@ def test_growth_refinement_keeps_elements_short_for_ten_growth_times():
 
 def test_growth_refinement_keeps_full_precision_for_forty_growth_times(tmp_path):
     """Material points indexed by σ = ℓ0 − S: at 40 τg the tip elements' material length is
-    ~1e-20 m, far below ulp(ℓ0) ≈ 1.4e-17 m where float S ran out (~32 τg, MODEL §4)."""
+    ~1e-20 m, far below ulp(ℓ0) ≈ 1.4e-17 m where float S ran out (~32 τg, docs/model.md §4)."""
     tau_g = 20 * HOUR
     p = ShootParams.paper_growing(max_element_length=4e-3, time_step=3600.0, **{
         "gravitropism.sensitivity": 0.0, "proprioception.sensitivity": 0.0,

@@ -1,4 +1,4 @@
-"""Linear stability of the straight vertical shoot (MODEL §10): checks of the elastic operator,
+"""Linear stability of the straight vertical shoot (docs/model.md §10): checks of the elastic operator,
 the delay spectrum, the thresholds of §9, and cross-validation against the nonlinear Shoot."""
 
 import math
@@ -45,7 +45,7 @@ def test_greenhill_singular_length_of_the_elastic_operator():
     mode[xi == 0] = 1.0
     null *= (mode @ null) / (null @ null)
     assert np.max(np.abs(null - mode)) < 1e-9 * np.max(np.abs(mode))
-    # Table 1: ℓ ≈ 7.9 cm (MODEL §3)
+    # Table 1: ℓ ≈ 7.9 cm (docs/model.md §3)
     p = ShootParams.paper_constant()
     L = st.greenhill_length(p)
     assert p.weight_per_length * L**3 / (p["youngs_modulus"] * p.second_moment) \
@@ -241,7 +241,7 @@ def test_critical_length_needs_weight():
 
 
 def test_proprioception_lowers_critical_length_only_with_long_delay_and_memory():
-    """MODEL §9: with Table 1's 12 min proprioceptive delay and memory, η = 20 lowers ℓ*; with
+    """docs/model.md §9: with Table 1's 12 min proprioceptive delay and memory, η = 20 lowers ℓ*; with
     short ones (1 min) proprioception straightens fast enough to raise it."""
     base = st.critical_length(ShootParams.paper_constant(**GRAVI)).length
 

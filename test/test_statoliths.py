@@ -1,4 +1,4 @@
-"""Statolith avalanche dynamics (MODEL.md §7): exact great-circle update vs analytic law and RK45."""
+"""Statolith avalanche dynamics (docs/model.md §7): exact great-circle update vs analytic law and RK45."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Stimulus maps, oscillator and rest-curvature increment of MODEL.md §6."""
+"""Stimulus maps, oscillator and rest-curvature increment of docs/model.md §6."""
 
 import numpy as np
 import pytest
