@@ -612,3 +612,32 @@ def extrapolate(q_prev, q_cur, m_prev, m_cur, ratio):
     for i in range(4):
         q[0, i] = q_cur[0, i]
     return q, m
+
+
+_loaded = False
+
+
+def load() -> None:
+    """Compile or load from the disk cache every kernel now (once per process), with the types
+    the shoot calls them with: the cost (~0.1–0.5 s from the cache, seconds to compile) falls
+    on building the first shoot, not on its first step (a node's first tick)."""
+    global _loaded
+    if _loaded or not ENABLED:
+        return
+    n = 2
+    q = np.zeros((n + 1, 4))
+    q[:, 3] = 1.0
+    m = np.zeros((n + 1, 3))
+    h = np.full(n, 0.5)
+    zeros = np.zeros((n, 3))
+    K = np.ones((n, 3))
+    newton(q, m, h, zeros, K, zeros, 1.0, 1e-10, 5, 0.5)
+    phi = np.zeros((n, 3))
+    Rm = np.zeros((n, 3, 3))
+    Rm[:] = np.eye(3)
+    centerline(phi, Rm, h, np.zeros(3))
+    extrapolate(q, q, m, m, 1.0)
+    up = np.zeros((n, 3))
+    up[:, 2] = 1.0
+    relax_statoliths_lagrange(up, np.array([0.0, 1.0]), np.stack([up, up]), 0.0, 1.0, 1.0, 0.25)
+    _loaded = True

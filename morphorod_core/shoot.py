@@ -104,6 +104,7 @@ class Shoot:
         self._n_initial = int(n_elements)
         self._light: np.ndarray | None = None
         self._inputs_cache = None  # (params, σ, (h, K, loads)) of the reduced model
+        kernels.load()  # once per process: the first step then runs at full speed
         self._init_state()
 
     # ------------------------------------------------------------------ construction / reset
@@ -805,6 +806,7 @@ class Shoot:
         values = json.loads(str(d["params"]))
         params = ShootParams({k: tuple(v) if isinstance(v, list) else v
                               for k, v in values.items()})
+        kernels.load()
         shoot = cls.__new__(cls)
         shoot._params = params
         shoot._inputs_cache = None

@@ -522,6 +522,7 @@ class ShootNode(Node):
             "step_wall_time": w.step_wall / max(w.steps, 1),
             "tick_compute_time": w.step_wall / ticks,
             "publish_wall_time": w.publish_wall / ticks,
+            "publish_cpu_time": w.publish_cpu / ticks,
             "tick_latency_max": w.latency_max,
             "cpu_fraction": cpu / wall if wall > 0 else 0.0,
         }

@@ -78,6 +78,7 @@ class Window:
         self.steps = 0
         self.step_wall = 0.0
         self.publish_wall = 0.0
+        self.publish_cpu = 0.0  # CPU time of this thread: what publishing costs, load aside
         self.latency_max = 0.0
 
 
@@ -290,10 +291,12 @@ class SimulationLoop:
         if finished:
             self._plan = None
         if self._dirty:
+            cpu = time.thread_time()
             self._commit()
             end = time.perf_counter()
             w.ticks += 1
             w.publish_wall += end - stepped
+            w.publish_cpu += time.thread_time() - cpu
             w.latency_max = max(w.latency_max, end - start)
         if finished and self._stepping is not None:
             self._stepping.set()

@@ -153,6 +153,7 @@ def measure(time_scale: float, args, domain: int) -> dict:
         "latency_max": diag("tick_latency_max"),
         "compute_mean": diag("tick_compute_time", statistics.mean),
         "publish_mean": diag("publish_wall_time", statistics.mean),
+        "publish_cpu": diag("publish_cpu_time", statistics.mean),
         "step_mean": diag("step_wall_time", statistics.mean),
         "jitter": statistics.pstdev(intervals) if len(intervals) > 1 else 0.0,
         "n_elements": int(diag("n_elements")),
@@ -256,7 +257,8 @@ def main(argv=None) -> int:
     print(f"shoot_node benchmark: {args.params_file.name}{age_text}, {os.cpu_count()} CPU(s), window "
           f"{args.duration:g} s after {args.warmup:g} s warm-up, domain {domain}")
     header = (f"{'time_scale':>10} {'ticks/s':>8} {'RTF':>9} {'RTF/ts':>7} {'CPU':>6} "
-              f"{'step ms':>8} {'compute ms':>10} {'publish ms':>10} {'latency max ms':>14} "
+              f"{'step ms':>8} {'compute ms':>10} {'publish ms':>10} {'pub CPU ms':>10} "
+              f"{'latency max ms':>14} "
               f"{'jitter ms':>9} {'elements':>8}  sustained")
     print(header)
     best = None
@@ -268,7 +270,8 @@ def main(argv=None) -> int:
         ok = r["tick_rate"] >= 0.95 * target_rate and r["rtf"] >= 0.95 * scale
         print(f"{scale:>10g} {r['tick_rate']:>8.2f} {r['rtf']:>9.1f} {r['rtf'] / scale:>7.3f} "
               f"{r['cpu']:>6.2f} {r['step_mean'] * 1e3:>8.2f} {r['compute_mean'] * 1e3:>10.2f} "
-              f"{r['publish_mean'] * 1e3:>10.2f} {r['latency_max'] * 1e3:>14.2f} "
+              f"{r['publish_mean'] * 1e3:>10.2f} {r['publish_cpu'] * 1e3:>10.2f} "
+              f"{r['latency_max'] * 1e3:>14.2f} "
               f"{r['jitter'] * 1e3:>9.2f} {r['n_elements']:>8}  {'yes' if ok else 'NO'}"
               + ("" if r["exit_code"] == 0 else f"  (exit code {r['exit_code']})"), flush=True)
         if ok:

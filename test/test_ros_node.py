@@ -117,6 +117,9 @@ def test_topics_carry_well_formed_messages(graph):
         assert key in values
     assert float(values["length"]) == pytest.approx(node.shoot.length, rel=0.1)
     assert float(values["real_time_factor"]) > 0
+    # publishing's own CPU cost per tick is reported apart from its wall time (which the
+    # machine's load inflates); the thread's CPU time cannot exceed the wall time it took
+    assert 0.0 < float(values["publish_cpu_time"]) <= float(values["publish_wall_time"]) + 1e-3
 
 
 def test_late_subscriber_gets_the_latched_marker(graph):
