@@ -66,8 +66,6 @@ def ros_session(args=None):
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    from rclpy.executors import SingleThreadedExecutor
-
     install_sigint_guard()  # before rclpy.init, which chains its handler to this one
     try:
         rclpy.init(args=args)
@@ -75,9 +73,9 @@ def ros_session(args=None):
         raise RosArgumentsError(_one_line(exc)) from None
     holder = types.SimpleNamespace(node=None, executor=None)
     try:
-        # built at once: an executor built after a signal shut the context down fails half-way
-        # and its __del__ prints a traceback
-        holder.executor = SingleThreadedExecutor()
+        # built at once (rclpy.spin_once & co use this global one too): an executor built after
+        # a signal shut the context down fails half-way and its __del__ prints a traceback
+        holder.executor = rclpy.get_global_executor()
         yield holder
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
