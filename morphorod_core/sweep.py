@@ -265,9 +265,11 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
         raise SweepError(f"workers must be >= 1, got {n}")
     import logging
 
+    # no dashboard; the scheduler's HTTP routes (health, metrics) on a free port, not 8787
     with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.CRITICAL,
-                      env=dict(WORKER_ENV)) as cluster, Client(cluster) as c:
+                      dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
+                      silence_logs=logging.CRITICAL, env=dict(WORKER_ENV)) as cluster, \
+            Client(cluster) as c:
         yield c
 
 
