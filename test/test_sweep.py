@@ -249,3 +249,51 @@ def test_unreachable_scheduler_from_the_environment(monkeypatch):
     finally:
         monkeypatch.delenv("DASK_SCHEDULER_ADDRESS")
         dask.config.refresh()
+
+
+def test_a_task_that_keeps_killing_its_worker_is_reported_not_raised():
+    """Past the scheduler's allowed failures a task is lost (KilledWorker): the others finish and
+    the loss is returned for its row, instead of ending the sweep."""
+    import sys
+
+    import cloudpickle
+    import dask
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])  # workers cannot import tests
+    got = {}
+    try:
+        with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+            with sw.engine(workers=1) as c:
+                failed = sw._gather(c, _exit_or_negate, [3, -1, 5], ["a", "b", "c"],
+                                    lambda i, r: got.setdefault(i, r))
+    finally:
+        cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+    assert got == {0: -3, 1: None, 2: -5}
+    assert list(failed) == [1] and type(failed[1]).__name__ == "KilledWorker"
+
+
+def _exit_or_negate(x):
+    if x < 0:
+        os._exit(1)
+    return -x
+
+
+def test_dask_is_imported_only_by_the_sweep_module_and_only_when_used():
+    import ast
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    core = Path(sw.__file__).parent
+    users = sorted(p.name for p in core.glob("*.py")
+                   for node in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
+                   if isinstance(node, (ast.Import, ast.ImportFrom))
+                   and any((n.name if isinstance(node, ast.Import) else node.module or "")
+                           .split(".")[0] in ("dask", "distributed") for n in node.names))
+    assert set(users) == {"sweep.py"}
+    probe = ("import sys, morphorod_core.sweep, morphorod_core.cli, morphorod_core.scenarios; "
+             "print(sorted(m for m in ('dask', 'distributed', 'pandas', 'xarray') "
+             "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=120, check=True).stdout
+    assert out.strip() == "[]"
