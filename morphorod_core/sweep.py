@@ -257,7 +257,7 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
                              f"{' '.join(str(exc).split())}") from None
         with c:
             if workers:
-                c.wait_for_workers(int(workers))
+                _wait_for_workers(c, int(workers), address)
             yield c
         return
     n = int(workers) if workers else (os.cpu_count() or 1)
@@ -271,6 +271,21 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
                       silence_logs=logging.CRITICAL, env=dict(WORKER_ENV)) as cluster, \
             Client(cluster) as c:
         yield c
+
+
+#: Seconds ``engine(scheduler=..., workers=N)`` waits for N workers to join.
+WAIT_FOR_WORKERS = 300.0
+
+
+def _wait_for_workers(client, n: int, address: str) -> None:
+    import asyncio
+
+    try:
+        client.wait_for_workers(n, timeout=WAIT_FOR_WORKERS)
+    except (TimeoutError, asyncio.TimeoutError):
+        have = len(client.scheduler_info().get("workers", {}))
+        raise SweepError(f"only {have} of {n} workers joined the scheduler at {address} within "
+                         f"{WAIT_FOR_WORKERS:g} s") from None
 
 
 def _gather(client, fn, tasks: Sequence, keys: Sequence[str],

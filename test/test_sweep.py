@@ -237,6 +237,15 @@ def test_cli_sweep_bad_input_is_one_line_and_exit_2(extra, message, capsys, tmp_
     assert not (tmp_path / "o" / "sweep.csv").exists()
 
 
+def test_waiting_for_more_workers_than_join_is_one_error(client, monkeypatch):
+    monkeypatch.setattr(sw, "WAIT_FOR_WORKERS", 1.0)
+    with pytest.raises(sw.SweepError, match="only 2 of 3 workers joined the scheduler at tcp://"):
+        with sw.engine(scheduler=client.scheduler.address, workers=3):
+            pass
+    with sw.engine(scheduler=client.scheduler.address, workers=2) as c:
+        assert len(c.scheduler_info()["workers"]) == 2
+
+
 def test_unreachable_scheduler_from_the_environment(monkeypatch):
     import dask
 
