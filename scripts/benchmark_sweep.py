@@ -13,7 +13,7 @@ Prints, all measured in this run (the 1-worker run is the baseline of the same r
      the speedup, and the CPU-time figures say what an idle machine would do).
 Target (issue 9): speedup >= 1.7 on 2 cores for both. docs/sweeps.md extrapolates to a cluster.
 
-    ./dev py scripts/benchmark_sweep.py            # about 2-4 minutes on an idle 2-core machine
+    ./dev py scripts/benchmark_sweep.py            # about 3-5 minutes on an idle 2-core machine
     ./dev py scripts/benchmark_sweep.py --quick    # fewer hours per point, a 12 x 12 map
 """
 
@@ -97,21 +97,27 @@ def run_map(client, n: int):
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="short points and a 12 x 12 map")
+    ap.add_argument("--repeat", type=int, default=2, help="alternate 1 and 2 workers this many "
+                    "times and keep each one's fastest run (default 2: load spikes on a shared "
+                    "machine hit one run, rarely both)")
     args = ap.parse_args(argv)
     hours, n_el, n_map = (6.0, 16, 12) if args.quick else (24.0, 48, 24)
     print(f"before: {_uptime()}  ({os.cpu_count()} cores)")
-    results = {}
-    overhead = {}
-    for workers in (1, 2):
-        with sw.engine(workers=workers) as client:
-            _warm(client)
-            results[("sweep", workers)] = run_sweep(client, hours, n_el)
-            results[("map", workers)] = run_map(client, n_map)
-            overhead[workers] = overhead_per_task(client)
-        w, cpu, _ = results[("sweep", workers)]
-        mw, mcpu = results[("map", workers)]
-        print(f"{workers} worker(s): 16-point sweep {w:7.2f} s, {n_map}x{n_map} map {mw:7.2f} s, "
-              f"empty task {overhead[workers] * 1e3:.2f} ms   [{_uptime()}]")
+    results: dict = {}
+    overhead: dict = {}
+    for _ in range(max(1, args.repeat)):
+        for workers in (1, 2):
+            with sw.engine(workers=workers) as client:
+                _warm(client)
+                run = {"sweep": run_sweep(client, hours, n_el), "map": run_map(client, n_map)}
+                o = overhead_per_task(client)
+            for kind, r in run.items():
+                if (kind, workers) not in results or r[0] < results[(kind, workers)][0]:
+                    results[(kind, workers)] = r
+            overhead[workers] = min(o, overhead.get(workers, math.inf))
+            print(f"{workers} worker(s): 16-point sweep {run['sweep'][0]:7.2f} s, {n_map}x{n_map} "
+                  f"map {run['map'][0]:7.2f} s, empty task {o * 1e3:.2f} ms   [{_uptime()}]")
+    print("(the fastest run of each kind below)")
 
     print()
     print(f"16-point sweep (graviceptive, {hours:g} h, {n_el} elements per point):")
