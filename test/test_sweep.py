@@ -1,6 +1,7 @@
 """Parameter sweeps on a real Dask LocalCluster (two worker processes): results, worker loss,
 resume, outputs, and the command line."""
 
+import math
 import os
 import signal
 
@@ -306,3 +307,15 @@ def test_dask_is_imported_only_by_the_sweep_module_and_only_when_used():
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          timeout=120, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_the_fitted_growth_rate_of_a_run_is_the_linear_eigenvalue():
+    """Above ℓ* the run's early growth (matrix-pencil fit, `sigma`) is Re λ of §10's leading pair
+    (`sigma_linear`): two independent computations of the same number."""
+    p = scenario_params("graviceptive", length=0.072, **FAST)
+    task = {"params": p.to_dict(), "hours": 12.0, "n_elements": 16, "sample_interval": None,
+            "cycles": 4.0, "events": []}
+    row = sw.run_point(task)
+    assert row["status"] == "ok" and row["sigma_linear"] > 1e-4
+    assert row["sigma"] == pytest.approx(row["sigma_linear"], rel=0.02)
+    assert row["classification"] == "growing" and math.isfinite(row["period_h"])
