@@ -603,6 +603,7 @@ def _cmd_sweep(args) -> int:
     from . import scenarios as S
     from . import sweep
 
+    _checked(sweep.check_dependencies)
     sc = _checked(S.scenario, args.scenario)
     overrides = _overrides(args.set)
     _checked(sc.params, **overrides)

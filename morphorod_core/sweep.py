@@ -37,8 +37,8 @@ import numpy as np
 from .parameters import HOUR, ShootParams, spec
 
 __all__ = ["sweep", "stability_map", "engine", "run_point", "orbit_metrics", "point_key",
-           "grid_points", "to_dataset", "write_results", "map_chunk", "ProgressBar", "METRICS",
-           "STATUSES", "SweepError"]
+           "grid_points", "to_dataset", "write_results", "map_chunk", "check_dependencies",
+           "ProgressBar", "METRICS", "STATUSES", "SweepError"]
 
 #: Result columns after the grid's, in order (units in the names; docs/sweeps.md defines each).
 METRICS = ("period_h", "amplitude_m", "offset_m", "axis_ratio", "sense", "sigma",
@@ -244,6 +244,7 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
     if client is not None:
         yield client
         return
+    check_dependencies("dask", "distributed")
     import dask
     from distributed import Client, LocalCluster
 
@@ -335,6 +336,7 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
     for a bad grid or an unreachable scheduler; ``attrs['computed']`` of the result counts the
     points actually run.
     """
+    check_dependencies("pandas")
     import pandas as pd
 
     try:
@@ -409,6 +411,21 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
     return table
 
 
+DEPENDENCIES = ("dask", "distributed", "pandas", "xarray")
+
+
+def check_dependencies(*modules: str) -> None:
+    """:class:`SweepError` naming the missing ones of ``modules`` (default
+    :data:`DEPENDENCIES`): one clear line instead of a traceback."""
+    import importlib.util
+
+    modules = modules or DEPENDENCIES
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        raise SweepError(f"sweeps need {', '.join(missing)}: pip install '.[sweep]' (or "
+                         "`pip install -r requirements.txt`)")
+
+
 def _token() -> str:
     import uuid
 
@@ -454,6 +471,7 @@ def _json_default(o):
 # ------------------------------------------------------------------------------------------------
 def to_dataset(table):
     """The table as an ``xarray.Dataset`` on the grid's axes (one dimension per parameter)."""
+    check_dependencies("xarray")
     import xarray as xr
 
     grid = table.attrs["grid"]

@@ -8,8 +8,6 @@ import signal
 import numpy as np
 import pytest
 
-pytest.importorskip("distributed")
-
 from morphorod_core import cli, stability
 from morphorod_core import sweep as sw
 from morphorod_core.parameters import HOUR, ShootParams
@@ -245,6 +243,19 @@ def test_waiting_for_more_workers_than_join_is_one_error(client, monkeypatch):
             pass
     with sw.engine(scheduler=client.scheduler.address, workers=2) as c:
         assert len(c.scheduler_info()["workers"]) == 2
+
+
+def test_a_missing_dependency_is_one_line(monkeypatch, capsys, tmp_path):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "xarray" else real(name, *a))
+    assert cli.main(["sweep", "graviceptive", "--grid", "length=0.06,0.07", "--hours", "1",
+                     "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err == "morphorod: error: sweeps need xarray: pip install '.[sweep]' (or `pip install " \
+                  "-r requirements.txt`)\n"
 
 
 def test_unreachable_scheduler_from_the_environment(monkeypatch):
