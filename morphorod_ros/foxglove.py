@@ -42,6 +42,15 @@ class FoxgloveSink:
         self._fc = fc
         self._namespace = namespace
         self._context = foxglove.Context()
+        # every channel exists before the server starts (a channel created while a client is
+        # connected can be advertised before the server accepts subscriptions to it)
+        self._scene = SceneUpdateChannel(fc.channel_topic(namespace, fc.SCENE),
+                                         context=self._context)
+        self._tip = Point3InFrameChannel(fc.channel_topic(namespace, fc.TIP),
+                                         context=self._context)
+        self._diagnostics = foxglove.Channel(fc.channel_topic(namespace, fc.DIAGNOSTICS),
+                                             schema=fc.diagnostics_schema(),
+                                             context=self._context)
         try:
             self._server = foxglove.start_server(name=name, host=host, port=port,
                                                  context=self._context,
@@ -51,15 +60,6 @@ class FoxgloveSink:
                                 f"{str(exc).removeprefix('FoxgloveError: ')}") from None
         self.host = host
         self.port = self._server.port
-        self._scene = SceneUpdateChannel(fc.channel_topic(namespace, fc.SCENE),
-                                         context=self._context)
-        self._tip = Point3InFrameChannel(fc.channel_topic(namespace, fc.TIP),
-                                         context=self._context)
-        # every channel exists before any client connects (one created later can be advertised
-        # before the server accepts subscriptions to it)
-        self._diagnostics = foxglove.Channel(fc.channel_topic(namespace, fc.DIAGNOSTICS),
-                                             schema=fc.diagnostics_schema(),
-                                             context=self._context)
         self._last_t: float | None = None
         self._logger = logger
         self.errors = 0  # failed publish calls (each distinct message is logged once)

@@ -54,6 +54,7 @@ class FoxgloveClient:
         self.channels: dict[str, dict[str, Any]] = {}  # by topic
         self.subprotocol: str | None = None
         self.times: list[int] = []
+        self.session_ids: list[str] = []  # of every serverInfo (a new one: a new session)
         self._ws = None
         self._subscriptions: dict[int, dict[str, Any]] = {}
 
@@ -81,6 +82,7 @@ class FoxgloveClient:
             msg = json.loads(frame)
             if msg["op"] == "serverInfo":
                 self.server_info = msg
+                self.session_ids.append(msg.get("sessionId"))
             elif msg["op"] == "advertise":
                 for channel in msg["channels"]:
                     self.channels[channel["topic"]] = channel

@@ -4,7 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from foxglove.messages import Point3InFrame, SceneUpdate
+
+pytest.importorskip("foxglove", reason="foxglove-sdk (requirements.txt) is not installed")
+pytest.importorskip("google.protobuf", reason="protobuf (requirements.txt) is not installed")
+
+from foxglove.messages import Point3InFrame, SceneUpdate  # noqa: E402
 
 from foxglove_helpers import decode_protobuf
 from morphorod_core.parameters import ShootParams

@@ -4,12 +4,17 @@ import asyncio
 import json
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
-from foxglove.messages import SceneUpdate
 
-from foxglove_helpers import FoxgloveClient
+for _module in ("foxglove", "websockets", "google.protobuf"):  # pinned in requirements.txt; a
+    pytest.importorskip(_module)  # ROS install's colcon test may lack them
+
+from foxglove.messages import SceneUpdate  # noqa: E402
+
+from foxglove_helpers import FoxgloveClient  # noqa: E402
 from morphorod_core.parameters import ShootParams
 from morphorod_core.shoot import Shoot
 from morphorod_ros.foxglove import FoxgloveError, FoxgloveSink
@@ -94,6 +99,30 @@ def test_channels_schemas_and_decoded_messages(sink):
     for log_time, diag in got["/lab1/diagnostics"]:
         assert round(diag["plant_time"] * 1e9) == log_time and diag["message"] == "running"
         assert diag["timestamp"]["sec"] == int(diag["plant_time"])
+
+
+def test_plant_time_going_back_starts_a_new_session(sink):
+    shoot = Shoot(ShootParams(), n_elements=8)
+    args = (shoot.positions, shoot.quaternions, shoot.curvature, 1e-3, None, "world")
+
+    async def session():
+        client = FoxgloveClient(sink.url)
+        await client.connect()
+        try:
+            await client.wait_for_channels([f"/lab1/{n}" for n in ("scene", "tip")])
+            for t in (100.0, 200.0, 0.0):  # a reset
+                sink.publish_state(t, *args)
+            deadline = time.monotonic() + 20
+            while len(client.times) < 3 or len(client.session_ids) < 2:
+                assert time.monotonic() < deadline, (client.times, client.session_ids)
+                await client._receive(deadline - time.monotonic())
+        finally:
+            await client.close()
+        return client
+
+    client = asyncio.run(session())
+    assert client.times == [100 * 10**9, 200 * 10**9, 0]
+    assert len(set(client.session_ids)) == 2
 
 
 def test_a_taken_port_is_a_clear_error(sink):
