@@ -220,11 +220,13 @@ DIAGNOSTICS_FIELDS = {
     "plant_time": "number", "plant_time_hours": "number", "length": "number",
     "n_elements": "integer", "time_scale": "number", "rate": "number",
     "real_time_factor": "number", "tick_rate": "number", "step_wall_time": "number",
-    "tick_compute_time": "number", "publish_wall_time": "number", "tick_latency_max": "number",
+    "tick_compute_time": "number", "publish_wall_time": "number", "publish_cpu_time": "number",
+    "tick_latency_max": "number",
     "cpu_fraction": "number", "solver_iterations": ["integer", "string"],
     "solver_residual": ["number", "string"], "solver_converged": "boolean",
     "solver_wall_time": ["number", "string"], "step_in_progress": "number", "paused": "boolean",
-    "error": "string", "light": "string", "light_rejections": "integer",
+    "error": "string", "light": "string", "light_messages": "integer",
+    "light_rejections": "integer",
 }
 
 
