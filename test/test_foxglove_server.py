@@ -191,7 +191,9 @@ def test_node_serves_the_scene_of_its_pose_array():
     (_, diag), = got[topics[2]][:1]
     assert diag["n_elements"] >= 24 and diag["real_time_factor"] >= 0.0
     schema = json.loads(client.channels[topics[2]]["schema"])
-    assert set(diag) <= set(schema["properties"]), set(diag) - set(schema["properties"])
+    assert set(diag) <= set(schema["properties"]), (
+        f"new diagnostics keys {set(diag) - set(schema['properties'])}: add them to "
+        "morphorod_ros/foxglove_conversions.py DIAGNOSTICS_FIELDS (Foxglove offers those paths)")
     assert node_errors == 0
 
 
