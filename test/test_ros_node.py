@@ -296,8 +296,12 @@ def test_pause_step_reset(graph):
         response = service(graph, tester, node, Trigger, "step", Trigger.Request())
         assert response.success, response.message
     assert node.shoot.t == pytest.approx(t0 + 2 * tick)
-    graph.spin_until(lambda: len(tips) >= 2, 10, "the stepped tips")
-    assert [stamp_seconds(m) for m in tips[-2:]] == pytest.approx([t0 + tick, t0 + 2 * tick])
+    graph.spin_until(lambda: any(stamp_seconds(m) == pytest.approx(t0 + 2 * tick) for m in tips),
+                     10, "the stepped tips")
+    # (a paused node publishes its state again every second: drop the repeats)
+    stamps = [stamp_seconds(m) for m in tips]
+    distinct = [t for i, t in enumerate(stamps) if i == 0 or t != stamps[i - 1]]
+    assert distinct[-2:] == pytest.approx([t0 + tick, t0 + 2 * tick])
     response = service(graph, tester, node, Trigger, "reset", Trigger.Request())
     assert response.success
     assert node.shoot.t == 0.0 and node.paused
