@@ -35,7 +35,8 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          kind=INT, low=2, high=100000, runtime=False),
     Spec("preset", "default", "-", "parameter preset: a name of `morphorod scenarios` (paper bases, "
          "scenarios of docs/model.md §9; default = paper_growing, the table): replaces the table "
-         "defaults; any parameter given a non-default value (params file or -p) still wins",
+         "defaults; a -p value still wins, and so does a params-file value that is not the "
+         "table default",
          kind=STR, choices=PRESETS, runtime=False),
     Spec("state_file", "shoot_state.npz", "-", "file written by ~/save_state and read by "
          "~/load_state (relative to the working directory, ~ expanded)", kind=STR),

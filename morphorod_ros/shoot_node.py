@@ -72,7 +72,7 @@ class ConfigError(ValueError):
 
 #: How long a service or parameter callback waits for the physics worker before it answers
 #: that the request will be applied after the step in progress (s).
-REPLY_WAIT = 0.6
+REPLY_WAIT = 0.5
 #: Light log: a direction change is logged at most once per this many seconds (s).
 LIGHT_LOG_PERIOD = 5.0
 
