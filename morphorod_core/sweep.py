@@ -355,7 +355,8 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
     ev = [(e.time, dict(e.changes)) for e in events if e.time < hours * HOUR]
 
     rows: list[dict | None] = [None] * len(points)
-    tasks, keys, todo = [], [], []
+    tasks, keys, todo = [], [], []  # todo[j]: the rows of task j (a value listed twice: 2 rows)
+    index: dict[str, int] = {}
     store = None if out is None else Path(out) / "points"
     if store is not None:
         store.mkdir(parents=True, exist_ok=True)
@@ -374,23 +375,26 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
         stored = _load(store, key)
         if stored is not None:
             rows[i] = _row(point, stored)
-            continue
-        tasks.append(task)
-        keys.append(key)
-        todo.append(i)
+        elif key in index:
+            todo[index[key]].append(i)
+        else:
+            index[key] = len(tasks)
+            tasks.append(task)
+            keys.append(key)
+            todo.append([i])
 
     total = len(points)
-    done = [total - len(todo)]
+    done = [total - sum(len(t) for t in todo)]
     if progress:
         progress(done[0], total)
 
     def on_result(j: int, result) -> None:
-        i = todo[j]
         if result is not None:
-            rows[i] = _row(points[i], result)
+            for i in todo[j]:
+                rows[i] = _row(points[i], result)
             if store is not None:
-                _save(store, keys[j], points[i], result)
-        done[0] += 1
+                _save(store, keys[j], points[todo[j][0]], result)
+        done[0] += len(todo[j])
         if progress:
             progress(done[0], total)
 
@@ -402,8 +406,10 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
             failed = _gather(c, run_point, tasks, [f"morphorod-point-{k}-{tag}" for k in keys],
                              on_result)
         for j, exc in failed.items():
-            rows[todo[j]] = _row(points[todo[j]], {
-                "status": "lost", "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"})
+            lost = {"status": "lost",
+                    "error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
+            for i in todo[j]:
+                rows[i] = _row(points[i], lost)
     table = pd.DataFrame(rows, columns=[*names, *METRICS])
     table.attrs.update(computed=len(tasks), base=name or "params", hours=hours,
                        n_elements=n_el, grid={k: [_plain(v) for v in grid[k]] for k in names},

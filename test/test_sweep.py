@@ -115,9 +115,12 @@ def test_resume_recomputes_nothing_and_a_crash_keeps_finished_points(client, tmp
 
 def test_invalid_points_are_rows_and_bad_grids_raise(client):
     base = ShootParams.paper_growing(time_step=300.0)
-    table = sw.sweep(base, {"youngs_modulus": [5e6, 1e12]}, 0.5, client=client, n_elements=N)
-    assert list(table["status"]) == ["ok", "invalid"]
+    table = sw.sweep(base, {"youngs_modulus": [5e6, 1e12, 5e6]}, 0.5, client=client,
+                     n_elements=N)
+    assert list(table["status"]) == ["ok", "invalid", "ok"]
     assert "youngs_modulus_mature" in table["error"][1]
+    assert table.attrs["computed"] == 1  # a value listed twice is one task, two rows
+    assert table.iloc[0, 1:].equals(table.iloc[2, 1:])
     with pytest.raises(sw.SweepError, match="unknown parameter 'lenght'"):
         sw.sweep("graviceptive", {"lenght": [0.05]}, 1.0, client=client)
     with pytest.raises(sw.SweepError, match="grid is empty"):
@@ -285,16 +288,24 @@ def test_a_task_that_keeps_killing_its_worker_is_reported_not_raised():
     try:
         with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
             with sw.engine(workers=1) as c:
-                failed = sw._gather(c, _exit_or_negate, [3, -1, 5], ["a", "b", "c"],
+                # the killer last: tasks queued behind it on the dying worker would be lost too
+                failed = sw._gather(c, _exit_or_negate, [3, 5, -1], ["a", "b", "c"],
                                     lambda i, r: got.setdefault(i, r))
     finally:
         cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
-    assert got == {0: -3, 1: None, 2: -5}
-    assert list(failed) == [1] and type(failed[1]).__name__ == "KilledWorker"
+    # tasks queued on the dying worker may be lost with it: every task is either its correct
+    # result or a reported loss, and the killer is a KilledWorker
+    assert set(got) == {0, 1, 2} and got[2] is None
+    assert {i for i, r in got.items() if r is None} == set(failed)
+    assert all(got[i] == -x for i, x in enumerate((3, 5)) if got[i] is not None)
+    assert got[0] == -3 and type(failed[2]).__name__ == "KilledWorker"
 
 
 def _exit_or_negate(x):
     if x < 0:
+        import time
+
+        time.sleep(0.5)  # the earlier results reach the scheduler first
         os._exit(1)
     return -x
 
