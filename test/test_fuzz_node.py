@@ -234,3 +234,97 @@ def test_light_messages(rig, vector, frame):
             assert light is not None and np.allclose(light, unit, rtol=0, atol=1e-12), (light, v)
     assert node.loop.alive
     rig.check_published()
+
+
+# ------------------------------------------------------------------------------ control
+from hypothesis.stateful import RuleBasedStateMachine, invariant, rule  # noqa: E402
+from hypothesis.stateful import run_state_machine_as_test  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+_RIG = None
+
+
+class ControlMachine(RuleBasedStateMachine):
+    """Interleaved pause/step/reset/save/load, parameter requests and light messages."""
+
+    def __init__(self):
+        super().__init__()
+        self.rig = _RIG
+        fq = self.rig.node.get_fully_qualified_name()
+        self.clients = getattr(self.rig, "control_clients", None)
+        if self.clients is None:
+            self.clients = self.rig.control_clients = {
+                name: self.rig.tester.create_client(kind, f"{fq}/{name}")
+                for name, kind in [("pause", SetBool), ("step", Trigger), ("reset", Trigger),
+                                   ("save_state", Trigger), ("load_state", Trigger)]}
+            for client in self.clients.values():
+                self.rig.graph.spin_until(client.service_is_ready, 20, client.srv_name)
+
+    def call(self, name, request):
+        start = time.monotonic()
+        future = self.clients[name].call_async(request)
+        self.rig.graph.spin_until(future.done, 10, name)
+        took = time.monotonic() - start
+        assert took < ANSWER, (name, took)
+        response = future.result()
+        assert response.message, name
+        return response
+
+    @rule(on=st.booleans())
+    def pause(self, on):
+        response = self.call("pause", SetBool.Request(data=on))
+        assert response.success and self.rig.node.paused == on, response.message
+
+    @rule()
+    def step(self):
+        node = self.rig.node
+        paused, t0 = node.paused, node.shoot.t
+        response = self.call("step", Trigger.Request())
+        if not paused:
+            assert not response.success and "not paused" in response.message
+        elif response.success:
+            assert node.shoot.t > t0 and node.paused
+
+    @rule()
+    def reset(self):
+        response = self.call("reset", Trigger.Request())
+        assert response.success, response.message
+        assert self.rig.node.loop.stable.t == 0.0
+
+    @rule()
+    def save(self):
+        response = self.call("save_state", Trigger.Request())
+        assert response.success, response.message
+        self.rig.saved = True
+
+    @rule()
+    def load(self):
+        response = self.call("load_state", Trigger.Request())
+        assert response.success == getattr(self.rig, "saved", False), response.message
+
+    @rule(request=requests())
+    def parameters(self, request):
+        request = [p for p in request if p.name != "state_file"]
+        if request:
+            test_parameter_requests.hypothesis.inner_test(self.rig, request)
+
+    @rule(vector=st.lists(st.one_of(st.sampled_from(SPECIAL), st.floats(-1e3, 1e3)),
+                          min_size=3, max_size=3))
+    def light(self, vector):
+        test_light_messages.hypothesis.inner_test(self.rig, vector, "world")
+
+    @invariant()
+    def alive_and_finite(self):
+        assert self.rig.node.loop.alive
+        self.rig.check_published()
+
+
+def test_control_interleaved(rig, tmp_path):
+    global _RIG
+    _RIG = rig
+    state = str(tmp_path / "state.npz")
+    results, _ = rig.set([Parameter("state_file", value=state)])
+    assert results[0].successful
+    rig.original["state_file"] = state
+    run_state_machine_as_test(ControlMachine, settings=settings(
+        FUZZ, max_examples=max(10, EXAMPLES // 10), stateful_step_count=20))
