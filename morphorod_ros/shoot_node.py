@@ -1,4 +1,4 @@
-"""The live shoot node: a :class:`morphorod_core.shoot.Shoot` advanced on a steady-clock timer.
+"""The live shoot node: a :class:`morphorod_core.shoot.Shoot` advanced in plant time, live.
 
 Run it with ``ros2 run morphorod_ros shoot_node`` (after ``colcon build``), ``shoot_node`` from a
 virtual environment with the package installed, or ``python -m morphorod_ros.shoot_node``; add
@@ -290,8 +290,9 @@ class ShootNode(Node):
         """Validate a parameter change completely, then hand it to the physics worker (effective
         from the next step).
 
-        Read-only parameters and ROS-range violations were already refused by rclpy. A bad value
-        is refused with the reason; nothing changes then.
+        A request through the parameter services was already judged as a whole by
+        :meth:`_check_request` (and the descriptors by rclpy); this also guards a programmatic
+        ``set_parameters``. A bad value is refused with the reason; nothing changes then.
         """
         core_changes: dict[str, Any] = {}
         node_changes: dict[str, Any] = {}
