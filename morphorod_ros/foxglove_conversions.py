@@ -21,6 +21,9 @@ from foxglove.messages import ArrowPrimitive, Color, CylinderPrimitive, KeyValue
 SCENE, TIP, DIAGNOSTICS = "scene", "tip", "diagnostics"
 
 #: Colours of the scene (r, g, b, a): the curvature scale runs straight → bent.
+#: Yellow where the local bending curvature, over the whole length ℓ, would turn the shoot by
+#: this angle (rad): κ½ = YELLOW_TURN / ℓ; a 1 cm tip deflection of a 7 cm shoot is about there.
+YELLOW_TURN = 0.25
 STRAIGHT_COLOR = (0.2, 0.7, 0.2, 1.0)
 HALF_COLOR = (0.95, 0.85, 0.1, 1.0)
 BENT_COLOR = (0.85, 0.15, 0.1, 1.0)
@@ -135,7 +138,7 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
 
     ``shoot``: the centreline as a line strip of thickness ``width`` (the stem's diameter, in m)
     through the node positions, coloured by bending curvature (:func:`curvature_colors`, yellow at
-    1/ℓ), and the plant time as a label above the tip. ``light``: an arrow along the incoming
+    ``YELLOW_TURN`` / ℓ), and the plant time as a label above the tip. ``light``: an arrow along the incoming
     light ending just above the tip (``light`` points from the shoot toward the far light; none
     in darkness). ``base``: the director frame d1, d2, d3 at the clamped base (red, green, blue)
     on a ground disc.
@@ -152,7 +155,8 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
     stamp = timestamp(t)
     length = float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
     scale = max(length, 1e-6)  # glyph sizes follow the shoot
-    colors = curvature_colors(kappa, 1.0 / scale)
+    kappa_half = YELLOW_TURN / scale
+    colors = curvature_colors(kappa, kappa_half)
     tip = p[-1]
 
     line = LinePrimitive(
@@ -165,7 +169,7 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
     shoot = SceneEntity(
         timestamp=stamp, frame_id=frame_id, id="shoot", lines=[line], texts=[label],
         metadata=[KeyValuePair(key="colour", value=f"bending curvature: green 0, yellow "
-                                                    f"{1.0 / scale:.4g} 1/m (1/length), red above"),
+                                                    f"{kappa_half:.4g} 1/m, red above"),
                   KeyValuePair(key="max_curvature", value=f"{float(np.max(kappa)):.6g} 1/m"),
                   KeyValuePair(key="length", value=f"{length:.6g} m")])
 

@@ -65,12 +65,13 @@ def test_colour_follows_bending_curvature(bent_shoot):
     kappa = fc.node_bending_curvature(bent_shoot.curvature)
     assert kappa.shape == (bent_shoot.n_elements + 1,)
     (line,) = entity(scene_of(bent_shoot), "shoot").lines
-    red = np.array([c.r for c in line.colors])
-    # the tip load bends the base most and leaves the tip straight
+    colors = np.array([[c.r, c.g, c.b, c.a] for c in line.colors])
+    length = np.sum(np.linalg.norm(np.diff(bent_shoot.positions, axis=0), axis=1))
+    assert np.allclose(colors, fc.curvature_colors(kappa, fc.YELLOW_TURN / length), atol=1e-7)
+    # the tip load bends the base most and leaves the tip straight: base yellow-red, tip green
     assert kappa[0] > 10 * kappa[-1]
-    order = np.argsort(kappa)
-    assert np.all(np.diff(red[order]) >= -1e-12)  # redder with curvature (green→yellow→red)
-    assert red[0] > red[-1] + 0.1
+    assert np.linalg.norm(colors[-1] - fc.STRAIGHT_COLOR) < np.linalg.norm(colors[0] -
+                                                                         fc.STRAIGHT_COLOR)
     straight = fc.curvature_colors(np.zeros(3), 1.0)
     assert np.allclose(straight, fc.STRAIGHT_COLOR)
     assert np.allclose(fc.curvature_colors(np.array([2.0]), 2.0), [fc.HALF_COLOR])
