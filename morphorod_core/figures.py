@@ -306,9 +306,10 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
     fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5), sharex=len(names) == 1)
     panels = ((axs[0], amp, "amplitude [cm]"), (axs[1], per, "period [h]"))
     neutral = False
+    coords = {k: _axis_coordinates(grid[k]) for k in names}
     if len(names) == 1:
-        x = np.asarray(grid[names[0]], float)
-        onsets = _zero_crossings_1d(x, lin)
+        x = coords[names[0]][0]
+        onsets = _zero_crossings_1d(x, lin) if coords[names[0]][1] is None else []
         neutral = bool(onsets)
         for ax, y, lab in panels:
             ax.plot(x, y, "o-", ms=3, lw=1)
@@ -318,11 +319,12 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
                 ax.axvline(x0, color="k", lw=1, ls="--")
             ax.set_xlabel(_label(names[0]))
             ax.set_ylabel(lab)
+            _ticks(ax.xaxis, coords[names[0]])
             if names[0] in log_axes:
                 ax.set_xscale("log")
     else:
-        x = np.asarray(grid[names[1]], float)
-        y = np.asarray(grid[names[0]], float)
+        x = coords[names[1]][0]
+        y = coords[names[0]][0]
         shape = (len(y), len(x))
         L = lin.reshape(shape)
         neutral = bool(min(shape) >= 2 and np.isfinite(L).all() and L.min() < 0 < L.max())
@@ -339,6 +341,8 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
                 ax.plot(xx[b], yy[b], "rx", ms=5)
             ax.set_xlabel(_label(names[1]))
             ax.set_ylabel(_label(names[0]))
+            _ticks(ax.xaxis, coords[names[1]])
+            _ticks(ax.yaxis, coords[names[0]])
             if names[1] in log_axes:
                 ax.set_xscale("log")
             if names[0] in log_axes:
@@ -355,6 +359,21 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
+
+
+def _axis_coordinates(values) -> tuple[np.ndarray, list | None]:
+    """Plot coordinates of a grid axis: its numbers, or positions 0..n-1 and tick labels for a
+    boolean or word parameter."""
+    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+        return np.asarray(values, float), None
+    labels = [("true" if v else "false") if isinstance(v, bool) else str(v) for v in values]
+    return np.arange(len(values), dtype=float), labels
+
+
+def _ticks(axis, coords) -> None:
+    positions, labels = coords
+    if labels is not None:
+        axis.set_ticks(positions, labels)
 
 
 def _zero_crossings_1d(x, y) -> list[float]:

@@ -151,6 +151,19 @@ def test_dataset_csv_and_phase_diagram(client, tmp_path):
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
 
 
+def test_word_and_boolean_axes_in_the_dataset_and_the_figure(client, tmp_path):
+    grid = {"growth_profile": ["uniform", "bell"], "reduced_model": [True, False]}
+    table = sw.sweep(ShootParams.paper_growing(time_step=600.0), grid, 0.5, client=client,
+                     n_elements=N)
+    assert (table["status"] == "ok").all()
+    assert sw.write_results(table, tmp_path)[-1] == "phase_diagram.png"
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "sweep.nc", engine="scipy") as ds:
+        assert list(ds["growth_profile"].values) == ["uniform", "bell"]
+        assert list(ds["reduced_model"].values) == [True, False]
+
+
 def test_stability_map_on_the_engine_equals_the_serial_map(client):
     p = ShootParams.paper_constant()
     xs, ys = np.linspace(0.05, 0.075, 3), np.array([1e-5, 1e-4])
