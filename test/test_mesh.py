@@ -258,3 +258,16 @@ def test_short_graded_run_agrees_with_the_refined_run():
     assert graded.n_elements < 0.8 * refined.n_elements
     assert np.linalg.norm(refined.tip[:2]) > 1e-3  # the shoot did bend
     assert worst < 1e-3
+
+
+def test_merged_elements_count_as_themselves_in_the_element_limit(monkeypatch):
+    """Only growing elements get longer: the step's element estimate must count a merged mature
+    element once, not as the ℓ/max_element_length pieces a refined mesh would have."""
+    import morphorod_core.shoot as shoot_module
+
+    shoot = Shoot(ShootParams.paper_growing(**CHEAP), n_elements=20)
+    shoot.advance(6 * TAU)
+    assert shoot.length / 4e-3 > 100 > 2 * shoot.n_elements
+    monkeypatch.setattr(shoot_module, "MAX_ELEMENTS", 100)
+    assert shoot._growth_substeps(3600.0) == 1
+    shoot.advance(3600.0)
