@@ -114,7 +114,9 @@ def main(argv=None) -> int:
           f"max_element_length {params['max_element_length']:g} m, dt {params['time_step']:g} s")
     rows, tips_g, shape_g = run(params, args.days, args.n_elements, args.compare_days,
                                 save_dir=args.save)
-    ok = True
+    ok = abs(rows[-1]["day"] - args.days) < 1e-6 if rows else False
+    if not ok:
+        print(f"\nthe graded run did not reach {args.days:g} days")
     day1 = next((r for r in rows if abs(r["day"] - 1.0) < 1e-9), rows[0])
     last = rows[-1]
     print(f"\nday {last['day']:g} vs day {day1['day']:g}: elements (hourly mean over the day) "
