@@ -10,7 +10,10 @@ stiffness changes, §5) while the merged element stays below the graded length
     h_target(d) = min(h_cap, h_fine + (r − 1) · max(d − d_fine, 0)),
 
 ``d`` the arc-length distance of the element's upper (tip-side) node below the first growing
-element, ``h_fine`` = ``max_element_length``, ``r`` = ``mesh.grading``. For ``d_fine = 0`` this
+element, ``h_fine`` = ``max_element_length``, ``r`` = ``mesh.grading``, and while the merged
+element turns by at most ``mesh.max_rotation`` at rest and under load (the box scheme's error
+and Newton's reach depend on the element rotation; the shoot halves mature elements that the
+load bends beyond twice that, each half keeping u*, which subdivides the rest helix exactly). For ``d_fine = 0`` this
 is the continuous form of geometric grading: element lengths ``h_k = h_fine r^k`` sit at
 ``d_k = h_fine (r^k − 1)/(r − 1)``, i.e. ``h_k = h_fine + (r − 1) d_k``.
 
