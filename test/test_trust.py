@@ -19,9 +19,9 @@ def _state(shoot):
 
 def _assert_same(a, b):
     assert a[:3] == b[:3]
-    for x, y in zip(a[3:7], b[3:7]):
-        assert np.array_equal(x, y)
-    assert all(np.array_equal(a[7][k], b[7][k]) for k in a[7])
+    for x, y in zip(a[3:7], b[3:7]):  # statoliths and memories are NaN on mature elements
+        assert np.array_equal(x, y, equal_nan=True)
+    assert all(np.array_equal(a[7][k], b[7][k], equal_nan=True) for k in a[7])
 
 
 # ---------------------------------------------------------------- item 2: degenerate values
@@ -75,7 +75,8 @@ def test_fast_growth_clock_then_a_long_step_substeps_or_fails_cleanly():
     shoot.step(10.0)
     h = np.diff(shoot.arclength)
     assert shoot.length == pytest.approx(0.071 + 0.06 * 10.0, rel=1e-6)
-    assert np.max(h) <= shoot.params["max_element_length"] * (1 + 1e-9)
+    growing = h[shoot.first_growing_element:]  # mature elements merge (graded mesh)
+    assert np.max(growing) <= shoot.params["max_element_length"] * (1 + 1e-9)
     assert np.all(np.isfinite(shoot.positions))
 
 
