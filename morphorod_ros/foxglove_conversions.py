@@ -226,6 +226,7 @@ DIAGNOSTICS_FIELDS = {
     "real_time_factor": "number", "tick_rate": "number", "step_wall_time": "number",
     "tick_compute_time": "number", "publish_wall_time": "number", "publish_cpu_time": "number",
     "tick_latency_max": "number",
+    "tip_jump_max": "number", "snap_throughs": "integer",
     "cpu_fraction": "number", "solver_iterations": ["integer", "string"],
     "solver_residual": ["number", "string"], "solver_converged": "boolean",
     "solver_wall_time": ["number", "string"], "step_in_progress": "number", "paused": "boolean",

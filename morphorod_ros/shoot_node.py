@@ -525,6 +525,8 @@ class ShootNode(Node):
             "publish_wall_time": w.publish_wall / ticks,
             "publish_cpu_time": w.publish_cpu / ticks,
             "tick_latency_max": w.latency_max,
+            "tip_jump_max": w.tip_jump_max,
+            "snap_throughs": w.snap_throughs,
             "cpu_fraction": cpu / wall if wall > 0 else 0.0,
         }
         failure = loop.failure

@@ -80,6 +80,8 @@ class Window:
         self.publish_wall = 0.0
         self.publish_cpu = 0.0  # CPU time of this thread: what publishing costs, load aside
         self.latency_max = 0.0
+        self.tip_jump_max = 0.0  # m, the largest one-step tip displacement
+        self.snap_throughs = 0
 
 
 class Command:
@@ -269,8 +271,9 @@ class SimulationLoop:
                     if self._plan is not plan or self._stop:
                         break  # paused, reset, loaded or stepping: the tick was dropped
                 self.busy_since = time.monotonic()
-                self.shoot.step(plan[1])
+                info = self.shoot.step(plan[1])
                 self._dirty = True
+                self._note_jump(info)
                 plan[0] -= 1
                 done += 1
                 if time.monotonic() >= deadline:
@@ -303,6 +306,18 @@ class SimulationLoop:
             self._stepping = None
         if self._plan is None and not self.paused:
             self._check_pace()
+
+    def _note_jump(self, info: Any) -> None:
+        """Keep the largest tip displacement of a step; say so when the shoot snapped through
+        (the core's ``SolveInfo.tip_displacement`` / ``snap_through``, when it reports them)."""
+        jump = float(getattr(info, "tip_displacement", 0.0) or 0.0)
+        w = self.window
+        w.tip_jump_max = max(w.tip_jump_max, jump)
+        if getattr(info, "snap_through", False):
+            w.snap_throughs += 1
+            self._log.warning(f"snap-through at t = {self.shoot.t:g} s: the equilibrium branch "
+                              f"ended, the tip moved {jump * 100:.3g} cm in one step to another "
+                              "stable equilibrium")
 
     def _commit(self, tick: bool = True) -> None:
         """The shoot is a good state: keep a private copy and publish it."""

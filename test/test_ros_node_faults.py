@@ -355,3 +355,41 @@ def test_an_unexpected_error_in_a_callback_is_an_answer_not_the_end(graph, monke
     assert not response.success and "RuntimeError: disk on fire" in response.message
     t0 = node.shoot.t
     graph.spin_until(lambda: node.shoot.t > t0 + 7200, 20, "ticks and diagnostics going on")
+
+
+def test_a_snap_through_is_on_diagnostics_and_in_the_log(graph, monkeypatch):
+    import dataclasses
+    import types
+    node = start(graph)
+    tester = graph.node()
+    diags = collect_diagnostics(graph, tester, node)
+    real = Shoot.step
+    warnings = []
+    logger = node.loop._log
+
+    class Spy:
+        def __getattr__(self, name):
+            return getattr(logger, name)
+
+        def warning(self, msg, **kw):
+            warnings.append(msg)
+
+    node.loop._log = Spy()
+
+    def snapping(self, dt=None):
+        fields = dataclasses.asdict(real(self, dt))
+        fields.update(tip_displacement=0.25, snap_through=True)
+        return types.SimpleNamespace(**fields)
+
+    monkeypatch.setattr(Shoot, "step", snapping)
+
+    def seen():
+        for d in diags:
+            values = diagnostic_values(d.status[0])
+            if int(values["snap_throughs"]) > 0:
+                return values
+        return None
+
+    graph.spin_until(lambda: seen() is not None, 10, "a snap-through on diagnostics")
+    assert float(seen()["tip_jump_max"]) == 0.25
+    assert any("snap-through" in w and "25 cm" in w for w in warnings), warnings
