@@ -3,6 +3,7 @@ or lie, in-process with real DDS (own context, domain and namespace per test).""
 
 import math
 import os
+import re
 import time
 
 import numpy as np
@@ -302,12 +303,13 @@ def _nan_first(a):
 
 
 @pytest.mark.parametrize("case, changes, reason", [
-    ("t_negative", {"t": lambda a: np.float64(-5.0)}, "t = -5.0"),
-    ("t_huge", {"t": lambda a: np.float64(3e9)}, "t = 3000000000.0"),
-    ("t_nan", {"t": lambda a: np.float64(np.nan)}, "t = nan"),
-    ("q_nan", {"q": _nan_first}, "non-finite"),
-    ("u_rest_nan", {"u_rest": _nan_first}, "rest_curvature has non-finite"),
-    ("zero_light", {"light": lambda a: np.zeros(3)}, "light must be a unit vector"),
+    # the node's check, or the core loader's (which names the file's field)
+    ("t_negative", {"t": lambda a: np.float64(-5.0)}, r"t = -5\.0|'t' must"),
+    ("t_huge", {"t": lambda a: np.float64(3e9)}, r"t = 3000000000\.0|'t' must"),
+    ("t_nan", {"t": lambda a: np.float64(np.nan)}, r"t = nan|'t' must"),
+    ("q_nan", {"q": _nan_first}, r"non-finite|'q'"),
+    ("u_rest_nan", {"u_rest": _nan_first}, r"rest_curvature has non-finite|'u_rest'"),
+    ("zero_light", {"light": lambda a: np.zeros(3)}, r"light must be a unit vector|'light'"),
 ])
 def test_a_bad_state_file_is_refused_and_the_old_state_kept(graph, tmp_path, case, changes,
                                                              reason):
@@ -322,8 +324,8 @@ def test_a_bad_state_file_is_refused_and_the_old_state_kept(graph, tmp_path, cas
     t_before = node.shoot.t
     response = graph.call(tester.create_client(Trigger, f"{node.get_fully_qualified_name()}"
                                                         "/load_state"), Trigger.Request())
-    assert not response.success and reason in response.message and str(bad) in response.message, \
-        response.message
+    assert not response.success and re.search(reason, response.message) \
+        and str(bad) in response.message, response.message
     assert node.shoot.t >= t_before and math.isfinite(node.shoot.t)
     graph.spin_until(lambda: node.shoot.t > t_before, 10, "the old run to go on")
 
