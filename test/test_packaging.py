@@ -109,7 +109,8 @@ def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
     graph = RosGraph(domain)
     try:
         with NodeProcess(["bash", "-c", command], ros_env(domain), cwd=tmp_path) as node:
-            tips = wait_for_tip(graph, graph.node(), ns)
+            # the installed copy compiles its numba kernels (~10 s of CPU) before the first tick
+            tips = wait_for_tip(graph, graph.node(), ns, timeout=120.0)
             assert tips[0].header.frame_id == "world"
             assert node.stop(signal.SIGTERM) == 0, node.output()
     finally:
