@@ -82,7 +82,7 @@ def step_table(sizes, repeats: int) -> dict:
     print(f"best of {repeats}, compiled and numpy runs alternating")
     print(f"{'N':>6} {'ms/step':>9} {'CPU ms':>8} {'numpy ms':>9} {'speed-up':>9} "
           f"{'Newton it':>10} {'plant h / wall s':>17}")
-    out = {}
+    out, cpu = {}, {}
     for n in sizes:
         steps = max(10, int(4000 / n))
         fast, slow = [], []
@@ -92,13 +92,15 @@ def step_table(sizes, repeats: int) -> dict:
         f = min(fast)
         s = min(slow)
         out[n] = f[0]
+        cpu[n] = min(r[1] for r in fast)
         print(f"{n:>6} {f[0] * 1e3:>9.3f} {f[1] * 1e3:>8.3f} {s[0] * 1e3:>9.3f} "
               f"{s[0] / f[0]:>8.1f}x {f[2]:>10.2f} {dt / f[0] / HOUR:>17.1f}", flush=True)
     big = np.array([n for n in sizes if n >= 256], float)
     if len(big) >= 2:
         slope = np.polyfit(np.log(big), np.log([out[int(n)] for n in big]), 1)[0]
-        print(f"scaling exponent, N = {int(big[0])}..{int(big[-1])}: {slope:.3f}   "
-              "(target <= 1.0)")
+        slope_cpu = np.polyfit(np.log(big), np.log([cpu[int(n)] for n in big]), 1)[0]
+        print(f"scaling exponent, N = {int(big[0])}..{int(big[-1])}: {slope:.3f} in wall time, "
+              f"{slope_cpu:.3f} in CPU time (target <= 1.0)")
     return out
 
 
@@ -113,7 +115,9 @@ class Breakdown:
         self._undo: list = []
 
     def wrap(self, owner, name: str, category: str, inclusive: bool = False) -> None:
-        fn = getattr(owner, name)
+        fn = getattr(owner, name, None)
+        if fn is None:  # not in this version of the code
+            return
         stack, total, calls = self._stack, self.total, self.calls
 
         @functools.wraps(fn)
@@ -203,7 +207,7 @@ def kernel_parts(shoot: Shoot, repeats: int = 200) -> dict:
     """Best-of time of each compiled kernel on the shoot's current equilibrium."""
     p = shoot.params
     n = shoot.n_elements
-    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t)
+    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t, 0)  # reduced: no mature part
     n_mid = rod.contact_force_mid(h, loads)
     m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
     q, m = shoot._rod.quaternions, shoot._rod.moments
