@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 
 import numpy as np
 
@@ -621,9 +622,19 @@ def load() -> None:
     """Compile or load from the disk cache every kernel now (once per process), with the types
     the shoot calls them with: the cost (~0.1–0.5 s from the cache, seconds to compile) falls
     on building the first shoot, not on its first step (a node's first tick)."""
-    global _loaded
+    global _loaded, ENABLED
     if _loaded or not ENABLED:
         return
+    try:
+        _call_each()
+    except Exception as exc:  # a broken numba/llvmlite install: run the numpy code instead
+        ENABLED = False
+        warnings.warn(f"morphorod: compiled kernels unavailable ({type(exc).__name__}: {exc}); "
+                      "running the numpy code", RuntimeWarning, stacklevel=2)
+    _loaded = True
+
+
+def _call_each() -> None:
     n = 2
     q = np.zeros((n + 1, 4))
     q[:, 3] = 1.0
@@ -640,4 +651,3 @@ def load() -> None:
     up = np.zeros((n, 3))
     up[:, 2] = 1.0
     relax_statoliths_lagrange(up, np.array([0.0, 1.0]), np.stack([up, up]), 0.0, 1.0, 1.0, 0.25)
-    _loaded = True

@@ -185,3 +185,18 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     assert np.allclose(q, ref.quaternions, rtol=0, atol=1e-14)
     assert np.array_equal(q[0], x.quaternions[0])
     assert np.allclose(m, ref.moments, rtol=0, atol=1e-20)
+
+
+def test_a_kernel_that_cannot_compile_falls_back_to_numpy(monkeypatch):
+    """A broken numba install must not break the library: the numpy code runs, with a warning."""
+    def broken(*args):
+        raise RuntimeError("LLVM says no")
+
+    monkeypatch.setattr(kernels, "ENABLED", True)
+    monkeypatch.setattr(kernels, "_loaded", False)
+    monkeypatch.setattr(kernels, "newton", broken)
+    with pytest.warns(RuntimeWarning, match="LLVM says no"):
+        shoot = Shoot(ShootParams.paper_constant(), n_elements=8)
+    assert kernels.ENABLED is False
+    shoot.advance(600.0)
+    assert np.all(np.isfinite(shoot.positions))
