@@ -53,6 +53,8 @@
     gravity: 9.81
     # statolith avalanche time τa; 0 = direct gravity sensing h = e (§7) [s]; [0, 86400]
     statolith_time: 120.0
+    # initial statoliths h(0) (§7): vertical (h = e of the initial equilibrium, constant past) or axial (h = d3 everywhere: no gravitropic stimulus during the first reaction time; reproduces the authors' reference code); {vertical, axial}; read-only
+    statolith_initial: "vertical"
     # longest time step of the staggered scheme (default τr/8; see the benchmark for accuracy) [s]; [0.001, 3600]
     time_step: 90.0
     # biology time scheme: high_order (fourth order: cubic delay reads, Gauss–Legendre memory convolution, RK4 statoliths) or backward_euler (first order, as the reference code); {high_order, backward_euler}

@@ -208,6 +208,10 @@ PARAMETERS: tuple[Spec, ...] = (
     # statoliths (§7)
     Spec("statolith_time", 2 * MINUTE, "s", "statolith avalanche time τa; 0 = direct gravity "
          "sensing h = e (§7)", low=0.0, high=DAY),
+    Spec("statolith_initial", "vertical", "-", "initial statoliths h(0) (§7): vertical (h = e of "
+         "the initial equilibrium, constant past) or axial (h = d3 everywhere: no gravitropic "
+         "stimulus during the first reaction time; reproduces the authors' reference code)",
+         kind=STR, choices=("vertical", "axial"), runtime=False),
     # tropisms and oscillator (§6)
     *_tropism("gravitropism", "gravitropic", 0.8, "β"),
     *_tropism("proprioception", "proprioceptive", 20.0, "η"),

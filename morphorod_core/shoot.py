@@ -128,12 +128,15 @@ class Shoot:
             straight_state(n, self._q0), h, np.zeros((n, 3)), K, loads)
         self._prev: tuple[float, RodState] | None = None
         self._refresh_geometry(h)
-        self._statoliths = statoliths.vertical_in_directors(self._frames[1])  # h(0) = e (§7)
+        e0 = statoliths.vertical_in_directors(self._frames[1])
+        if self._params["statolith_initial"] == "axial":  # h(0) = d3, as the reference code
+            self._statoliths = np.tile(_Z, (n, 1))
+        else:  # h(0) = e, at rest for a constant past (§7)
+            self._statoliths = e0
         stim = self._stimuli(self._statoliths, self._frames[0] / h[:, None], self._frames[1])
         self._hist = {name: DelayHistory(0.0, stim[name], self._params[f"{name}.reaction_time"])
                       for name in _TROPISMS}
-        self._hist["vertical"] = DelayHistory(0.0, self._statoliths,
-                                              3.5 * self._params["time_step"])
+        self._hist["vertical"] = DelayHistory(0.0, e0, 3.5 * self._params["time_step"])
         self._drop_mature()
 
     def reset(self) -> None:
@@ -803,15 +806,85 @@ class Shoot:
                                  f"version reads {_FORMAT!r}, which stores material points by "
                                  "their distance from the tip σ = ℓ0 − S): re-run and save again")
             raise ValueError(f"{path}: not a morphorod state file (format {_FORMAT})")
-        values = json.loads(str(d["params"]))
-        params = ShootParams({k: tuple(v) if isinstance(v, list) else v
-                              for k, v in values.items()})
-        kernels.load()
-        shoot = cls.__new__(cls)
-        shoot._params = params
-        shoot._inputs_cache = None
-        shoot._restore(d)
+        try:
+            values = json.loads(str(d["params"]))
+            if not isinstance(values, dict):
+                raise ValueError("the parameters are not a table")
+            params = ShootParams({k: tuple(v) if isinstance(v, list) else v
+                                  for k, v in values.items()})
+            _check_state(d, params)
+            kernels.load()
+            shoot = cls.__new__(cls)
+            shoot._params = params
+            shoot._inputs_cache = None
+            shoot._restore(d)
+        except KeyError as exc:
+            raise ValueError(f"{path}: corrupt state file: missing {exc}") from None
+        except Exception as exc:  # noqa: BLE001 - every failure is the file's: one clear message
+            raise ValueError(f"{path}: corrupt state file: {exc}") from None
         return shoot
+
+
+def _check_state(d: dict, params: ShootParams) -> None:
+    """Refuse a state whose values a run cannot have produced (ValueError naming the field)."""
+    def arr(key, shape, unit=False, what="finite"):
+        a = np.asarray(d[key])
+        if not np.issubdtype(a.dtype, np.number) or a.shape != shape:
+            raise ValueError(f"'{key}' must be a numeric array of shape {shape}, got "
+                             f"{a.dtype} {a.shape}")
+        a = a.astype(float)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"'{key}' must be {what}: it holds NaN or inf")
+        if unit and a.size and np.max(np.abs(np.linalg.norm(a, axis=-1) - 1.0)) > 1e-6:
+            raise ValueError(f"'{key}' must hold unit vectors")
+        return a
+
+    t = float(arr("t", ()))
+    if not 0.0 <= t <= MAX_TIME:
+        raise ValueError(f"'t' must be a plant time in [0, {MAX_TIME:g}] s, got {t!r}")
+    if int(arr("steps", ())) < 0:
+        raise ValueError("'steps' must be >= 0")
+    if not 2 <= int(arr("n_initial", ())) <= 100_000:
+        raise ValueError("'n_initial' must be an element count in [2, 100000]")
+    sigma = np.asarray(d["sigma"])
+    n = sigma.shape[0] - 1 if sigma.ndim == 1 else -1
+    if not 2 <= n <= MAX_ELEMENTS:
+        raise ValueError(f"'sigma' must hold 3 to {MAX_ELEMENTS + 1} node coordinates")
+    sigma = arr("sigma", (n + 1,))
+    if np.any(np.diff(sigma) >= 0.0) or sigma[-1] != 0.0 or sigma[0] > params["length"] \
+            or sigma[0] <= 0.0:
+        raise ValueError("'sigma' must decrease strictly from the base (<= length) to 0 at the tip")
+    arr("q", (n + 1, 4), unit=True)
+    arr("m", (n + 1, 3))
+    arr("u_rest", (n, 3))
+    stat = np.asarray(d["statoliths"])  # the active (growing) elements at the tip only
+    n_active = stat.shape[0] if stat.ndim == 2 else -1
+    if not 1 <= n_active <= n:
+        raise ValueError(f"'statoliths' must hold 1 to {n} elements")
+    arr("statoliths", (n_active, 3), unit=True)
+    for name in _TROPISMS:
+        arr(f"w.{name}", (n_active, 2))
+    light = np.asarray(d["light"])
+    if light.size:
+        arr("light", (3,), unit=True, what="a finite unit vector (or empty for darkness)")
+    if bool(np.asarray(d["has_prev"])):
+        if not float(arr("prev_t", ())) < t:
+            raise ValueError("'prev_t' must be before 't'")
+        arr("prev_q", np.asarray(d["prev_q"]).shape, unit=True)
+        arr("prev_m", np.asarray(d["prev_m"]).shape)
+    ls = arr("last_solve", np.asarray(d["last_solve"]).shape)
+    if ls.ndim != 1 or ls.size < 4:
+        raise ValueError("'last_solve' must hold at least 4 numbers")
+    for name in _HISTORIES:
+        times = np.asarray(d[f"hist.{name}.times"])
+        values = np.asarray(d[f"hist.{name}.values"])
+        if times.ndim != 1 or values.ndim != 3 or values.shape[:2] != (times.size, n_active):
+            raise ValueError(f"'hist.{name}' must hold samples for the {n_active} active "
+                             "elements")
+        arr(f"hist.{name}.times", times.shape)
+        arr(f"hist.{name}.values", values.shape)
+        if not float(np.asarray(d[f"hist.{name}.times"])[-1]) == t:
+            raise ValueError(f"'hist.{name}' must end at t = {t:g} s")
 
 
 def _bracket(x_old: np.ndarray, x_new: np.ndarray):

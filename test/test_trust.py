@@ -116,3 +116,97 @@ def test_band_pattern_cache_stays_bounded_over_many_element_counts():
                           np.repeat(K, n, axis=0), loads)
         assert len(rod_module._Pattern._cache) <= rod_module._Pattern.cache_size
     assert 59 in rod_module._Pattern._cache  # the current count stays cached
+
+
+# ---------------------------------------------------------------- item 3: corrupt state files
+def _tampered(tmp_path, key, value):
+    shoot = Shoot(ShootParams.paper_growing(), n_elements=12)
+    shoot.set_light((1.0, 0.0, 0.0))
+    shoot.advance(HOUR)
+    good = tmp_path / "good.npz"
+    shoot.save(good)
+    with np.load(good) as data:
+        d = {k: data[k] for k in data.files}
+    if callable(value):
+        value(d)
+    else:
+        d[key] = np.asarray(value, dtype=d[key].dtype)
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, **d)
+    return good, bad
+
+
+def _nan_at(key, index):
+    def edit(d):
+        a = d[key].copy()
+        a[index] = np.nan
+        d[key] = a
+    return edit
+
+
+@pytest.mark.parametrize("key,value,reason", [
+    ("t", -5.0, "'t' must be a plant time"),
+    ("t", 3e9, "'t' must be a plant time"),
+    ("t", np.nan, "'t' must be finite"),
+    ("q", _nan_at("q", (3, 1)), "'q' must be finite"),
+    ("u_rest", _nan_at("u_rest", (2, 0)), "'u_rest' must be finite"),
+    ("light", [0.0, 0.0, 0.0], "'light' must hold unit vectors"),
+    ("statoliths", _nan_at("statoliths", (0, 2)), "'statoliths' must be finite"),
+    ("m", _nan_at("m", (1, 1)), "'m' must be finite"),
+    ("w.gravitropism", _nan_at("w.gravitropism", (0, 0)), "'w.gravitropism' must be finite"),
+    ("hist.vertical.values", _nan_at("hist.vertical.values", (0, 0, 0)),
+     "'hist.vertical.values' must be finite"),
+    ("sigma", lambda d: d.update(sigma=d["sigma"][::-1].copy()), "'sigma' must decrease"),
+    ("u_rest", lambda d: d.update(u_rest=d["u_rest"][:-1]), "'u_rest' must be a numeric array"),
+    ("params", lambda d: d.update(params=np.array('{"radius": -1}')), "parameter 'radius'"),
+    ("q", lambda d: d.pop("q"), "missing 'q'"),
+])
+def test_a_corrupt_state_file_is_refused_with_the_field_named(tmp_path, key, value, reason):
+    good, bad = _tampered(tmp_path, key, value)
+    with pytest.raises(ValueError, match=reason) as exc:
+        Shoot.load(bad)
+    assert str(bad) in str(exc.value)
+    Shoot.load(good).advance(600.0)  # the untouched file still loads and runs
+
+
+# ---------------------------------------------------------------- item 15: initial statoliths
+def _tilted(initial):
+    p = ShootParams.paper_constant(base_direction=(1.0, 0.0, 1.0), statolith_initial=initial)
+    return Shoot(p, n_elements=16)
+
+
+def test_axial_statoliths_give_no_gravitropic_stimulus_during_the_first_reaction_time():
+    shoot = _tilted("axial")
+    assert np.array_equal(shoot.statoliths, np.tile([0.0, 0.0, 1.0], (16, 1)))
+    delay = shoot.params["gravitropism.reaction_time"]
+    while shoot.t < delay - 1e-9:
+        shoot.step(min(90.0, delay - shoot.t))
+        assert not np.any(shoot.memory["gravitropism"])  # the delayed stimulus is c[d3] = 0
+    assert np.max(np.abs(shoot.statoliths[:, 0])) > 0.5  # while the statoliths avalanche
+    shoot.step(90.0)
+    assert np.min(np.abs(shoot.memory["gravitropism"][:, 1])) > 0.0  # then it acts
+
+
+def test_vertical_statoliths_are_the_initial_vertical_and_act_at_once():
+    vertical, default = _tilted("vertical"), _tilted("vertical")
+    frames = vertical._frames[1]
+    e = np.einsum("nij,i->nj", frames, [0.0, 0.0, 1.0])
+    assert np.allclose(vertical.statoliths, e / np.linalg.norm(e, axis=1, keepdims=True),
+                       atol=1e-15)
+    assert ShootParams()["statolith_initial"] == "vertical"
+    vertical.step(90.0)
+    default.step(90.0)
+    assert np.min(np.abs(vertical.memory["gravitropism"][:, 1])) > 1e-3
+    assert np.array_equal(vertical.positions, default.positions)
+
+
+def test_vertical_statoliths_reproduce_the_previous_default_bit_for_bit():
+    """Tip of the pre-parameter code (main at 63b1d31) for this run (to the round-off of the
+    compiled kernels; printed bit for bit by the numpy path of that commit)."""
+    shoot = _tilted("vertical")
+    shoot.advance(HOUR)
+    golden = [-0.040699502294247084, -1.6601975569730274e-05, 0.024709335404348994]
+    assert np.allclose(shoot.tip, golden, rtol=1e-9, atol=1e-12)
+    axial = _tilted("axial")
+    axial.advance(HOUR)
+    assert np.linalg.norm(axial.tip - golden) > 1e-4  # the other choice is a different run
