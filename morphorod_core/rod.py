@@ -35,12 +35,19 @@ _BAND = 8
 
 @dataclass(frozen=True)
 class SolveInfo:
-    """What one equilibrium solve did: Newton iterations, final scaled residual (rad), wall time."""
+    """What one equilibrium solve did: Newton iterations, final scaled residual (rad), wall time.
+
+    A :meth:`Shoot.step` adds ``tip_displacement`` (m, how far the tip moved in the step) and
+    ``snap_through`` (the quasi-static branch ended at a fold and the shoot went down the energy
+    to another stable equilibrium, docs/model.md §3).
+    """
 
     iterations: int
     residual: float
     converged: bool
     wall_time: float
+    tip_displacement: float = 0.0
+    snap_through: bool = False
 
 
 @dataclass

@@ -11,14 +11,16 @@ order in time is about 3.2, ``backward_euler`` is the reference's first-order sc
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import math
+import time
 from typing import Any
 
 import numpy as np
 
-from . import kernels, lignification, memory, oscillator, statoliths
+from . import kernels, lignification, memory, oscillator, relax, statoliths
 from .differential_growth import rest_curvature_increment
 from .gravitropism import gravitropic_stimulus
 from .growth import GrowthKinematics
@@ -126,6 +128,7 @@ class Shoot:
         h, K, loads = self._mechanics_inputs(self._sigma, 0.0, 0)
         self._rod, self._last_solve = self._continuation_solve(
             straight_state(n, self._q0), h, np.zeros((n, 3)), K, loads)
+        self._rod = self._stable_start(self._rod, h, K, loads)
         self._prev: tuple[float, RodState] | None = None
         self._refresh_geometry(h)
         e0 = statoliths.vertical_in_directors(self._frames[1])
@@ -194,6 +197,24 @@ class Shoot:
         return solve_equilibrium(guess, h, u_rest, K, loads, tol=p["solver.tolerance"],
                                  max_iter=p["solver.max_iterations"],
                                  check_stability=check_stability)
+
+    def _stable_start(self, rod, h, K, loads):
+        """The initial equilibrium checked on the energy's Hessian (relax.py); a saddle (the
+        straight rod past self-weight buckling, §3) is left down the energy to a stable one.
+        Skipped when the weight is below Greenhill's first buckling load (q ℓ³ / EI < 7.8):
+        then no unstable equilibrium exists near the straight start."""
+        p = self._params
+        q_l3 = p.weight_per_length * p["length"] ** 3 / float(np.min(K[:, :2]))
+        if q_l3 < 7.0 or 3 * h.shape[0] > relax.DENSE_MAX:
+            return rod
+        try:
+            stable, _ = relax.stable_equilibrium(rod, h, np.zeros((h.shape[0], 3)), K, loads,
+                                                 tol=p["solver.tolerance"],
+                                                 max_iter=p["solver.max_iterations"])
+        except SolverError:
+            return rod  # no stable one found: keep the solve's (documented limit)
+        stable.frames = None
+        return stable
 
     def _continuation_solve(self, guess, h, u_rest, K, loads, levels: int = 6):
         """Initial equilibrium from the straight rod; on failure ramp the loads (continuation).
@@ -267,11 +288,25 @@ class Shoot:
             u_rest[k:, :2] += (p["oscillator.sensitivity"] * G_int / p["radius"])[:, None] * v1
 
         # equilibrium (§3); ``snap``: the branch was lost (a fold), look for a stable one afresh
-        if snap:
-            rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0), h1,
-                                                 u_rest, K, loads)
+        if snap:  # go down the energy from where the shoot was (relax.py), never from straight
+            t_start = time.perf_counter()
+            rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
+                                                  tol=p["solver.tolerance"],
+                                                  max_iter=p["solver.max_iterations"])
+            info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
         else:
             rod, info = self._solve(self._guess(t1), h1, u_rest, K, loads)
+            if _max_turn(self._rod.quaternions, rod.quaternions) > _JUMP:
+                # a big move in one step: Newton may have jumped across a fold to a far branch;
+                # the shoot goes where the energy leads from where it was (overdamped, §3)
+                t_start = time.perf_counter()
+                relaxed, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
+                                                          tol=p["solver.tolerance"],
+                                                          max_iter=p["solver.max_iterations"])
+                if _max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
+                    snap = True
+                    rod = relaxed
+                    info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
 
         # statoliths (§7): RK4 under the vertical interpolated (cubic in time) through the last
         # steps; for a stiff ratio dt/τa the exact update with the midpoint vertical
@@ -307,7 +342,7 @@ class Shoot:
         u1 = frames[0][k:] / h1[k:, None]
         stimuli = self._stimuli(h_stat, u1, R1)
         stimuli["vertical"] = e1
-        return dict(t=t1, rod=rod, info=info, u_rest=u_rest, w=w_new, statoliths=h_stat,
+        return dict(t=t1, rod=rod, info=info, snapped=snap, u_rest=u_rest, w=w_new, statoliths=h_stat,
                     stimuli=stimuli, h=h1, frames=frames)
 
     def _commit(self, new: dict) -> None:
@@ -353,8 +388,9 @@ class Shoot:
         tip0 = self._positions[-1].copy()
         try:
             n_sub = self._growth_substeps(dt)
+            snapped = False
             for _ in range(n_sub):
-                self._step_once(dt / n_sub)
+                snapped |= self._step_once(dt / n_sub)
             if not (np.all(np.isfinite(self._positions)) and np.all(np.isfinite(self._u_rest))
                     and np.all(np.isfinite(self._statoliths))):
                 raise StepError("the step produced a non-finite state")
@@ -364,6 +400,9 @@ class Shoot:
                 raise
             raise StepError(f"step of {dt:g} s at t = {self._t:g} s failed ({type(exc).__name__}: "
                             f"{exc}); the state is unchanged") from exc
+        self._last_solve = dataclasses.replace(
+            self._last_solve, snap_through=snapped,
+            tip_displacement=float(np.linalg.norm(self._positions[-1] - tip0)))
         return self._last_solve
 
     def _growth_substeps(self, dt: float) -> int:
@@ -394,27 +433,33 @@ class Shoot:
         ratio = float(np.max(h1 / self._h[start:]))
         return max(1, math.ceil(math.log(ratio) / math.log(2.0)))
 
-    def _step_once(self, dt: float) -> None:
-        """One step with the retries of :meth:`step`; raises with the state rolled back."""
+    def _step_once(self, dt: float) -> bool:
+        """One step with the retries of :meth:`step`; raises with the state rolled back.
+        Returns whether the shoot snapped through (left its branch down the energy)."""
         try:
-            self._commit(self._advance_once(dt))
-            return
+            new = self._advance_once(dt)
+            self._commit(new)
+            return new["snapped"]
         except SolverError:
             pass
         checkpoint = self._checkpoint()
         try:
+            snapped = False
             for _ in range(8):
-                self._commit(self._advance_once(dt / 8.0))
-            return
+                new = self._advance_once(dt / 8.0)
+                self._commit(new)
+                snapped |= new["snapped"]
+            return snapped
         except SolverError as exc:
             self._rollback(checkpoint)
             first = exc
         try:  # the equilibrium branch ended (a fold: the shoot snaps through, §3)
             self._commit(self._advance_once(dt, snap=True))
+            return True
         except SolverError:
             self._rollback(checkpoint)
             raise SolverError(f"step of {dt:g} s at t = {self._t:g} s failed even when split "
-                              f"into 8 and from a fresh load continuation: {first}",
+                              f"into 8 and by descending the energy from the last state: {first}",
                               first.iterations, first.residual) from None
 
     def _checkpoint(self) -> tuple:
@@ -740,7 +785,9 @@ class Shoot:
             "has_prev": np.bool_(self._prev is not None),
             "last_solve": np.array([self._last_solve.iterations, self._last_solve.residual,
                                     float(self._last_solve.converged),
-                                    self._last_solve.wall_time]),
+                                    self._last_solve.wall_time,
+                                    self._last_solve.tip_displacement,
+                                    float(self._last_solve.snap_through)]),
         }
         if self._prev is not None:
             d["prev_t"] = np.float64(self._prev[0])
@@ -767,7 +814,8 @@ class Shoot:
         self._prev = ((float(d["prev_t"]), RodState(np.array(d["prev_q"]), np.array(d["prev_m"])))
                       if bool(d["has_prev"]) else None)
         ls = d["last_solve"]
-        self._last_solve = SolveInfo(int(ls[0]), float(ls[1]), bool(ls[2]), float(ls[3]))
+        extra = (float(ls[4]), bool(ls[5])) if ls.shape[0] >= 6 else ()
+        self._last_solve = SolveInfo(int(ls[0]), float(ls[1]), bool(ls[2]), float(ls[3]), *extra)
         self._w = {name: np.array(d[f"w.{name}"]) for name in _TROPISMS}
         n_el, n_active = self._sigma.shape[0] - 1, self._statoliths.shape[0]
         if not (1 <= n_active <= n_el and self._u_rest.shape[0] == n_el
@@ -885,6 +933,16 @@ def _check_state(d: dict, params: ShootParams) -> None:
         arr(f"hist.{name}.values", values.shape)
         if not float(np.asarray(d[f"hist.{name}.times"])[-1]) == t:
             raise ValueError(f"'hist.{name}' must end at t = {t:g} s")
+
+
+_JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
+
+
+def _max_turn(qa: np.ndarray, qb: np.ndarray) -> float:
+    """Largest rotation angle (rad) between corresponding node frames of two states."""
+    if qa.shape != qb.shape:
+        return 0.0
+    return float(np.max(np.linalg.norm(quat_log(quat_mul(quat_conj(qa), qb)), axis=1)))
 
 
 def _bracket(x_old: np.ndarray, x_new: np.ndarray):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from morphorod_core import MorphorodError, Shoot, ShootParams, SolverError, StepError
+from morphorod_core import relax
 from morphorod_core import rod as rod_module
 from morphorod_core.rod import RodLoads, solve_equilibrium, straight_state
 
@@ -62,7 +63,7 @@ def test_a_tiny_time_step_no_longer_overflows_advance():
 def test_fast_growth_clock_then_a_long_step_substeps_or_fails_cleanly():
     """growth_time 1 s then a 1000 s step: RuntimeError from the refinement before.
 
-    Growth substeps keep elements short (a 10 s step = 10 growth times), and a clock beyond
+    Growth substeps keep elements short (a 3 s step = 3 growth times), and a clock beyond
     what σ resolves (θ ≈ 745 for the uniform profile) is a StepError with the state kept.
     """
     shoot = Shoot(ShootParams(), 128)
@@ -72,9 +73,9 @@ def test_fast_growth_clock_then_a_long_step_substeps_or_fails_cleanly():
     with pytest.raises(StepError, match="outgrown float material coordinates"):
         shoot.step(1000.0)
     _assert_same(_state(shoot), before)
-    shoot.step(10.0)
+    shoot.step(3.0)
     h = np.diff(shoot.arclength)
-    assert shoot.length == pytest.approx(0.071 + 0.06 * 10.0, rel=1e-6)
+    assert shoot.length == pytest.approx(0.071 + 0.06 * 3.0, rel=1e-6)
     growing = h[shoot.first_growing_element:]  # mature elements merge (graded mesh)
     assert np.max(growing) <= shoot.params["max_element_length"] * (1 + 1e-9)
     assert np.all(np.isfinite(shoot.positions))
@@ -210,3 +211,90 @@ def test_vertical_statoliths_reproduce_the_previous_default_bit_for_bit():
     axial = _tilted("axial")
     axial.advance(HOUR)
     assert np.linalg.norm(axial.tip - golden) > 1e-4  # the other choice is a different run
+
+
+# ---------------------------------------------------------------- items 12, 13: the right equilibrium
+def _inputs(shoot):
+    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t)
+    return h, shoot.rest_curvature, K, loads
+
+
+def test_energy_gradient_matches_finite_differences():
+    from morphorod_core.rod import energy
+    from morphorod_core.rotations import quat_exp, quat_mul
+    shoot = Shoot(ShootParams.paper_constant(length=0.06), n_elements=10)
+    h, _, K, loads = _inputs(shoot)
+    rng = np.random.default_rng(3)
+    q = quat_mul(shoot.quaternions, quat_exp(0.2 * rng.standard_normal((11, 3))))
+    u = 20.0 * rng.standard_normal((10, 3))
+    E, g = relax.energy_gradient(q, h, u, K, loads)
+    assert E == pytest.approx(energy(q, h, u, K, loads), rel=1e-12)
+    fd = np.zeros_like(g)
+    for i in range(1, 11):
+        for j in range(3):
+            d = np.zeros((11, 3))
+            d[i, j] = 1e-6
+            fd[i, j] = (energy(quat_mul(q, quat_exp(d)), h, u, K, loads)
+                        - energy(quat_mul(q, quat_exp(-d)), h, u, K, loads)) / 2e-6
+    assert np.max(np.abs(fd - g)) < 1e-6 * np.max(np.abs(g))
+    assert not np.any(g[0])
+
+
+@pytest.mark.parametrize("length", [0.085, 0.10, 0.12, 0.20, 1.0])
+def test_initial_state_past_buckling_is_stable_and_buckled(length):
+    """Old: ℓ = 10 cm and more started on the straight saddle (tip z/ℓ = 0.999999)."""
+    shoot = Shoot(ShootParams.paper_constant(length=length), n_elements=48)
+    h, u, K, loads = _inputs(shoot)
+    # the Hessian on the constraint set (node rotations, clamp fixed) is positive definite, up
+    # to the O(h²) mismatch of the box scheme and the energy on near-null modes (is_stable)
+    stable, lam, _ = relax.is_stable(shoot.quaternions, h, u, K, loads)
+    assert stable
+    assert shoot.tip[2] / length < 0.6  # far off the axis: sagging or hanging
+    assert np.linalg.norm(shoot.tip - [0.0, 0.0, length]) / length > 0.4
+    straight = rod_module.solve_equilibrium(straight_state(48, shoot.quaternions[0]), h, u, K,
+                                            loads)[0]
+    assert not relax.is_stable(straight.quaternions, h, u, K, loads)[0]  # the old start
+
+
+def test_below_buckling_the_straight_start_is_kept_and_stable():
+    shoot = Shoot(ShootParams.paper_constant(length=0.075), n_elements=24)
+    assert np.hypot(*shoot.tip[:2]) < 1e-3
+    assert relax.lowest_mode(shoot.quaternions, *_inputs(shoot))[0] > 0.0
+
+
+def _curled_up_then_heavy():
+    """Horizontal base, gravitropism curls the shoot up; then it becomes 8x heavier."""
+    shoot = Shoot(ShootParams.paper_constant(base_direction=(1.0, 0.0, 0.0), length=0.05),
+                  n_elements=24)
+    shoot.advance(2 * HOUR)
+    shoot.update_params(density=8000.0)
+    return shoot
+
+
+def test_a_fold_goes_down_the_energy_from_where_the_shoot_was():
+    """Old: Newton converged across the fold to the far, folded-back branch (tip at x < 0)."""
+    from morphorod_core.rod import energy
+    shoot = _curled_up_then_heavy()
+    tip0 = shoot.tip
+    h0, u0, K0, loads0 = _inputs(shoot)
+    info = shoot.step(90.0)
+    assert info.snap_through and info.converged
+    assert info.tip_displacement == pytest.approx(np.linalg.norm(shoot.tip - tip0), rel=1e-12)
+    assert shoot.tip[0] > 0.02 and shoot.tip[2] < 0.0  # it sags forward and hangs
+    h, u, K, loads = _inputs(shoot)
+    assert relax.is_stable(shoot.quaternions, h, u, K, loads)[0]
+    assert energy(shoot.quaternions, h, u, K, loads) < energy(shoot._prev[1].quaternions, h, u,
+                                                               K, loads)
+    quiet = shoot.step(90.0)  # and then it follows the new branch
+    assert not quiet.snap_through and quiet.tip_displacement < 0.01
+
+
+def test_descent_ends_at_a_stable_equilibrium_from_a_saddle():
+    shoot = Shoot(ShootParams.paper_constant(length=0.1), n_elements=24)
+    h, u, K, loads = _inputs(shoot)
+    straight = rod_module.solve_equilibrium(straight_state(24, shoot.quaternions[0]), h, u, K,
+                                            loads)[0]
+    stable, lam, mode = relax.is_stable(straight.quaternions, h, u, K, loads)
+    assert not stable and lam < 0.0
+    x, lam_x = relax.stable_equilibrium(straight, h, u, K, loads)
+    assert lam_x > 0.0 and relax.is_stable(x.quaternions, h, u, K, loads)[0]

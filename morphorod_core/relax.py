@@ -1,0 +1,275 @@
+"""Stability and energy descent of rod equilibria (docs/model.md §3): the right equilibrium.
+
+The quasi-static rod follows a branch of equilibria; the branch must be a stable one (a local
+minimum of the potential energy), and where it ends at a fold the rod goes where the energy
+leads it from where it was, not to some far branch. This module gives
+
+* :func:`energy_gradient`: the exact gradient of :func:`rod.energy` with respect to right
+  rotations of the node frames (the clamp fixed);
+* :func:`lowest_mode`: the smallest eigenvalue and its mode of the energy's Hessian on the
+  constraint set (node rotations, inextensible and unshearable by construction), by finite
+  differences of the gradient (dense for small meshes, Lanczos otherwise);
+* :func:`descend`: implicit gradient flow (proximal point) of the energy from a given state:
+  each step solves the equilibrium with a rotational spring of stiffness ``k`` per length tying
+  every element's mid-frame to its position at the start of the step, so every step lowers
+  ``E + ½ k Σ h |ψ|²`` and hence ``E``; ``k`` falls as the flow settles, then plain Newton
+  polishes. This is overdamped dynamics with no inertia: the stable state reached by sliding
+  down the energy from the last state;
+* :func:`stable_equilibrium`: an equilibrium checked on the Hessian, left along the unstable
+  mode and descended if it is a saddle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+from scipy.sparse.linalg import LinearOperator, eigsh
+
+from . import rod
+from .errors import SolverError
+from .rotations import (quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix, right_jacobian,
+                        right_jacobian_inv, skew)
+
+DENSE_MAX = 1200  # unknowns (3 N) up to which the Hessian is built densely
+
+
+def _derivatives(phi):
+    """∂φ/∂δ (left, right node) and the mid-frame perturbation maps A, B (rod._jacobian_blocks)."""
+    Jri = right_jacobian_inv(phi)
+    JriT = np.swapaxes(Jri, 1, 2)
+    half = 0.5 * right_jacobian(0.5 * phi)
+    E = quat_to_matrix(quat_exp(0.5 * phi))
+    A = np.swapaxes(E, 1, 2) - half @ JriT
+    B = half @ Jri
+    return -JriT, Jri, A, B
+
+
+def energy_gradient(quaternions, h, u_rest, K, loads):
+    """(E, g): the energy of :func:`rod.energy` and its gradient (N+1, 3) with respect to right
+    rotations δ of the node frames (q ← q exp(δ)); g[0] = 0 (clamp)."""
+    phi, Rm, _ = rod._element_kinematics(quaternions)
+    strain = phi / h[:, None] - u_rest
+    Ks = K * strain
+    coef = rod._chord_coefficients(phi)
+    c = rod._chord(phi, coef)
+    C = rod._chord_jacobian(phi, coef)
+    d = h[:, None] * np.einsum("nij,nj->ni", Rm, c)
+    n_mid = rod.contact_force_mid(h, loads)
+    E = float(0.5 * np.sum(h[:, None] * Ks * strain) - np.sum(n_mid * d))
+    dl, dr, A, B = _derivatives(phi)
+    Sc = skew(c)
+    HR = h[:, None, None] * Rm
+    Dl = HR @ (-Sc @ A + C @ dl)  # ∂(chord displacement)/∂δ_e
+    Dr = HR @ (-Sc @ B + C @ dr)  # ∂(chord displacement)/∂δ_{e+1}
+    g = np.zeros((h.shape[0] + 1, 3))
+    g[:-1] += np.einsum("nji,nj->ni", dl, Ks) - np.einsum("nji,nj->ni", Dl, n_mid)
+    g[1:] += np.einsum("nji,nj->ni", dr, Ks) - np.einsum("nji,nj->ni", Dr, n_mid)
+    g[0] = 0.0
+    return E, g
+
+
+def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6):
+    n = h.shape[0]
+
+    def apply(v):
+        v = np.asarray(v, float).reshape(n, 3)
+        dv = np.zeros((n + 1, 3))
+        dv[1:] = v
+        gp = energy_gradient(quat_mul(quaternions, quat_exp(eps * dv)), h, u_rest, K, loads)[1]
+        gm = energy_gradient(quat_mul(quaternions, quat_exp(-eps * dv)), h, u_rest, K, loads)[1]
+        return ((gp - gm)[1:] / (2.0 * eps)).reshape(-1)
+    return apply
+
+
+def lowest_mode(quaternions, h, u_rest, K, loads):
+    """Smallest eigenvalue of the energy's Hessian in node rotations δ_1..δ_N (the clamp fixed)
+    and its mode (N+1, 3), unit max-norm. Positive: a strict local minimum (stable)."""
+    n = h.shape[0]
+    apply = _hessian_action(quaternions, h, u_rest, K, loads)
+    if 3 * n <= DENSE_MAX:
+        H = np.stack([apply(e) for e in np.eye(3 * n)], axis=1)
+        w, V = scipy.linalg.eigh(0.5 * (H + H.T), subset_by_index=[0, 0])
+        lam, vec = float(w[0]), V[:, 0]
+    else:
+        op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
+        w, V = eigsh(op, k=1, which="SA", tol=1e-6, maxiter=20 * n)
+        lam, vec = float(w[0]), V[:, 0]
+    mode = np.zeros((n + 1, 3))
+    mode[1:] = vec.reshape(n, 3)
+    return lam, mode / max(float(np.max(np.abs(mode))), 1e-300)
+
+
+def stiffness_scale(h, K) -> float:
+    """Size of the softest elastic eigenvalue of a cantilever in δ (≈ K h / ℓ²), for tolerances."""
+    length = float(np.sum(h))
+    return float(np.min(K[:, :2])) * float(np.min(h)) / length**2
+
+
+def energy_scale(h, K, loads) -> float:
+    """Size of the energies at play (J): work of the loads over the length plus K / ℓ."""
+    length = float(np.sum(h))
+    n_mid = rod.contact_force_mid(h, loads)
+    return float(np.sum(np.linalg.norm(n_mid, axis=1) * h)) + float(np.min(K[:, :2])) / length
+
+
+def is_stable(quaternions, h, u_rest, K, loads, rtol=1e-6) -> tuple[bool, float, np.ndarray]:
+    """(stable, λ_min, mode): λ_min > −(rtol × the elastic scale + 10 |g|). The box scheme is
+    stationary for the energy only to O(h²): the leftover gradient g bends the Hessian in
+    right-trivialized rotations by O(|g|), which must not flag a near-null mode (an isotropic
+    rod turning its bending plane) as unstable."""
+    lam, mode = lowest_mode(quaternions, h, u_rest, K, loads)
+    g = energy_gradient(quaternions, h, u_rest, K, loads)[1]
+    slack = rtol * stiffness_scale(h, K) + 10.0 * float(np.max(np.abs(g)))
+    return lam > -slack, lam, mode
+
+
+# ------------------------------------------------------------------ anchored Newton (one flow step)
+def _anchored_newton(x, anchor_mid, k, h, u_rest, K, loads, tol, max_iter, max_rot=0.5):
+    """Equilibrium with the couple −k R_mid ψ per length, ψ = log(anchor_midᵀ R_mid): the
+    implicit gradient-flow step of pseudo-time 1/k from the anchor."""
+    n = h.shape[0]
+    pat = rod._Pattern.get(n)
+    n_mid = rod.contact_force_mid(h, loads)
+    m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+    coupling = (k * h / m_ref)[:, None]
+
+    def res_of(state):
+        r, phi, Rm = rod.residual(state, h, u_rest, K, n_mid, m_ref)
+        q_mid = quat_mul(state.quaternions[:-1], quat_exp(0.5 * phi))
+        psi = quat_log(quat_mul(quat_conj(anchor_mid), q_mid))
+        r[:, 3:6] -= coupling * np.einsum("nij,nj->ni", Rm, psi)
+        return r, phi, Rm, psi
+
+    x = rod.RodState(x.quaternions.copy(), x.moments.copy())
+    x.moments[-1] = 0.0
+    res, phi, Rm, psi = res_of(x)
+    merit = float(np.sum(res * res))
+    for it in range(max_iter + 1):
+        norm = float(np.max(np.abs(res)))
+        if norm < tol:
+            return x
+        if it == max_iter or not math.isfinite(norm):
+            break
+        J = rod._jacobian_blocks(phi, Rm, x, h, K, n_mid, m_ref)
+        _, _, A, B = _derivatives(phi)
+        Dpsi = Rm @ (right_jacobian_inv(psi) - skew(psi))
+        J[:, 3:6, 0:3] -= coupling[:, :, None] * (Dpsi @ A)
+        J[:, 3:6, 6:9] -= coupling[:, :, None] * (Dpsi @ B)
+        lu, piv = rod._factor(J, pat)
+        dth, dm = rod._split(rod._lu_solve(lu, piv, -res.reshape(-1)), n)
+        step = min(1.0, max_rot / max(float(np.max(np.abs(dth))), 1e-300))
+        while True:
+            trial = rod.RodState(quat_mul(x.quaternions, quat_exp(step * dth)),
+                                 x.moments + step * m_ref * dm)
+            trial.quaternions /= np.linalg.norm(trial.quaternions, axis=1, keepdims=True)
+            r_t, phi_t, Rm_t, psi_t = res_of(trial)
+            merit_t = float(np.sum(r_t * r_t))
+            if merit_t < (1.0 - 1e-4 * step) * merit or step < 1e-6:
+                break
+            step *= 0.5
+        x, res, phi, Rm, psi, merit = trial, r_t, phi_t, Rm_t, psi_t, merit_t
+    raise SolverError(f"gradient-flow step did not converge (residual {norm:.3e})", it, norm)
+
+
+def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=400):
+    """The equilibrium reached by the energy's gradient flow from ``state`` (any configuration,
+    not necessarily an equilibrium); returns (RodState, flow steps, residual). Raises
+    SolverError."""
+    length = float(np.sum(h))
+    k = 100.0 * float(np.min(K[:, :2])) / length**2  # flow time ≪ the slowest relaxation
+    k_min, k_max = 1e-8 * k, 1e6 * k
+    flow_tol = max(tol, 1e-8)  # intermediate flow states; the polished end meets ``tol``
+    x = state
+    e_x = rod.energy(x.quaternions, h, u_rest, K, loads)
+    slack = 1e-6 * energy_scale(h, K, loads)
+    for steps in range(1, max_steps + 1):
+        q_mid = rod._element_kinematics(x.quaternions)[2]
+        try:
+            x_new = _anchored_newton(x, q_mid, k, h, u_rest, K, loads, flow_tol, max_iter)
+            e_new = rod.energy(x_new.quaternions, h, u_rest, K, loads)
+            # (the box scheme is stationary for energy() only to O(h²): a relative slack)
+            if e_new > e_x + slack:  # a stationary point of a non-convex step
+                raise SolverError("the flow step raised the energy")
+        except SolverError:
+            k *= 8.0  # too long a flow step: shorten it (a convex step always descends)
+            if k > k_max:
+                polished = _polish(x, e_x + slack, h, u_rest, K, loads, tol, max_iter)
+                if polished is None:
+                    raise
+                return (*polished[:1], steps, polished[1])
+            continue
+        e_x = e_new
+        moved = float(np.max(np.abs(quat_log(quat_mul(quat_conj(q_mid),
+                                                      rod._element_kinematics(
+                                                          x_new.quaternions)[2])))))
+        x = x_new
+        if moved < 0.2 or k <= k_min:
+            polished = _polish(x, e_x + slack, h, u_rest, K, loads, tol, max_iter)
+            if polished is not None:
+                return (*polished[:1], steps, polished[1])
+        k = max(k / 4.0, k_min)
+    raise SolverError(f"energy descent did not settle in {max_steps} flow steps")
+
+
+def _newton_plain(x, h, u_rest, K, loads, tol, max_iter):
+    length = float(np.sum(h))
+    return rod._newton(x, h, u_rest, K, rod.contact_force_mid(h, loads),
+                       float(np.min(K[:, 0])) / length, rod._Pattern.get(h.shape[0]), tol,
+                       max_iter, 0.5)[:3:2]
+
+
+def _turned(quaternions, alpha):
+    """Every frame turned by α about the world vertical, the clamp kept: q_i → Rz q_i q0⁻¹ Rz⁻¹
+    q0. For a vertical clamp this turns the bending plane (curvature rotated about d3)."""
+    rz = np.array([0.0, 0.0, math.sin(0.5 * alpha), math.cos(0.5 * alpha)])
+    q0 = quaternions[0]
+    tail = quat_mul(quat_mul(quat_conj(q0), quat_conj(rz)), q0)
+    return quat_mul(quat_mul(np.broadcast_to(rz, quaternions.shape), quaternions),
+                    np.broadcast_to(tail, quaternions.shape))
+
+
+def _polish(x, e_max, h, u_rest, K, loads, tol, max_iter):
+    """Newton without the spring from a nearly settled flow state, or None. Newton cannot
+    follow the flat, curved valley of an isotropic rod turning its bending plane (only the tiny
+    perturbation loads pick the plane), so the plane is first chosen by a 1-D energy search."""
+    alphas = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
+    energies = [rod.energy(_turned(x.quaternions, a), h, u_rest, K, loads) for a in alphas]
+    best = int(np.argmin(energies))
+    candidates = [x.quaternions] if best == 0 else [_turned(x.quaternions, alphas[best]),
+                                                    x.quaternions]
+    for q in candidates:
+        try:
+            polished, norm = _newton_plain(rod.RodState(q, x.moments.copy()), h, u_rest, K,
+                                           loads, tol, 5 * max_iter)
+        except SolverError:
+            continue
+        e_pol = rod.energy(polished.quaternions, h, u_rest, K, loads)
+        if e_pol <= e_max:
+            return polished, norm
+    return None
+
+
+def stable_equilibrium(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, attempts=4):
+    """``state`` (an equilibrium) if stable, else the stable one reached by leaving the saddle
+    along its unstable mode (the side with the lower energy) and descending the energy.
+    Returns (RodState, λ_min of the result)."""
+    x = state
+    for _ in range(attempts):
+        stable, lam, mode = is_stable(x.quaternions, h, u_rest, K, loads)
+        if stable:
+            return x, lam
+        best = None
+        for sign in (1.0, -1.0):
+            for amp in (0.02, 0.05, 0.1, 0.2):
+                q = quat_mul(x.quaternions, quat_exp(sign * amp * mode))
+                e = rod.energy(q, h, u_rest, K, loads)
+                if best is None or e < best[0]:
+                    best = (e, q)
+        x, _, _ = descend(rod.RodState(best[1], x.moments.copy()), h, u_rest, K, loads,
+                          tol=tol, max_iter=max_iter)
+    stable, lam, _ = is_stable(x.quaternions, h, u_rest, K, loads)
+    if not stable:
+        raise SolverError(f"no stable equilibrium found (lowest Hessian eigenvalue {lam:.3e})")
+    return x, lam
