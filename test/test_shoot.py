@@ -164,11 +164,17 @@ def test_bad_time_steps_are_rejected(bad):
     assert shoot.t == 0.0
 
 
-def test_failed_solve_raises_and_leaves_the_state_unchanged():
+def test_failed_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
+    from morphorod_core import relax
+
+    def no_descent(*args, **kwargs):
+        raise SolverError("energy descent did not settle")
+
     shoot = Shoot(ShootParams.paper_growing(), n_elements=16)
     shoot.advance(HOUR)
     before = (shoot.t, shoot.positions, shoot.rest_curvature, shoot.n_elements)
     shoot.update_params(**{"solver.max_iterations": 1, "solver.tolerance": 1e-15})
+    monkeypatch.setattr(relax, "descend", no_descent)  # the last retry fails as well
     with pytest.raises(SolverError, match="failed even when split"):
         shoot.step(600.0)
     assert shoot.t == before[0] and shoot.n_elements == before[3]

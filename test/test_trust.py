@@ -8,7 +8,7 @@ import pytest
 from morphorod_core import MorphorodError, Shoot, ShootParams, SolverError, StepError
 from morphorod_core import relax
 from morphorod_core import rod as rod_module
-from morphorod_core.rod import RodLoads, solve_equilibrium, straight_state
+from morphorod_core.rod import RodLoads, centerline, solve_equilibrium, straight_state
 
 HOUR = 3600.0
 
@@ -215,7 +215,7 @@ def test_vertical_statoliths_reproduce_the_previous_default_bit_for_bit():
 
 # ---------------------------------------------------------------- items 12, 13: the right equilibrium
 def _inputs(shoot):
-    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t)
+    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t, shoot._first_active)
     return h, shoot.rest_curvature, K, loads
 
 
@@ -297,4 +297,5 @@ def test_descent_ends_at_a_stable_equilibrium_from_a_saddle():
     stable, lam, mode = relax.is_stable(straight.quaternions, h, u, K, loads)
     assert not stable and lam < 0.0
     x, lam_x = relax.stable_equilibrium(straight, h, u, K, loads)
-    assert lam_x > 0.0 and relax.is_stable(x.quaternions, h, u, K, loads)[0]
+    assert relax.is_stable(x.quaternions, h, u, K, loads)[0]
+    assert np.linalg.norm(centerline(x.quaternions, h)[-1] - [0, 0, 0.1]) > 0.04  # it fell
