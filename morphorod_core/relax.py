@@ -173,7 +173,7 @@ def _anchored_newton(x, anchor_mid, k, h, u_rest, K, loads, tol, max_iter, max_r
     raise SolverError(f"gradient-flow step did not converge (residual {norm:.3e})", it, norm)
 
 
-def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=400):
+def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=200):
     """The equilibrium reached by the energy's gradient flow from ``state`` (any configuration,
     not necessarily an equilibrium); returns (RodState, flow steps, residual). Raises
     SolverError."""
@@ -205,7 +205,7 @@ def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=400
                                                       rod._element_kinematics(
                                                           x_new.quaternions)[2])))))
         x = x_new
-        if moved < 0.2 or k <= k_min:
+        if moved < 0.05 or k <= k_min or steps % 8 == 0:
             polished = _polish(x, e_x + slack, h, u_rest, K, loads, tol, max_iter)
             if polished is not None:
                 return (*polished[:1], steps, polished[1])
@@ -231,22 +231,24 @@ def _turned(quaternions, alpha):
 
 
 def _polish(x, e_max, h, u_rest, K, loads, tol, max_iter):
-    """Newton without the spring from a nearly settled flow state, or None. Newton cannot
-    follow the flat, curved valley of an isotropic rod turning its bending plane (only the tiny
-    perturbation loads pick the plane), so the plane is first chosen by a 1-D energy search."""
-    alphas = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)
-    energies = [rod.energy(_turned(x.quaternions, a), h, u_rest, K, loads) for a in alphas]
-    best = int(np.argmin(energies))
-    candidates = [x.quaternions] if best == 0 else [_turned(x.quaternions, alphas[best]),
-                                                    x.quaternions]
-    for q in candidates:
+    """Newton without the spring from a nearly settled flow state, or None. For an axisymmetric
+    rod (no rest curvature) Newton cannot follow the flat, curved valley of turning the bending
+    plane (only the tiny perturbation loads pick it), so the plane is then chosen first by a 1-D
+    energy search over turns about the vertical."""
+    candidates = [(x.quaternions, max_iter)]
+    if not np.any(u_rest):
+        alphas = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)[1:]
+        energies = [rod.energy(_turned(x.quaternions, a), h, u_rest, K, loads) for a in alphas]
+        best = int(np.argmin(energies))
+        if energies[best] < rod.energy(x.quaternions, h, u_rest, K, loads):
+            candidates.insert(0, (_turned(x.quaternions, alphas[best]), 5 * max_iter))
+    for q, iterations in candidates:
         try:
             polished, norm = _newton_plain(rod.RodState(q, x.moments.copy()), h, u_rest, K,
-                                           loads, tol, 5 * max_iter)
+                                           loads, tol, iterations)
         except SolverError:
             continue
-        e_pol = rod.energy(polished.quaternions, h, u_rest, K, loads)
-        if e_pol <= e_max:
+        if rod.energy(polished.quaternions, h, u_rest, K, loads) <= e_max:
             return polished, norm
     return None
 

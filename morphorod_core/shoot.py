@@ -303,8 +303,8 @@ class Shoot:
                 relaxed, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
                                                           tol=p["solver.tolerance"],
                                                           max_iter=p["solver.max_iterations"])
+                snap = True  # reported as a snap-through either way: the shoot jumped
                 if _max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
-                    snap = True
                     rod = relaxed
                     info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
 
