@@ -861,7 +861,6 @@ class Shoot:
             params = ShootParams({k: tuple(v) if isinstance(v, list) else v
                                   for k, v in values.items()})
             _check_state(d, params)
-            kernels.load()
             shoot = cls.__new__(cls)
             shoot._params = params
             shoot._inputs_cache = None
@@ -870,6 +869,7 @@ class Shoot:
             raise ValueError(f"{path}: corrupt state file: missing {exc}") from None
         except Exception as exc:  # noqa: BLE001 - every failure is the file's: one clear message
             raise ValueError(f"{path}: corrupt state file: {exc}") from None
+        kernels.load()
         return shoot
 
 
