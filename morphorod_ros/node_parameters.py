@@ -84,6 +84,11 @@ def validate_value(spec: Spec, value: Any) -> Any:
     quantity is that small, and its reciprocal overflows (a rate of 1e-320 Hz).
     """
     value = spec.validate(value)
+    if spec.kind == STR and any(ord(c) < 32 or ord(c) == 127 for c in value):
+        # a NUL would be cut off by the C string of the ROS message: what you set is not what
+        # you get back
+        raise ValueError(f"parameter '{spec.name}': must not contain control characters, got "
+                         f"{value!r}")
     if spec.kind in (FLOAT, VECTOR3):
         for x in (value if spec.kind == VECTOR3 else (value,)):
             if x != 0.0 and abs(x) < _TINY:

@@ -187,7 +187,8 @@ def test_parameter_requests(rig, request):
                 if spec is None:
                     continue
                 got = node.get_parameter(p.name)
-                want = conv.ros_value_to_core(spec, p.type_.value, p.value)
+                sent = p.value.split("\x00")[0] if isinstance(p.value, str) else p.value
+                want = conv.ros_value_to_core(spec, p.type_.value, sent)  # DDS strings end at NUL
                 assert conv.ros_value_to_core(spec, got.type_.value, got.value) == want, p.name
         else:
             for r in results:
@@ -273,7 +274,9 @@ class ControlMachine(RuleBasedStateMachine):
     @rule(on=st.booleans())
     def pause(self, on):
         response = self.call("pause", SetBool.Request(data=on))
-        assert response.success and self.rig.node.paused == on, response.message
+        assert response.success, response.message
+        if "requested" not in response.message:  # else: after the step in progress
+            assert self.rig.node.paused == on, response.message
 
     @rule()
     def step(self):
@@ -282,14 +285,16 @@ class ControlMachine(RuleBasedStateMachine):
         response = self.call("step", Trigger.Request())
         if not paused:
             assert not response.success and "not paused" in response.message
-        elif response.success:
-            assert node.shoot.t > t0 and node.paused
+        elif response.success and "requested" not in response.message:
+            assert node.shoot.t > t0 and node.paused, response.message
 
     @rule()
     def reset(self):
+        paused = self.rig.node.paused
         response = self.call("reset", Trigger.Request())
         assert response.success, response.message
-        assert self.rig.node.loop.stable.t == 0.0
+        if paused and "requested" not in response.message:  # running, it goes on at once
+            assert self.rig.node.loop.stable.t == 0.0
 
     @rule()
     def save(self):

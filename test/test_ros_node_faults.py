@@ -395,3 +395,14 @@ def test_a_snap_through_is_on_diagnostics_and_in_the_log(graph, monkeypatch):
     graph.spin_until(lambda: seen() is not None, 10, "a snap-through on diagnostics")
     assert float(seen()["tip_jump_max"]) == 0.25
     assert any("snap-through" in w and "25 cm" in w for w in warnings), warnings
+
+
+
+def test_a_string_with_a_control_character_is_refused(graph):
+    """A NUL is cut by every C string on the way (the fuzz saw '0\x00' read back as '0'):
+    over DDS the request is cut before the node sees it; in process it is refused."""
+    node = start(graph)
+    for text in ("map\x00x", "map\nx", "a\x7f"):
+        (result,) = node.set_parameters([Parameter("frame_id", value=text)])
+        assert not result.successful and "control characters" in result.reason, result.reason
+    assert node.get_parameter("frame_id").value == "world"
