@@ -272,12 +272,16 @@ def spec(name: str) -> Spec:
         raise ValueError(f"unknown parameter '{name}'{hint}") from None
 
 
-def _check_consistency(values: Mapping[str, Any]) -> None:
-    """Cross-parameter rules that a single range cannot express."""
-    if values["youngs_modulus_mature"] < values["youngs_modulus"]:
-        raise ValueError(
-            "parameter 'youngs_modulus_mature': must be >= youngs_modulus "
-            f"({values['youngs_modulus']:g} Pa), got {values['youngs_modulus_mature']:g}")
+def _check_consistency(values: Mapping[str, Any], requested=()) -> None:
+    """Cross-parameter rules that a single range cannot express; the refusal names the
+    parameter of the request that broke the rule."""
+    e0, e1 = values["youngs_modulus"], values["youngs_modulus_mature"]
+    if e1 < e0:
+        if "youngs_modulus" in requested and "youngs_modulus_mature" not in requested:
+            raise ValueError(f"parameter 'youngs_modulus': must be <= youngs_modulus_mature "
+                             f"({e1:g} Pa), got {e0:g}")
+        raise ValueError(f"parameter 'youngs_modulus_mature': must be >= youngs_modulus "
+                         f"({e0:g} Pa), got {e1:g}")
 
 
 class ShootParams(Mapping):
@@ -294,7 +298,7 @@ class ShootParams(Mapping):
         for source in (values or {}), changes:
             for name, value in source.items():
                 merged[name] = spec(name).validate(value)
-        _check_consistency(merged)
+        _check_consistency(merged, set(changes) if changes else set(values or {}))
         object.__setattr__(self, "_values", MappingProxyType(merged))
 
     # Mapping protocol -------------------------------------------------------------------------

@@ -299,3 +299,14 @@ def test_descent_ends_at_a_stable_equilibrium_from_a_saddle():
     x, lam_x = relax.stable_equilibrium(straight, h, u, K, loads)
     assert relax.is_stable(x.quaternions, h, u, K, loads)[0]
     assert np.linalg.norm(centerline(x.quaternions, h)[-1] - [0, 0, 0.1]) > 0.04  # it fell
+
+
+def test_a_rule_refusal_names_the_requested_parameter():
+    """Found by the fuzz suite: E0 above the default E1 was refused naming E1 only."""
+    with pytest.raises(ValueError, match="parameter 'youngs_modulus': must be <= "):
+        ShootParams.paper_constant(youngs_modulus=2.3e9)
+    with pytest.raises(ValueError, match="parameter 'youngs_modulus_mature': must be >= "):
+        ShootParams(youngs_modulus_mature=1e6)
+    shoot = Shoot(ShootParams.paper_growing(), n_elements=8)
+    with pytest.raises(ValueError, match="parameter 'youngs_modulus': must be <= "):
+        shoot.update_params(youngs_modulus=3e9)
