@@ -82,6 +82,10 @@
       memory_time: 720.0
       # phototropic reaction delay (§6) [s]; [0, 86400]
       reaction_time: 720.0
+      # irradiance E∞ of the far light (light_direction), weighed against the lamps' I/d² in the perceived direction (§6) [W/m^2]; [0, 1e+12]
+      far_irradiance: 1.0
+      # half-saturation irradiance I½ of the phototropic sensitivity βL·E/(E + I½), E the received irradiance; 0 = off (§6) [W/m^2]; [0, 1e+12]
+      half_saturation: 0.0
     oscillator:
       # endogenous oscillator sensitivity α (§6); [0, 10000]
       sensitivity: 0.0

@@ -315,6 +315,10 @@ def _cmd_scenarios(args) -> int:
         print(f"  {k} = {_fmt_value(v)}")
     for e in sc.events:
         changes = ", ".join(f"{k} = {_fmt_value(v)}" for k, v in e.changes.items())
+        if e.lights is not None:
+            lit = [i for i, on in enumerate(e.lights["on"]) if on]
+            changes = ", ".join(filter(None, [changes, f"lamps lit {lit} of "
+                                                       f"{len(e.lights['on'])}"]))
         print(f"  at {e.time / HOUR:g} h: {changes}")
     return 0
 

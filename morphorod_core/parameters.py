@@ -216,6 +216,12 @@ PARAMETERS: tuple[Spec, ...] = (
     *_tropism("gravitropism", "gravitropic", 0.8, "β"),
     *_tropism("proprioception", "proprioceptive", 20.0, "η"),
     *_tropism("phototropism", "phototropic", 0.8, "βL"),
+    Spec("phototropism.far_irradiance", 1.0, "W/m^2", "irradiance E∞ of the far light "
+         "(light_direction), weighed against the lamps' I/d² in the perceived direction (§6)",
+         low=0.0, high=1e12),
+    Spec("phototropism.half_saturation", 0.0, "W/m^2", "half-saturation irradiance I½ of the "
+         "phototropic sensitivity βL·E/(E + I½), E the received irradiance; 0 = off (§6)",
+         low=0.0, high=1e12),
     Spec("oscillator.sensitivity", 0.0, "-", "endogenous oscillator sensitivity α (§6)",
          low=0.0, high=1e4),
     Spec("oscillator.period", 24 * MINUTE, "s", "endogenous oscillator period τe (§6)",

@@ -14,7 +14,8 @@ import numpy as np
 
 from .gravitropism import direction_stimulus
 
-__all__ = ["normalize_light", "light_in_directors", "phototropic_stimulus"]
+__all__ = ["normalize_light", "light_in_directors", "phototropic_stimulus", "normalize_lamps",
+           "light_vector", "point_phototropic_stimulus", "MAX_LAMPS"]
 
 
 def normalize_light(direction):
@@ -69,3 +70,106 @@ def light_in_directors(light_world, R):
 def phototropic_stimulus(light_world, R):
     """Phototropic stimulus ``c[ℓ̂]`` ``(n, 2)`` for frames ``R`` ``(n, 3, 3)`` (§6); zeros in darkness."""
     return direction_stimulus(light_in_directors(light_world, R))
+
+
+#: Most lamps a shoot takes (an LED array of 32 × 32); beyond it the stimulus cost dominates a step.
+MAX_LAMPS = 1024
+
+
+def normalize_lamps(positions, intensities=1.0, on=None):
+    """Validate point lamps (docs/model.md §6) → ``(positions (K, 3), intensities (K,), on (K,))``.
+
+    ``positions``: ``(K, 3)`` world coordinates in m (``None`` or empty: no lamps);
+    ``intensities``: one number or ``(K,)``, each ``>= 0`` (W/sr: a lamp gives the irradiance
+    ``I/d²`` at distance ``d``); ``on``: ``(K,)`` booleans (default all on). ``ValueError`` naming
+    what is wrong; the inputs are copied.
+    """
+    if positions is None:
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, bool)
+    pos = _real_array(positions, "lamp positions")
+    if pos.size == 0:
+        pos = pos.reshape(0, 3)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"lamp positions must have shape (K, 3) (m, world frame), got shape "
+                         f"{pos.shape}")
+    n = pos.shape[0]
+    if n > MAX_LAMPS:
+        raise ValueError(f"at most {MAX_LAMPS} lamps, got {n}")
+    if not np.all(np.isfinite(pos)) or np.max(np.abs(pos), initial=0.0) > 1e6:
+        raise ValueError("lamp positions must be finite and within 1e6 m of the origin")
+    inten = _real_array(intensities, "lamp intensities")
+    if inten.ndim == 0:
+        inten = np.full(n, float(inten))
+    if inten.shape != (n,):
+        raise ValueError(f"lamp intensities must be one number or {n} numbers (one per lamp), "
+                         f"got shape {inten.shape}")
+    if not np.all(np.isfinite(inten)) or np.any(inten < 0.0) or np.any(inten > 1e12):
+        raise ValueError(f"lamp intensities must be finite, in [0, 1e12] W/sr, got "
+                         f"{inten.tolist()}")
+    if on is None:
+        state = np.ones(n, bool)
+    else:
+        raw = np.asarray(on)
+        if raw.dtype.kind == "O":
+            if not all(isinstance(x, (bool, np.bool_)) for x in raw.ravel()):
+                raise ValueError(f"lamp on/off must be booleans, got {on!r}")
+            raw = raw.astype(bool)
+        if raw.dtype.kind != "b":
+            raise ValueError(f"lamp on/off must be booleans, got {on!r}")
+        if raw.ndim == 0:
+            raw = np.full(n, bool(raw))
+        if raw.shape != (n,):
+            raise ValueError(f"lamp on/off must be one boolean or {n} (one per lamp), got shape "
+                             f"{raw.shape}")
+        state = raw.copy()
+    return pos.copy(), inten.copy(), state
+
+
+def _real_array(value, what):
+    raw = np.asarray(value)
+    if raw.dtype.kind == "O":
+        if not all(isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
+                   for x in raw.ravel()):
+            raise ValueError(f"{what} must be real numbers, got {value!r}")
+        raw = raw.astype(float)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must be real numbers, got {value!r}")
+    return raw.astype(float)
+
+
+def light_vector(x, far=None, far_irradiance=1.0, lamps=None, intensities=None, radius=0.0):
+    """Light vector ``v(x) = E∞ ℓ̂∞ + Σ_k I_k (L_k − x)/|L_k − x|³`` at points ``x`` ``(n, 3)`` (§6).
+
+    Its direction is the perceived light direction, its norm the received irradiance (W/m²);
+    vectorized over points and lamps. A lamp closer than ``radius`` (the stem radius: the lamp is
+    inside the stem) counts as at distance ``radius`` (the clamp of §6); exactly at ``x`` it gives
+    nothing (no direction). No shading, no attenuation beyond the inverse square.
+    """
+    x = np.asarray(x, dtype=float)
+    v = np.zeros(x.shape)
+    if far is not None and far_irradiance > 0.0:
+        v += far_irradiance * np.asarray(far, float)
+    if lamps is not None and len(lamps):
+        r = lamps[None, :, :] - x[:, None, :]  # (n, K, 3) from each point to each lamp
+        d = np.sqrt(np.einsum("nkj,nkj->nk", r, r))
+        d_eff = np.maximum(d, radius) if radius > 0.0 else d
+        with np.errstate(divide="ignore", invalid="ignore"):
+            wgt = np.where(d > 0.0, intensities[None, :] / (d_eff * d_eff * d_eff), 0.0)
+        v += np.einsum("nk,nkj->nj", wgt, r)
+    return v
+
+
+def point_phototropic_stimulus(v, R, half_saturation=0.0):
+    """Stimulus ``g(|v|) c[v̂]`` ``(n, 2)`` from light vectors ``v`` ``(n, 3)`` (world) and frames ``R``.
+
+    ``v̂ = v/|v|`` (zero where ``v = 0``: darkness); ``g = |v|/(|v| + I½)`` is the saturating
+    (Michaelis–Menten) sensitivity of §6, ``g = 1`` in the light when ``half_saturation = 0``.
+    """
+    norm = np.linalg.norm(v, axis=1)
+    lit = norm > 0.0
+    unit = np.zeros(v.shape)
+    unit[lit] = v[lit] / norm[lit, None]
+    c = direction_stimulus(np.einsum("ni,nij->nj", unit, np.asarray(R, float)))
+    if half_saturation > 0.0:
+        c *= (norm / (norm + half_saturation))[:, None]
+    return c

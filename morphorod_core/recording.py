@@ -89,7 +89,7 @@ def write_run(record, out: Path, bag: bool = True) -> dict:
                "simulated_hours": float(record.times[-1] / HOUR) if record.times.size else 0.0,
                "n_elements": record.n_elements, "stopped": record.stopped,
                "wall_time_s": round(record.wall_time, 2),
-               "events": [{"time_s": e.time, **dict(e.changes)} for e in record.events]}
+               "events": [_event_summary(e) for e in record.events]}
     if record.times.size >= 32:
         try:
             summary["orbit_last_cycles"] = analysis.orbit_summary(record.times, record.tips)
@@ -138,6 +138,10 @@ def ros_params_text(name: str, description: str, params: ShootParams, n_elements
         for k, v in e.changes.items():
             lines.append(f"# at plant time {e.time:g} s: ros2 param set /shoot {k} "
                          f"{yaml_scalar(spec(k), v)}")
+        if getattr(e, "lights", None) is not None:
+            on = [bool(x) for x in e.lights["on"]]
+            lines.append(f"# at plant time {e.time:g} s: lamps {e.lights['positions'].tolist()} "
+                         f"(W/sr {e.lights['intensities'].tolist()}) on = {on}")
     lines += ["/**:", "  ros__parameters:", f"    n_elements: {n_elements}"]
     for s in PARAMETERS:
         lines.append(f"    {s.name}: {yaml_scalar(s, params[s.name])}")
@@ -257,4 +261,12 @@ def read_bag(path) -> dict[str, Any]:
     out["tips"] = np.array(out["tips"]).reshape(-1, 3)
     out["shape_times"] = np.array(out["shape_times"])
     out["topics"] = topics
+    return out
+
+
+def _event_summary(event) -> dict:
+    """One timed event as JSON: its time, parameter changes and lamps (if it sets them)."""
+    out = {"time_s": event.time, **dict(event.changes)}
+    if getattr(event, "lights", None) is not None:
+        out["lights"] = {k: np.asarray(v).tolist() for k, v in event.lights.items()}
     return out

@@ -34,6 +34,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .parameters import HOUR, MINUTE, SPECS, ShootParams
+from .phototropism import normalize_lamps
 from .rod import SolverError
 
 __all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
@@ -60,13 +61,26 @@ _OSCILLATOR = {"oscillator.sensitivity": 1.0, "oscillator.period": 24 * MINUTE,
 
 @dataclass(frozen=True)
 class Event:
-    """Parameter changes applied at plant time ``time`` (s) during a run (runtime parameters)."""
+    """Parameter changes applied at plant time ``time`` (s) during a run (runtime parameters);
+    ``lights``: ``None`` or the point lamps from then on, ``{"positions", "intensities", "on"}``
+    as :meth:`Shoot.set_lights` takes them (docs/model.md §6)."""
 
     time: float
     changes: Mapping[str, Any]
+    lights: Mapping[str, Any] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "changes", MappingProxyType(dict(self.changes)))
+        if self.lights is not None:
+            unknown = set(self.lights) - {"positions", "intensities", "on"}
+            if unknown:
+                raise ValueError(f"event at t = {self.time:g} s: unknown lights entries "
+                                 f"{sorted(unknown)} (positions, intensities, on)")
+            pos, inten, on = normalize_lamps(self.lights.get("positions"),
+                                             self.lights.get("intensities", 1.0),
+                                             self.lights.get("on"))
+            object.__setattr__(self, "lights", MappingProxyType(
+                {"positions": pos, "intensities": inten, "on": on}))
         for name in self.changes:
             spec = SPECS.get(name)
             if spec is None or not spec.runtime:
@@ -177,6 +191,29 @@ _LIST = (
         "paper_growing", {"length": 0.05, **_OSCILLATOR},
         hours=72.0, n_elements=64,
         claim="Growing shoot: from the oscillator's frequency to the flutter's as ℓ grows"),
+)
+
+#: LED array of the steering scenario: 8 LEDs on a ring of radius 6 cm at 6 cm height (m, world).
+LED_RING = tuple((0.06 * math.cos(a), 0.06 * math.sin(a), 0.06)
+                 for a in np.arange(8) * (2 * math.pi / 8))
+
+
+def _led_on(time: float, *lit: int) -> Event:
+    """Lamp event of the LED ring: the LEDs ``lit`` on (0.01 W/sr each), the others off."""
+    return Event(time, {}, lights={"positions": LED_RING, "intensities": 0.01,
+                                   "on": [k in lit for k in range(len(LED_RING))]})
+
+
+_LIST += (
+    Scenario(
+        "led_steering",
+        "phototropism steered by a ring of 8 LEDs (radius 6 cm, 6 cm up, §6 point lamps): one "
+        "LED on at a time, stepping a quarter turn every 6 h, the tip follows around the ring",
+        "paper_constant",
+        {"length": 0.04, "oscillator.sensitivity": 0.0},
+        hours=24.0, n_elements=48,
+        events=tuple(_led_on(6 * HOUR * i, 2 * i) for i in range(4)),
+        claim="Point lamps: the apex turns toward the lit LED and follows it around the ring"),
 )
 
 #: The scenarios by name, in documentation order.
@@ -308,7 +345,10 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
                 stopped = f"stopped at t = {shoot.t / HOUR:.2f} h: {exc}"
                 break
         while pending and pending[0].time <= t + 1e-9:
-            shoot.update_params(**pending.pop(0).changes)
+            event = pending.pop(0)
+            shoot.update_params(**event.changes)
+            if event.lights is not None:
+                shoot.set_lights(**event.lights)
         record(float(t))
         if progress is not None:
             progress(float(t) / duration)

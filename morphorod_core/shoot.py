@@ -28,7 +28,8 @@ from .history import DelayHistory
 from .errors import MorphorodError, SolverError, StepError
 from .mesh import coarsen_mature, split_long_elements_sigma
 from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
-from .phototropism import normalize_light, phototropic_stimulus
+from .phototropism import (light_vector, normalize_lamps, normalize_light, phototropic_stimulus,
+                           point_phototropic_stimulus)
 from .proprioception import proprioceptive_stimulus
 from .rod import (RodLoads, RodState, SolveInfo, centerline, element_frames,
                   solve_equilibrium, straight_state)
@@ -105,6 +106,7 @@ class Shoot:
         self._params = params
         self._n_initial = int(n_elements)
         self._light: np.ndarray | None = None
+        self._lamps = normalize_lamps(None)  # (positions, intensities, on), §6
         self._inputs_cache = None  # (params, σ, (h, K, loads)) of the reduced model
         kernels.load()  # once per process: the first step then runs at full speed
         self._init_state()
@@ -136,7 +138,8 @@ class Shoot:
             self._statoliths = np.tile(_Z, (n, 1))
         else:  # h(0) = e, at rest for a constant past (§7)
             self._statoliths = e0
-        stim = self._stimuli(self._statoliths, self._frames[0] / h[:, None], self._frames[1])
+        stim = self._stimuli(self._statoliths, self._frames[0] / h[:, None], self._frames[1],
+                             self._positions)
         self._hist = {name: DelayHistory(0.0, stim[name], self._params[f"{name}.reaction_time"])
                       for name in _TROPISMS}
         self._hist["vertical"] = DelayHistory(0.0, e0, 3.5 * self._params["time_step"])
@@ -186,11 +189,30 @@ class Shoot:
                          np.asarray(p["perturbation.tip_force"], float))
         return h, K, loads
 
-    def _stimuli(self, h_stat: np.ndarray, u: np.ndarray, R: np.ndarray) -> dict:
-        """Current (undelayed) stimuli of §6 in each element's director frame, (N, 2) each."""
+    def _stimuli(self, h_stat: np.ndarray, u: np.ndarray, R: np.ndarray, nodes=None) -> dict:
+        """Current (undelayed) stimuli of §6 in each element's director frame, (N, 2) each;
+        ``nodes``: callable or array giving the node positions (needed only with lamps)."""
         return {"gravitropism": gravitropic_stimulus(h_stat, self._params["gravity"] > 0.0),
                 "proprioception": proprioceptive_stimulus(u),
-                "phototropism": phototropic_stimulus(self._light, R)}
+                "phototropism": self._light_stimulus(R, nodes)}
+
+    def _light_stimulus(self, R: np.ndarray, nodes) -> np.ndarray:
+        """Phototropic stimulus (§6) of the active elements (the last ``len(R)``): far light and
+        point lamps, each element perceiving the light vector at its midpoint."""
+        p = self._params
+        pos, inten, on = self._lamps
+        far_e, half = p["phototropism.far_irradiance"], p["phototropism.half_saturation"]
+        if not np.any(on & (inten > 0.0)):
+            if far_e == 1.0 and half == 0.0:  # today's far-light law, bit for bit
+                return phototropic_stimulus(self._light, R)
+            v = light_vector(np.zeros((R.shape[0], 3)), self._light, far_e)
+            return point_phototropic_stimulus(v, R, half)
+        x = nodes() if callable(nodes) else nodes
+        n = R.shape[0]
+        mid = 0.5 * (x[-n - 1:-1] + x[-n:])
+        lit = on & (inten > 0.0)
+        v = light_vector(mid, self._light, far_e, pos[lit], inten[lit], p["radius"])
+        return point_phototropic_stimulus(v, R, half)
 
     def _solve(self, guess: RodState, h, u_rest, K, loads, check_stability=False):
         p = self._params
@@ -340,7 +362,8 @@ class Shoot:
                 h_stat = statoliths.relax_statoliths_moving(self._statoliths, vertical, t0, dt,
                                                             tau_a)
         u1 = frames[0][k:] / h1[k:, None]
-        stimuli = self._stimuli(h_stat, u1, R1)
+        stimuli = self._stimuli(h_stat, u1, R1,
+                                lambda: centerline(rod.quaternions, h1, frames=frames))
         stimuli["vertical"] = e1
         return dict(t=t1, rod=rod, info=info, snapped=snap, u_rest=u_rest, w=w_new, statoliths=h_stat,
                     stimuli=stimuli, h=h1, frames=frames)
@@ -745,6 +768,18 @@ class Shoot:
         """Direction (world frame) toward a far light; None = darkness. Acts from the next step."""
         self._light = normalize_light(direction)
 
+    @property
+    def lamps(self) -> dict:
+        """Point lamps (§6): ``positions`` (K, 3) m, ``intensities`` (K,) W/sr, ``on`` (K,)."""
+        pos, inten, on = self._lamps
+        return {"positions": pos.copy(), "intensities": inten.copy(), "on": on.copy()}
+
+    def set_lights(self, positions=None, intensities=1.0, on=None) -> None:
+        """Point lamps (docs/model.md §6): positions (K, 3) in m (world), intensities (one or K,
+        W/sr, >= 0), on (K booleans, default all on); ``None`` removes them. The far light
+        (:meth:`set_light`) stays. Acts from the next step; ``ValueError`` and no change if bad."""
+        self._lamps = normalize_lamps(positions, intensities, on)
+
     def update_params(self, **changes: Any) -> ShootParams:
         """Validate and apply runtime parameter changes; ``ValueError`` and no change if any is bad."""
         for name in changes:
@@ -782,6 +817,8 @@ class Shoot:
             "sigma": self._sigma, "q": self._rod.quaternions, "m": self._rod.moments,
             "u_rest": self._u_rest, "statoliths": self._statoliths,
             "light": np.zeros(0) if self._light is None else self._light,
+            "lamps.positions": self._lamps[0], "lamps.intensities": self._lamps[1],
+            "lamps.on": self._lamps[2],
             "has_prev": np.bool_(self._prev is not None),
             "last_solve": np.array([self._last_solve.iterations, self._last_solve.residual,
                                     float(self._last_solve.converged),
@@ -811,6 +848,8 @@ class Shoot:
         self._u_rest = np.array(d["u_rest"])
         self._statoliths = np.array(d["statoliths"])
         self._light = None if d["light"].size == 0 else np.array(d["light"])
+        self._lamps = (normalize_lamps(d["lamps.positions"], d["lamps.intensities"], d["lamps.on"])
+                       if "lamps.positions" in d else normalize_lamps(None))
         self._prev = ((float(d["prev_t"]), RodState(np.array(d["prev_q"]), np.array(d["prev_m"])))
                       if bool(d["has_prev"]) else None)
         ls = d["last_solve"]
@@ -915,6 +954,8 @@ def _check_state(d: dict, params: ShootParams) -> None:
     light = np.asarray(d["light"])
     if light.size:
         arr("light", (3,), unit=True, what="a finite unit vector (or empty for darkness)")
+    if "lamps.positions" in d:
+        normalize_lamps(d["lamps.positions"], d["lamps.intensities"], d["lamps.on"])
     if bool(np.asarray(d["has_prev"])):
         if not float(arr("prev_t", ())) < t:
             raise ValueError("'prev_t' must be before 't'")
