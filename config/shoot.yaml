@@ -61,6 +61,16 @@
     time_scheme: "high_order"
     # elements longer than this are split (growth refinement, §4); a run stops with StepError beyond 100000 elements [m]; [1e-05, 1]
     max_element_length: 0.001
+    leds:
+      # fixed LED array (docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit [m]; list of numbers in [-1e+06, 1e+06]
+      positions: [0.06, 0.0, 0.06, 0.042426407, 0.042426407, 0.06, 0.0, 0.06, 0.06, -0.042426407, 0.042426407, 0.06, -0.06, 0.0, 0.06, -0.042426407, -0.042426407, 0.06, 0.0, -0.06, 0.06, 0.042426407, -0.042426407, 0.06]
+      # intensity I of each LED (irradiance I/d² at distance d), one per LED or one for all [W/sr]; list of numbers in [0, 1e+12]
+      intensities: [0.01]
+      # which LEDs are lit, one per LED (switch them at runtime; all off = the far light alone); list of true/false
+      lit: [false, false, false, false, false, false, false, false]
+    lamp:
+      # intensity of the movable lamp placed by the light_position topic (off until the first message; 0 = off) [W/sr]; [0, 1e+12]
+      intensity: 0.01
     gravitropism:
       # gravitropic sensitivity β (§6); [0, 10000]
       sensitivity: 0.8

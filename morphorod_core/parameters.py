@@ -22,6 +22,10 @@ MAX_ELEMENTS = 100_000
 MAX_TIME = 10 * 365 * DAY  # plant time, s (also keeps ROS stamps far inside int32 seconds)
 
 FLOAT, INT, BOOL, STR, VECTOR3 = "float", "int", "bool", "str", "vector3"
+#: Variable-length lists (the node's LED array): numbers, each within low/high; booleans.
+FLOATS, BOOLS = "floats", "bools"
+#: Longest accepted list parameter.
+MAX_LIST = 4096
 
 
 @dataclass(frozen=True)
@@ -62,6 +66,12 @@ class Spec:
             return "any string"
         if self.kind == VECTOR3:
             return ("3 finite numbers, norm <= 1e+150" + (", not all zero" if self.nonzero else ""))
+        if self.kind == BOOLS:
+            return "list of true/false"
+        if self.kind == FLOATS:
+            lo = "-inf" if self.low is None else _fmt(self.low)
+            hi = "inf" if self.high is None else _fmt(self.high)
+            return f"list of numbers in [{lo}, {hi}]"
         if self.low is None and self.high is None:
             return "any finite"
         if self.floor is not None:
@@ -107,6 +117,8 @@ class Spec:
             if not math.isfinite(norm) or norm > _MAX_NORM:
                 raise ValueError(f"{where}: its norm {norm:g} overflows (keep |v| <= {_MAX_NORM:g})")
             return vec
+        if self.kind in (FLOATS, BOOLS):
+            return self._validate_list(value, where)
         # numbers
         if isinstance(value, bool) or not isinstance(value, (int, float)) and not _is_np_number(value):
             raise ValueError(f"{where}: expected a number in {self.unit or 'no unit'}, got {value!r}")
@@ -143,6 +155,32 @@ class Spec:
         return number
 
 
+    def _validate_list(self, value: Any, where: str) -> tuple:
+        if isinstance(value, (str, bytes)):
+            raise ValueError(f"{where}: expected a list, got {value!r}")
+        try:
+            seq = list(value)
+        except TypeError:
+            raise ValueError(f"{where}: expected a list, got {value!r}") from None
+        if len(seq) > MAX_LIST:
+            raise ValueError(f"{where}: at most {MAX_LIST} entries, got {len(seq)}")
+        if self.kind == BOOLS:
+            if not all(_is_bool(v) for v in seq):
+                raise ValueError(f"{where}: expected a list of true/false, got {value!r}")
+            return tuple(bool(v) for v in seq)
+        if not all(isinstance(v, (int, float)) or _is_np_number(v) for v in seq) \
+                or any(_is_bool(v) for v in seq):
+            raise ValueError(f"{where}: expected a list of numbers, got {value!r}")
+        out = tuple(float(v) for v in seq)
+        for x in out:
+            if not math.isfinite(x) or _subnormal(x):
+                raise ValueError(f"{where}: entries must be finite (0 or normal floats), got {x!r}")
+            if (self.low is not None and x < self.low) or (self.high is not None and x > self.high):
+                raise ValueError(f"{where}: entries must be in "
+                                 f"{self.range_text().removeprefix('list of numbers in ')}, got {x!r}")
+        return out
+
+
 #: Largest accepted vector norm: squares and sums of components stay finite (no overflow).
 _MAX_NORM = 1e150
 
@@ -150,6 +188,10 @@ _MAX_NORM = 1e150
 def _subnormal(x: float) -> bool:
     """Nonzero but below the smallest normal float: products and quotients lose all digits."""
     return x != 0.0 and abs(x) < sys.float_info.min
+
+
+def _is_bool(value: Any) -> bool:
+    return isinstance(value, bool) or type(value).__name__ == "bool_"
 
 
 def _is_np_number(value: Any) -> bool:
@@ -405,8 +447,10 @@ def yaml_scalar(spec: Spec, value: Any) -> str:
     if spec.kind == STR:
         text = str(value).replace("\\", "\\\\").replace('"', '\\"')
         return f'"{text}"'
-    if spec.kind == VECTOR3:
+    if spec.kind in (VECTOR3, FLOATS):
         return "[" + ", ".join(yaml_float(v) for v in value) + "]"
+    if spec.kind == BOOLS:
+        return "[" + ", ".join("true" if v else "false" for v in value) + "]"
     raise ValueError(f"unknown kind {spec.kind!r}")  # pragma: no cover
 
 

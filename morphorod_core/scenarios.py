@@ -194,7 +194,7 @@ _LIST = (
 )
 
 #: LED array of the steering scenario: 8 LEDs on a ring of radius 6 cm at 6 cm height (m, world).
-LED_RING = tuple((0.06 * math.cos(a), 0.06 * math.sin(a), 0.06)
+LED_RING = tuple((round(0.06 * math.cos(a), 9) + 0.0, round(0.06 * math.sin(a), 9) + 0.0, 0.06)
                  for a in np.arange(8) * (2 * math.pi / 8))
 
 

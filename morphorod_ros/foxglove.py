@@ -93,14 +93,15 @@ class FoxgloveSink:
         return ns
 
     def publish_state(self, t: float, positions: Any, quaternions: Any, curvature: Any,
-                      width: float, light: Sequence[float] | None, frame_id: str) -> None:
+                      width: float, light: Sequence[float] | None, frame_id: str,
+                      lamps: tuple | None = None) -> None:
         """Log the scene and the tip of one state (plant time ``t``, arrays as the core's)."""
         fc = self._fc
         try:
             ns = self._clock(t)
             if self._scene.has_sinks():
                 self._scene.log(fc.scene_update(t, positions, quaternions, curvature, width,
-                                                light, frame_id), log_time=ns)
+                                                light, frame_id, lamps), log_time=ns)
             if self._tip.has_sinks():
                 self._tip.log(fc.tip_point(t, positions[-1], frame_id), log_time=ns)
         except Exception as exc:  # a view must not stop the simulation

@@ -15,7 +15,7 @@ import numpy as np
 from foxglove import layouts as fl
 from foxglove.messages import ArrowPrimitive, Color, CylinderPrimitive, KeyValuePair, \
     LinePrimitive, LinePrimitiveLineType, Point3, Point3InFrame, Pose, Quaternion, SceneEntity, \
-    SceneUpdate, TextPrimitive, Timestamp, Vector3
+    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3
 
 #: Channel names, relative to the node's namespace like its ROS topics.
 SCENE, TIP, DIAGNOSTICS = "scene", "tip", "diagnostics"
@@ -28,6 +28,7 @@ STRAIGHT_COLOR = (0.2, 0.7, 0.2, 1.0)
 HALF_COLOR = (0.95, 0.85, 0.1, 1.0)
 BENT_COLOR = (0.85, 0.15, 0.1, 1.0)
 LIGHT_COLOR = (1.0, 0.85, 0.1, 1.0)
+LAMP_OFF_COLOR = (0.35, 0.35, 0.35, 0.6)
 AXIS_COLORS = ((0.9, 0.1, 0.1, 1.0), (0.1, 0.8, 0.1, 1.0), (0.1, 0.3, 0.95, 1.0))
 GROUND_COLOR = (0.45, 0.32, 0.2, 0.6)
 
@@ -132,9 +133,11 @@ def _arrow(tail: Sequence[float], direction: Sequence[float], length: float, dia
 
 
 def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, width: float,
-                 light: Sequence[float] | None, frame_id: str) -> SceneUpdate:
-    """The shoot as a 3D scene: entities ``shoot``, ``light``, ``base`` (all ids fixed, so each
-    update replaces the previous one).
+                 light: Sequence[float] | None, frame_id: str,
+                 lamps: tuple | None = None) -> SceneUpdate:
+    """The shoot as a 3D scene: entities ``shoot``, ``light``, ``lamps``, ``base`` (all ids fixed,
+    so each update replaces the previous one). ``lamps``: ``(positions (K, 3), lit (K,))`` point
+    lamps (docs/model.md §6), drawn as spheres, lit ones in the light's colour, dark ones grey.
 
     ``shoot``: the centreline as a line strip of thickness ``width`` (the stem's diameter, in m)
     through the node positions, coloured by bending curvature (:func:`curvature_colors`, yellow at
@@ -179,6 +182,19 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
         d = d / np.linalg.norm(d)
         arrows.append(_arrow(tip + 0.6 * scale * d, -d, 0.5 * scale, 0.02 * scale, LIGHT_COLOR))
     light_entity = SceneEntity(timestamp=stamp, frame_id=frame_id, id="light", arrows=arrows)
+    spheres = []
+    if lamps is not None:
+        lamp_pos = np.asarray(lamps[0], dtype=float).reshape(-1, 3)
+        if not np.all(np.isfinite(lamp_pos)):
+            raise ValueError("lamp positions contain non-finite values")
+        lit = np.asarray(lamps[1], dtype=bool).reshape(-1)
+        if lit.shape[0] != lamp_pos.shape[0]:
+            raise ValueError(f"{lamp_pos.shape[0]} lamp positions but {lit.shape[0]} on/off values")
+        size = Vector3(x=0.08 * scale, y=0.08 * scale, z=0.08 * scale)
+        spheres = [SpherePrimitive(pose=_pose(x), size=size,
+                                   color=_color(LIGHT_COLOR if on else LAMP_OFF_COLOR))
+                   for x, on in zip(lamp_pos, lit)]
+    lamps_entity = SceneEntity(timestamp=stamp, frame_id=frame_id, id="lamps", spheres=spheres)
 
     axes = rotation_matrices(q[:1])[0]
     base = SceneEntity(
@@ -189,7 +205,7 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
                                      size=Vector3(x=0.6 * scale, y=0.6 * scale, z=0.004 * scale),
                                      bottom_scale=1.0, top_scale=1.0,
                                      color=_color(GROUND_COLOR))])
-    return SceneUpdate(entities=[shoot, light_entity, base])
+    return SceneUpdate(entities=[shoot, light_entity, lamps_entity, base])
 
 
 def tip_point(t: float, tip: Sequence[float], frame_id: str) -> Point3InFrame:

@@ -12,8 +12,12 @@ import sys
 from types import MappingProxyType
 from typing import Any, Iterable, Iterator, Mapping
 
-from morphorod_core.parameters import BOOL, DEFAULTS, FLOAT, INT, PARAMETERS, STR, VECTOR3, Spec
-from morphorod_core.scenarios import NAMES, scenario_params
+import numpy as np
+
+from morphorod_core.parameters import (BOOL, BOOLS, DEFAULTS, FLOAT, FLOATS, INT, PARAMETERS, STR,
+                                       VECTOR3, Spec)
+from morphorod_core.phototropism import normalize_lamps
+from morphorod_core.scenarios import LED_RING, NAMES, scenario_params
 
 #: Parameter presets: the one list of ``morphorod_core.scenarios`` (the paper's two bases, every
 #: scenario, and the aliases such as ``default`` = ``paper_growing``, the table itself). The node
@@ -43,6 +47,16 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("foxglove_port", 0, "-", "TCP port of the Foxglove WebSocket server (the live 3D view "
          "without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server",
          kind=INT, low=0, high=65535, runtime=False),
+    Spec("leds.positions", tuple(c for led in LED_RING for c in led), "m", "fixed LED array "
+         "(docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; "
+         "default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit",
+         kind=FLOATS, low=-1e6, high=1e6),
+    Spec("leds.intensities", (0.01,), "W/sr", "intensity I of each LED (irradiance I/d² at "
+         "distance d), one per LED or one for all", kind=FLOATS, low=0.0, high=1e12),
+    Spec("leds.lit", (False,) * len(LED_RING), "-", "which LEDs are lit, one per LED (switch them "
+         "at runtime; all off = the far light alone)", kind=BOOLS),
+    Spec("lamp.intensity", 0.01, "W/sr", "intensity of the movable lamp placed by the "
+         "light_position topic (off until the first message; 0 = off)", low=0.0, high=1e12),
     Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
          "every interface, reachable from other machines)", kind=STR, runtime=False),
 )
@@ -89,8 +103,8 @@ def validate_value(spec: Spec, value: Any) -> Any:
         # you get back
         raise ValueError(f"parameter '{spec.name}': must not contain control characters, got "
                          f"{value!r}")
-    if spec.kind in (FLOAT, VECTOR3):
-        for x in (value if spec.kind == VECTOR3 else (value,)):
+    if spec.kind in (FLOAT, VECTOR3, FLOATS):
+        for x in (value if spec.kind != FLOAT else (value,)):
             if x != 0.0 and abs(x) < _TINY:
                 raise ValueError(f"parameter '{spec.name}': {x!r} is subnormal (0 < |x| < "
                                  f"{_TINY:.4g}): use 0 or a normal number")
@@ -99,6 +113,35 @@ def validate_value(spec: Spec, value: Any) -> Any:
     if spec.name == "frame_id" and any(c.isspace() for c in value):
         raise ValueError(f"parameter 'frame_id': must not contain white space, got {value!r}")
     return value
+
+
+LED_PARAMETERS = ("leds.positions", "leds.intensities", "leds.lit")
+
+
+def led_array(values: Mapping[str, Any]):
+    """The LED array of the node's values → ``(positions (K, 3), intensities (K,), on (K,))``.
+
+    ``ValueError`` naming the parameter when the lists do not fit together (3 numbers per LED;
+    one intensity per LED or one for all; one on/off per LED).
+    """
+    flat = values["leds.positions"]
+    if len(flat) % 3:
+        raise ValueError(f"parameter 'leds.positions': 3 numbers (x, y, z) per LED, got "
+                         f"{len(flat)} numbers")
+    n = len(flat) // 3
+    inten = values["leds.intensities"]
+    if len(inten) not in (1, n):
+        raise ValueError(f"parameter 'leds.intensities': one per LED ({n}) or one for all, got "
+                         f"{len(inten)}")
+    if len(values["leds.lit"]) != n:
+        raise ValueError(f"parameter 'leds.lit': one per LED ({n} in leds.positions), got "
+                         f"{len(values['leds.lit'])}")
+    try:
+        return normalize_lamps(np.reshape(np.array(flat, float), (n, 3)),
+                               inten[0] if len(inten) == 1 else np.array(inten),
+                               np.array(values["leds.lit"], bool))
+    except ValueError as exc:
+        raise ValueError(f"parameter 'leds.positions': {exc}") from None
 
 
 def preset_values(preset: str) -> dict[str, Any]:
@@ -132,4 +175,5 @@ def initial_values(preset: str, given: Mapping[str, Any],
 
 
 __all__ = ["NODE_PARAMETERS", "NODE_SPECS", "CORE_SPECS", "PRESETS", "all_specs", "find_spec",
-           "preset_values", "initial_values", "validate_value", "range_text"]
+           "preset_values", "initial_values", "validate_value", "range_text", "led_array",
+           "LED_PARAMETERS"]

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from typing import Iterable
 
-from morphorod_core.parameters import BOOL, INT, STR, VECTOR3, Spec
+from morphorod_core.parameters import BOOL, BOOLS, FLOATS, INT, STR, VECTOR3, Spec
 from morphorod_core.parameters import yaml_float, yaml_scalar  # noqa: F401 (re-exported)
 
 from .node_parameters import all_specs, range_text
@@ -61,8 +61,10 @@ def _md_default(spec: Spec) -> str:
         return f"`{spec.default}`"
     if spec.kind == BOOL:
         return "`true`" if spec.default else "`false`"
-    if spec.kind == VECTOR3:
+    if spec.kind in (VECTOR3, FLOATS):
         return "`[" + ", ".join(f"{v:g}" for v in spec.default) + "]`"
+    if spec.kind == BOOLS:
+        return "`[" + ", ".join("true" if v else "false" for v in spec.default) + "]`"
     if spec.kind == INT:
         return f"`{spec.default}`"
     return f"`{spec.default:g}`"

@@ -23,7 +23,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker
 
-from morphorod_core.parameters import BOOL, FLOAT, INT, STR, VECTOR3, Spec
+from morphorod_core.parameters import BOOL, BOOLS, FLOAT, FLOATS, INT, STR, VECTOR3, Spec
 
 from .node_parameters import range_text
 
@@ -277,6 +277,52 @@ def light_from_msg(msg, frame_id: str) -> np.ndarray | None:
     return normalize_direction((msg.vector.x, msg.vector.y, msg.vector.z))
 
 
+def lamp_from_msg(msg, frame_id: str) -> np.ndarray:
+    """``geometry_msgs/PointStamped`` → the movable lamp's position (m) in ``frame_id``.
+
+    An empty ``header.frame_id`` is taken to be ``frame_id``. ``LightRejected`` for another frame
+    (no tf here) or for a non-finite or far point (beyond 1e6 m).
+    """
+    frame = msg.header.frame_id
+    if frame and not same_frame(frame, frame_id):
+        raise LightRejected(f"light_position is in frame '{frame}', expected '{frame_id}' "
+                            "(no tf here: publish the lamp position in the node's frame_id)")
+    p = np.array([msg.point.x, msg.point.y, msg.point.z], dtype=float)
+    if not np.all(np.isfinite(p)) or np.max(np.abs(p)) > 1e6:
+        raise LightRejected(f"light_position must be finite and within 1e6 m, got {p.tolist()}")
+    return p
+
+
+#: Colours of the lamps marker: a lit lamp, a dark one (RGBA).
+LAMP_ON_COLOR = (1.0, 0.85, 0.1, 1.0)
+LAMP_OFF_COLOR = (0.35, 0.35, 0.35, 0.6)
+
+
+def lamps_marker(positions: Any, lit: Any, frame_id: str, stamp: Time, size: float = 0.006,
+                 ns: str = "lamps", marker_id: int = 0) -> Marker:
+    """Point lamps → ``visualization_msgs/Marker`` SPHERE_LIST, lit lamps yellow, dark ones grey.
+
+    ``positions`` (K, 3) m, ``lit`` (K,) booleans; no lamps → an empty list (DELETE keeps none).
+    """
+    p = np.asarray(positions, dtype=float).reshape(-1, 3)
+    on = np.asarray(lit, dtype=bool).reshape(-1)
+    if on.shape[0] != p.shape[0]:
+        raise ValueError(f"lamps_marker: {p.shape[0]} positions but {on.shape[0]} on/off values")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("lamps_marker: positions must be finite")
+    _check_width(size)
+    marker = Marker(header=header(frame_id, stamp), ns=ns, id=int(marker_id),
+                    type=Marker.SPHERE_LIST, action=Marker.ADD if len(p) else Marker.DELETE)
+    marker.pose.orientation.w = 1.0
+    marker.scale.x = marker.scale.y = marker.scale.z = float(size)
+    marker.color = ColorRGBA(r=1.0, g=1.0, b=1.0, a=1.0)
+    colors = {True: ColorRGBA(**dict(zip("rgba", LAMP_ON_COLOR))),
+              False: ColorRGBA(**dict(zip("rgba", LAMP_OFF_COLOR)))}
+    marker.points = [Point(x=x, y=y, z=z) for x, y, z in p.tolist()]
+    marker.colors = [colors[bool(b)] for b in on]
+    return marker
+
+
 # --------------------------------------------------------------------------------------------
 # parameters
 
@@ -286,6 +332,8 @@ ROS_TYPES = {
     BOOL: ParameterType.PARAMETER_BOOL,
     STR: ParameterType.PARAMETER_STRING,
     VECTOR3: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    FLOATS: ParameterType.PARAMETER_DOUBLE_ARRAY,
+    BOOLS: ParameterType.PARAMETER_BOOL_ARRAY,
 }
 
 ROS_TYPE_NAMES = {
@@ -319,6 +367,8 @@ def spec_to_descriptor(spec: Spec) -> ParameterDescriptor:
     constraints = range_text(spec) + (f" {unit}" if unit and spec.kind in (FLOAT, INT) else "")
     if spec.kind == VECTOR3:
         constraints = "double[3]: " + constraints
+    elif spec.kind in (FLOATS, BOOLS):
+        constraints = ("double[]: " if spec.kind == FLOATS else "bool[]: ") + constraints
     if not spec.runtime:
         constraints += "; read-only: fixed at start-up, restart the node to change it"
     descriptor = ParameterDescriptor(
@@ -355,8 +405,10 @@ def to_ros_value(spec: Spec, value: Any) -> Any:
         return bool(value)
     if spec.kind == STR:
         return str(value)
-    if spec.kind == VECTOR3:
+    if spec.kind in (VECTOR3, FLOATS):
         return [float(v) for v in value]
+    if spec.kind == BOOLS:
+        return [bool(v) for v in value]
     raise ValueError(f"unknown kind {spec.kind!r}")  # pragma: no cover
 
 
@@ -400,6 +452,13 @@ def coerce_ros_value(spec: Spec, ros_type: int, value: Any) -> tuple[int, Any]:
             numbers = _parse_number_list(value)
             if numbers is not None:
                 return want, numbers
+    elif want == ParameterType.PARAMETER_BOOL_ARRAY:
+        if ros_type == ParameterType.PARAMETER_STRING:
+            body = value.strip()
+            items = [i.strip().lower() for i in body[1:-1].split(",")] \
+                if body.startswith("[") and body.endswith("]") else None
+            if items is not None and set(items) <= {"true", "false"}:
+                return want, [i == "true" for i in items]
     elif want == ParameterType.PARAMETER_INTEGER:
         if ros_type == ParameterType.PARAMETER_DOUBLE and math.isfinite(value) \
                 and float(value).is_integer():
@@ -417,7 +476,7 @@ def ros_value_to_core(spec: Spec, ros_type: int, value: Any) -> Any:
     if ros_type != want:
         raise ValueError(f"parameter '{spec.name}': expected {ROS_TYPE_NAMES[want]}, got "
                          f"{ROS_TYPE_NAMES.get(ros_type, ros_type)} {value!r}")
-    if spec.kind == VECTOR3:
+    if spec.kind in (VECTOR3, FLOATS, BOOLS):
         value = list(value)
     return spec.validate(value)
 

@@ -8,7 +8,9 @@ described in docs/ros_interface.md:
 * publishers ``centerline`` (PoseArray), ``tip`` (PointStamped), ``centerline_marker`` (Marker,
   transient local), ``diagnostics`` (1 Hz) and optionally ``/clock``; every message of one tick is
   stamped with the plant time;
-* subscriber ``light_direction`` (Vector3Stamped; zero = darkness);
+* subscribers ``light_direction`` (Vector3Stamped; zero = darkness) and ``light_position``
+  (PointStamped: the movable lamp), the LED array as parameters ``leds.*``; publisher
+  ``lamps_marker`` (Marker, transient local);
 * services ``~/reset``, ``~/pause``, ``~/step``, ``~/save_state``, ``~/load_state``;
 * every parameter of the core table plus the node's own (``morphorod_ros.node_parameters``).
 
@@ -51,8 +53,8 @@ from . import ros_conversions as conv
 from ._signals import RosArgumentsError, ros_session
 from .foxglove import FoxgloveError, FoxgloveSink
 from .parameter_services import AtomicParameterServices
-from .node_parameters import CORE_SPECS, NODE_SPECS, all_specs, find_spec, initial_values, \
-    validate_value
+from .node_parameters import CORE_SPECS, LED_PARAMETERS, NODE_SPECS, all_specs, find_spec, \
+    initial_values, led_array, validate_value
 from .sim_loop import SimulationLoop, tick_plan
 
 #: Parameters rclpy itself declares or that apply to every node of a params file (``/**``).
@@ -96,6 +98,7 @@ class ShootNode(Node):
             try:
                 params = ShootParams({name: values[name] for name in CORE_SPECS})
                 tick_plan(values["time_scale"], values["rate"], params["time_step"])
+                leds = led_array(values)
                 shoot = Shoot(params, n_elements=values["n_elements"])
             except ValueError as exc:
                 raise ConfigError(str(exc)) from None
@@ -111,6 +114,10 @@ class ShootNode(Node):
         self._adopting = False  # set_parameters from ~/load_state: values already in the shoot
         self._light_rejections = 0
         self._light_messages = 0
+        self._leds = leds  # (positions, intensities, on) of the LED array parameters
+        self._led_values = {name: values[name] for name in (*LED_PARAMETERS, "lamp.intensity")}
+        self._lamp: np.ndarray | None = None  # the movable lamp (light_position), off until set
+        shoot.set_lights(*self._lights())
         self._light_logged: tuple[float, Any] | None = None  # (wall time, direction) last logged
         self._io_lock = threading.Lock()  # publishers vs destroy_node
         self._foxglove = self._start_foxglove(values)  # ConfigError if it cannot start
@@ -118,12 +125,15 @@ class ShootNode(Node):
         self._pub_centerline = self.create_publisher(PoseArray, "centerline", 5)
         self._pub_tip = self.create_publisher(PointStamped, "tip", 10)
         self._pub_marker = self.create_publisher(Marker, "centerline_marker", MARKER_QOS)
+        self._pub_lamps = self.create_publisher(Marker, "lamps_marker", MARKER_QOS)
         # absolute, where diagnostic_aggregator and rqt_robot_monitor listen
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pub_clock = (self.create_publisher(ClockMsg, "/clock", 10)
                            if values["publish_clock"] else None)
         self.create_subscription(Vector3Stamped, "light_direction",
                                  self._contained(self._on_light), 10)
+        self.create_subscription(PointStamped, "light_position",
+                                 self._contained(self._on_light_position), 10)
         for srv_type, name, callback in [(Trigger, "reset", self._srv_reset),
                                          (SetBool, "pause", self._srv_pause),
                                          (Trigger, "step", self._srv_step),
@@ -308,6 +318,12 @@ class ShootNode(Node):
             (core_changes if spec.name in CORE_SPECS else node_changes)[spec.name] = value
         if not (core_changes or node_changes):
             return SetParametersResult(successful=True)
+        led_values = {**self._led_values,
+                      **{k: v for k, v in node_changes.items() if k in self._led_values}}
+        try:
+            leds = led_array(led_values) if led_values != self._led_values else self._leds
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
         try:
             params = self._params.replace(**core_changes)  # whole-table rules, nothing applied
             rates = {**self._node_values,
@@ -322,9 +338,13 @@ class ShootNode(Node):
             self._params = params
             return SetParametersResult(successful=True)
 
+        lights = self._lights(leds, led_values["lamp.intensity"])
+
         def apply(loop: SimulationLoop) -> None:
             if core_changes:
                 loop.shoot.update_params(**core_changes)
+            if led_values != self._led_values:
+                loop.shoot.set_lights(*lights)
             if (loop.rate, loop.time_scale) != (rates["rate"], rates["time_scale"]):
                 loop.rate, loop.time_scale = rates["rate"], rates["time_scale"]
                 loop.restart_window()
@@ -335,6 +355,7 @@ class ShootNode(Node):
             return SetParametersResult(successful=False, reason=str(command.error))
         self._params = params
         self._node_values = rates
+        self._leds, self._led_values = leds, led_values
         if "frame_id" in node_changes:
             self._frame_id = node_changes["frame_id"]
         if "state_file" in node_changes:
@@ -350,6 +371,7 @@ class ShootNode(Node):
         descriptor checks (whose messages are generic): ``(name, reason)`` of the first refusal."""
         core_changes: dict[str, Any] = {}
         rates = dict(self._node_values)
+        led_values = dict(self._led_values)
         names = []
         for param in parameters:
             name = param.name
@@ -386,6 +408,8 @@ class ShootNode(Node):
                 core_changes[name] = value
             elif name in rates:
                 rates[name] = value
+            elif name in led_values:
+                led_values[name] = value
         try:
             params = self._params.replace(**core_changes)
         except ValueError as exc:
@@ -401,6 +425,13 @@ class ShootNode(Node):
         except ValueError as exc:
             name = next(n for n in ("rate", "time_scale", "time_step") if n in names)
             return name, f"parameter '{name}': {exc}"
+        if led_values != self._led_values:
+            try:
+                led_array(led_values)
+            except ValueError as exc:
+                name = next((n for n in LED_PARAMETERS if f"'{n}'" in str(exc)),
+                            next(n for n in names if n in led_values))
+                return name, str(exc)
         return None
 
     # ------------------------------------------------------------------ simulation
@@ -437,6 +468,9 @@ class ShootNode(Node):
                     (self._pub_tip, conv.point_stamped(positions[-1], frame, stamp)),
                     (self._pub_marker, conv.centerline_marker_cdr(
                         positions, frame, stamp, width=2.0 * shoot.params["radius"]))]
+        lamps = shoot.lamps
+        lit = lamps["on"] & (lamps["intensities"] > 0.0)
+        messages.append((self._pub_lamps, conv.lamps_marker(lamps["positions"], lit, frame, stamp)))
         if self._pub_clock is not None:
             messages.insert(0, (self._pub_clock, ClockMsg(clock=stamp)))
         with self._io_lock:
@@ -449,7 +483,8 @@ class ShootNode(Node):
             if self._foxglove is not None:
                 self._foxglove.publish_state(shoot.t, positions, shoot.quaternions,
                                              shoot.curvature, 2.0 * shoot.params["radius"],
-                                             shoot.light, frame)
+                                             shoot.light, frame,
+                                             lamps=(lamps["positions"], lit))
 
     def _republish_paused(self) -> None:
         """While paused (or stopped by a failure), publish the frozen state again."""
@@ -486,6 +521,40 @@ class ShootNode(Node):
 
         self._loop.post(apply)
         self._log_light(direction)
+
+    def _lights(self, leds=None, lamp_intensity=None) -> tuple:
+        """``Shoot.set_lights`` arguments: the LED array, then the movable lamp if placed."""
+        pos, inten, on = self._leds if leds is None else leds
+        if lamp_intensity is None:
+            lamp_intensity = self._led_values["lamp.intensity"]
+        if self._lamp is None:
+            return pos, inten, on
+        return (np.vstack([pos, self._lamp]), np.append(inten, lamp_intensity),
+                np.append(on, lamp_intensity > 0.0))
+
+    def _on_light_position(self, msg: PointStamped) -> None:
+        """The movable lamp moves to the message's point (it is lit from the first message)."""
+        self._light_messages += 1
+        try:
+            position = conv.lamp_from_msg(msg, self._frame_id)
+        except ValueError as exc:
+            self._light_rejections += 1
+            self.get_logger().warn(f"light_position refused, lamp unchanged: {exc}",
+                                   throttle_duration_sec=5.0)
+            return
+        first = self._lamp is None
+        self._lamp = position
+        lights = self._lights()
+
+        def apply(loop: SimulationLoop) -> None:
+            loop.shoot.set_lights(*lights)
+            loop.changed()
+
+        self._loop.post(apply)
+        if first:
+            x, y, z = position.tolist()
+            self.get_logger().info(f"movable lamp at ({x:.3f}, {y:.3f}, {z:.3f}) m from "
+                                   f"t = {self._loop.stable.t:g} s")
 
     def _log_light(self, direction) -> None:
         """Log a change of light state: darkness <-> light at once, a new direction at most once
@@ -706,6 +775,8 @@ class ShootNode(Node):
             response.message = f"cannot load state from {path}: {exc}"
             self.get_logger().error(response.message)
             return response
+        loaded.set_lights(*self._lights())  # the node's lamps (its parameters) stay in force
+
         def load(loop: SimulationLoop) -> None:
             before = loop.stable.t  # the last published plant time
             loop.replace_shoot(loaded)

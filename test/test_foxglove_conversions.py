@@ -174,3 +174,18 @@ def test_shipped_layout_is_the_generated_one_and_names_the_channels():
 def test_diagnostics_level_of_rclpy_is_a_byte():
     from diagnostic_msgs.msg import DiagnosticStatus
     assert fc.diagnostics_message(0.0, DiagnosticStatus.ERROR, "x", {})["level"] == 2
+
+
+def test_scene_draws_the_point_lamps_lit_and_dark(bent_shoot):
+    lamps = (np.array([[0.05, 0.0, 0.05], [0.0, 0.05, 0.05]]), [True, False])
+    msg = fc.scene_update(bent_shoot.t, bent_shoot.positions, bent_shoot.quaternions,
+                          bent_shoot.curvature, 1e-3, None, "world", lamps=lamps)
+    spheres = entity(decoded(msg, SceneUpdate), "lamps").spheres
+    assert [(s.pose.position.x, s.pose.position.y) for s in spheres] == [(0.05, 0.0), (0.0, 0.05)]
+    assert spheres[0].color.r == pytest.approx(fc.LIGHT_COLOR[0])
+    assert spheres[1].color.a == pytest.approx(fc.LAMP_OFF_COLOR[3])
+    assert not entity(scene_of(bent_shoot), "lamps").spheres  # no lamps given: none drawn
+    with pytest.raises(ValueError, match="2 lamp positions but 1"):
+        fc.scene_update(0.0, bent_shoot.positions, bent_shoot.quaternions, bent_shoot.curvature,
+                        1e-3, None, "world", lamps=(lamps[0], [True]))
+

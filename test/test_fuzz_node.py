@@ -21,7 +21,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
-from morphorod_core.parameters import BOOL, FLOAT, INT, STR, VECTOR3
+from morphorod_core.parameters import BOOL, BOOLS, FLOAT, FLOATS, INT, STR, VECTOR3
 from morphorod_ros import ros_conversions as conv
 from morphorod_ros.node_parameters import all_specs, find_spec
 from morphorod_ros.shoot_node import ShootNode
@@ -130,6 +130,15 @@ def values_for(spec):
     elif spec.kind == STR:
         right = st.one_of(st.sampled_from(list(spec.choices) or [spec.default, "world"]),
                           st.text(max_size=12))
+    elif spec.kind == BOOLS:
+        right = st.one_of(st.lists(st.booleans(), min_size=len(spec.default),
+                                   max_size=len(spec.default)),
+                          st.lists(st.booleans(), max_size=10))
+    elif spec.kind == FLOATS:
+        component = st.one_of(st.sampled_from(SPECIAL), st.floats(-0.2, 0.2), st.integers(-5, 5))
+        right = st.one_of(st.lists(st.floats(0.0, 0.1), min_size=len(spec.default),
+                                   max_size=len(spec.default)),
+                          st.lists(component, min_size=1, max_size=30))
     else:
         assert spec.kind == VECTOR3
         component = st.one_of(st.sampled_from(SPECIAL), st.floats(-1e3, 1e3), st.integers(-5, 5))

@@ -14,7 +14,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.msg import ParameterType
 from visualization_msgs.msg import Marker
 
-from morphorod_core.parameters import BOOL, DEFAULTS, FLOAT, INT, PARAMETERS, STR, VECTOR3, \
+from morphorod_core.parameters import BOOL, BOOLS, FLOATS, DEFAULTS, FLOAT, INT, PARAMETERS, STR, VECTOR3, \
     ShootParams
 from morphorod_ros import param_docs
 from morphorod_ros import ros_conversions as conv
@@ -273,7 +273,8 @@ def test_node_and_core_tables():
     names = [s.name for s in all_specs()]
     assert len(names) == len(set(names)) == len(NODE_PARAMETERS) + len(PARAMETERS)
     assert {"rate", "time_scale", "frame_id", "publish_clock", "n_elements", "preset",
-            "state_file", "foxglove_port", "foxglove_host"} == set(NODE_SPECS)
+            "state_file", "foxglove_port", "foxglove_host", "leds.positions", "leds.intensities",
+            "leds.lit", "lamp.intensity"} == set(NODE_SPECS)
     for s in all_specs():
         assert validate_value(s, s.default) == s.default
 
@@ -327,12 +328,15 @@ def test_yaml_lists_every_parameter_with_its_default_and_type():
     data = yaml.safe_load((ROOT / "config" / "shoot.yaml").read_text())
     values = _flatten(data["/**"]["ros__parameters"])
     assert set(values) == {s.name for s in all_specs()}
-    pytypes = {FLOAT: float, INT: int, BOOL: bool, STR: str, VECTOR3: list}
+    pytypes = {FLOAT: float, INT: int, BOOL: bool, STR: str, VECTOR3: list, FLOATS: list,
+               BOOLS: list}
     for s in all_specs():
         v = values[s.name]
         assert type(v) is pytypes[s.kind], s.name  # PyYAML (YAML 1.1) reads the declared type
-        if s.kind == VECTOR3:
+        if s.kind in (VECTOR3, FLOATS):
             assert all(type(c) is float for c in v) and tuple(v) == s.default
+        elif s.kind == BOOLS:
+            assert all(type(c) is bool for c in v) and tuple(v) == s.default
         else:
             assert v == s.default
 

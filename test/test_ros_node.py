@@ -173,6 +173,8 @@ def test_every_parameter_is_declared_with_a_descriptor(graph):
             assert v.integer_value == want
         elif v.type == ParameterType.PARAMETER_BOOL:
             assert v.bool_value == want
+        elif v.type == ParameterType.PARAMETER_BOOL_ARRAY:
+            assert tuple(v.bool_array_value) == tuple(want)
         else:
             assert v.string_value == want
 
