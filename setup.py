@@ -30,6 +30,7 @@ setup(
             "shoot_node = morphorod_ros.shoot_node:main",
             "shoot_watch = morphorod_ros.watch:main",
             "shoot_ctl = morphorod_ros.ctl:main",
+            "light_steer = morphorod_ros.light_steer:main",
             "morphorod = morphorod_core.cli:main",
         ],
     },
