@@ -173,7 +173,7 @@ def _anchored_newton(x, anchor_mid, k, h, u_rest, K, loads, tol, max_iter, max_r
     raise SolverError(f"gradient-flow step did not converge (residual {norm:.3e})", it, norm)
 
 
-def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=200):
+def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=100):
     """The equilibrium reached by the energy's gradient flow from ``state`` (any configuration,
     not necessarily an equilibrium); returns (RodState, flow steps, residual). Raises
     SolverError."""
@@ -181,6 +181,8 @@ def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=200
     k = 100.0 * float(np.min(K[:, :2])) / length**2  # flow time ≪ the slowest relaxation
     k_min, k_max = 1e-8 * k, 1e6 * k
     flow_tol = max(tol, 1e-8)  # intermediate flow states; the polished end meets ``tol``
+    n_mid = rod.contact_force_mid(h, loads)
+    m_ref = float(np.min(K[:, 0])) / length
     x = state
     e_x = rod.energy(x.quaternions, h, u_rest, K, loads)
     slack = 1e-6 * energy_scale(h, K, loads)
@@ -205,7 +207,13 @@ def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=200
                                                       rod._element_kinematics(
                                                           x_new.quaternions)[2])))))
         x = x_new
-        if moved < 0.05 or k <= k_min or steps % 8 == 0:
+        if moved < 0.05:
+            # in a nearly free valley (the azimuth of a hanging part) the spring's couple is
+            # already negligible: accept as rod._newton's stagnation rule does (‖r‖ < √tol)
+            norm = float(np.max(np.abs(rod.residual(x, h, u_rest, K, n_mid, m_ref)[0])))
+            if norm < math.sqrt(tol):
+                return x, steps, norm
+        if (moved < 0.05 and steps % 4 == 0) or k <= k_min or steps % 8 == 0:
             polished = _polish(x, e_x + slack, h, u_rest, K, loads, tol, max_iter)
             if polished is not None:
                 return (*polished[:1], steps, polished[1])
@@ -235,7 +243,7 @@ def _polish(x, e_max, h, u_rest, K, loads, tol, max_iter):
     rod (no rest curvature) Newton cannot follow the flat, curved valley of turning the bending
     plane (only the tiny perturbation loads pick it), so the plane is then chosen first by a 1-D
     energy search over turns about the vertical."""
-    candidates = [(x.quaternions, max_iter)]
+    candidates = [(x.quaternions, 5 * max_iter)]
     if not np.any(u_rest):
         alphas = np.linspace(0.0, 2.0 * math.pi, 48, endpoint=False)[1:]
         energies = [rod.energy(_turned(x.quaternions, a), h, u_rest, K, loads) for a in alphas]

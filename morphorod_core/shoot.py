@@ -310,12 +310,19 @@ class Shoot:
             u_rest[k:, :2] += (p["oscillator.sensitivity"] * G_int / p["radius"])[:, None] * v1
 
         # equilibrium (§3); ``snap``: the branch was lost (a fold), look for a stable one afresh
-        if snap:  # go down the energy from where the shoot was (relax.py), never from straight
+        if snap:  # go down the energy from where the shoot was (relax.py)
             t_start = time.perf_counter()
-            rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
-                                                  tol=p["solver.tolerance"],
-                                                  max_iter=p["solver.max_iterations"])
-            info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+            try:
+                rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
+                                                      tol=p["solver.tolerance"],
+                                                      max_iter=p["solver.max_iterations"])
+                info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+            except SolverError:
+                # last resort when the flow cannot settle (a long, nearly free valley such as
+                # the azimuth of a hanging tip): a load continuation from straight, which may
+                # land on a far branch; the step reports the jump (tip_displacement)
+                rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0), h1,
+                                                     u_rest, K, loads)
         else:
             rod, info = self._solve(self._guess(t1), h1, u_rest, K, loads)
             if _max_turn(self._rod.quaternions, rod.quaternions) > _JUMP:
