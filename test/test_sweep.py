@@ -59,9 +59,9 @@ def test_sweep_on_two_workers_equals_serial_runs(client, serial, tmp_path):
     assert table.attrs["computed"] == 6
     assert [(r["length"], r["proprioception.sensitivity"]) for _, r in table.iterrows()] == [
         (L, e) for L in GRID["length"] for e in GRID["proprioception.sensitivity"]]
-    # the grid spans both sides of the onset, and the buckled corner fails without stopping it
-    assert table["status"].tolist().count("ok") == 4
-    assert set(table.loc[table["length"] == 0.08, "status"]) == {"stopped"}
+    # the grid spans both sides of the onset; past self-weight buckling (8 cm) the shoot starts
+    # on the stable buckled equilibrium and runs (it stopped when it started on the saddle)
+    assert table["status"].tolist().count("ok") == 6
     assert (table.loc[table["length"] == 0.06, "sigma_linear"] < 0).all()
     assert (table.loc[table["length"] == 0.07, "sigma_linear"] > 0).all()
     assert (table["cpu_s"] > 0).all()
