@@ -13,7 +13,8 @@ import numpy as np
 
 from .parameters import HOUR, ShootParams
 
-__all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure"]
+__all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure",
+           "lamp_marks"]
 
 #: The figures of `simulate`, in the order they are written.
 PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
@@ -98,8 +99,41 @@ def _length_unit(values_m: np.ndarray) -> tuple[float, str]:
     return (1e3, "mm") if peak < 0.01 else (100.0, "cm")
 
 
+def lamp_marks(record) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The point lamps a run's events set (docs/model.md §6): unique positions (K, 3) m, whether
+    each was ever lit, and when it was first lit (s; NaN if never)."""
+    positions, first_on = [], []
+    for event in record.events:
+        lights = getattr(event, "lights", None)
+        if lights is None:
+            continue
+        for pos, inten, on in zip(lights["positions"], lights["intensities"], lights["on"]):
+            key = next((i for i, p in enumerate(positions) if np.array_equal(p, pos)), None)
+            if key is None:
+                positions.append(np.array(pos, float))
+                first_on.append(np.nan)
+                key = len(positions) - 1
+            if on and inten > 0 and np.isnan(first_on[key]):
+                first_on[key] = event.time
+    first = np.array(first_on, float)
+    return np.array(positions, float).reshape(-1, 3), ~np.isnan(first), first
+
+
 def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
     fig, ax = plt.subplots(figsize=(4.6, 4.0))
+    lamps, lit, first = lamp_marks(record)
+    bounds = xy
+    if len(lamps):  # the lamps in the top view: gold if lit during the run (when first), grey
+        lxy = lamps[:, :2] * 100.0
+        ax.scatter(lxy[~lit, 0], lxy[~lit, 1], s=28, marker="o", color="0.7", zorder=3,
+                   label="lamp (never lit)")
+        ax.scatter(lxy[lit, 0], lxy[lit, 1], s=60, marker="*", color="#e8b400",
+                   edgecolor="k", linewidth=0.4, zorder=4, label="lamp (lit)")
+        for (x, y), t_on in zip(lxy[lit], first[lit]):
+            ax.annotate(f"{t_on / HOUR:g} h", (x, y), textcoords="offset points",
+                        xytext=(4, 4), fontsize=7)
+        ax.legend(loc="lower left", fontsize=7, frameon=False)
+        bounds = np.vstack([xy, lxy])
     recent = np.ones(t_h.shape, bool)
     if xy_last is not None and t_h[-1] - t_h[0] > xy_last:
         recent = t_h >= t_h[-1] - xy_last
@@ -107,7 +141,7 @@ def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
         ax.plot(xy[:first + 1, 0], xy[:first + 1, 1], color="0.82", lw=0.5)
     lc = _colored_path(ax, xy[recent], t_h[recent], lw=1.0)
     ax.plot(0, 0, "k+", ms=6)
-    lo, hi = np.minimum(xy.min(axis=0), 0.0), np.maximum(xy.max(axis=0), 0.0)
+    lo, hi = np.minimum(bounds.min(axis=0), 0.0), np.maximum(bounds.max(axis=0), 0.0)
     half = 0.55 * max(float(np.max(hi - lo)), 1e-6)
     mid = 0.5 * (lo + hi)
     ax.set_xlim(mid[0] - half, mid[0] + half)

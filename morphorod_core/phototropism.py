@@ -150,12 +150,18 @@ def light_vector(x, far=None, far_irradiance=1.0, lamps=None, intensities=None, 
     if far is not None and far_irradiance > 0.0:
         v += far_irradiance * np.asarray(far, float)
     if lamps is not None and len(lamps):
-        r = lamps[None, :, :] - x[:, None, :]  # (n, K, 3) from each point to each lamp
-        d = np.sqrt(np.einsum("nkj,nkj->nk", r, r))
-        d_eff = np.maximum(d, radius) if radius > 0.0 else d
-        with np.errstate(divide="ignore", invalid="ignore"):
-            wgt = np.where(d > 0.0, intensities[None, :] / (d_eff * d_eff * d_eff), 0.0)
-        v += np.einsum("nk,nkj->nj", wgt, r)
+        lamps = np.asarray(lamps, dtype=float)
+        d2 = np.zeros((x.shape[0], lamps.shape[0]))  # squared distances (n, K), by coordinate
+        for j in range(3):  # three (n, K) differences, no (n, K, 3) temporary
+            diff = lamps[:, j] - x[:, j, None]
+            d2 += diff * diff
+        if radius > 0.0:  # d >= radius > 0: finite weights, and L − x = 0 at the lamp itself
+            np.maximum(d2, radius * radius, out=d2)
+            wgt = intensities / (d2 * np.sqrt(d2))
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                wgt = np.where(d2 > 0.0, intensities / (d2 * np.sqrt(d2)), 0.0)
+        v += wgt @ lamps - wgt.sum(axis=1)[:, None] * x  # Σ_k w_k (L_k − x): one matmul
     return v
 
 
@@ -165,10 +171,8 @@ def point_phototropic_stimulus(v, R, half_saturation=0.0):
     ``v̂ = v/|v|`` (zero where ``v = 0``: darkness); ``g = |v|/(|v| + I½)`` is the saturating
     (Michaelis–Menten) sensitivity of §6, ``g = 1`` in the light when ``half_saturation = 0``.
     """
-    norm = np.linalg.norm(v, axis=1)
-    lit = norm > 0.0
-    unit = np.zeros(v.shape)
-    unit[lit] = v[lit] / norm[lit, None]
+    norm = np.sqrt(np.einsum("ni,ni->n", v, v))
+    unit = np.divide(v, norm[:, None], out=np.zeros(v.shape), where=norm[:, None] > 0.0)
     c = direction_stimulus(np.einsum("ni,nij->nj", unit, np.asarray(R, float)))
     if half_saturation > 0.0:
         c *= (norm / (norm + half_saturation))[:, None]

@@ -369,11 +369,17 @@ class Shoot:
                 h_stat = statoliths.relax_statoliths_moving(self._statoliths, vertical, t0, dt,
                                                             tau_a)
         u1 = frames[0][k:] / h1[k:, None]
-        stimuli = self._stimuli(h_stat, u1, R1,
-                                lambda: centerline(rod.quaternions, h1, frames=frames))
+        nodes: list = []  # the new node positions, computed only if a lamp needs them
+
+        def positions():
+            if not nodes:
+                nodes.append(centerline(rod.quaternions, h1, frames=frames))
+            return nodes[0]
+
+        stimuli = self._stimuli(h_stat, u1, R1, positions)
         stimuli["vertical"] = e1
         return dict(t=t1, rod=rod, info=info, snapped=snap, u_rest=u_rest, w=w_new, statoliths=h_stat,
-                    stimuli=stimuli, h=h1, frames=frames)
+                    stimuli=stimuli, h=h1, frames=frames, positions=nodes[0] if nodes else None)
 
     def _commit(self, new: dict) -> None:
         self._prev = (self._t, self._rod)
@@ -394,7 +400,7 @@ class Shoot:
         if self._coarsen() or refined:
             self._refresh_geometry(None)
         else:
-            self._refresh_geometry(new["h"], new["frames"])
+            self._refresh_geometry(new["h"], new["frames"], new["positions"])
 
     def step(self, dt: float | None = None) -> SolveInfo:
         """Advance by one step (default ``time_step``); returns what the equilibrium solve did.
@@ -662,13 +668,15 @@ class Shoot:
         return True
 
     # ------------------------------------------------------------------ geometry cache
-    def _refresh_geometry(self, h, frames=None) -> None:
-        """Cache element lengths, element frames (φ, R_mid) and node positions of the state."""
+    def _refresh_geometry(self, h, frames=None, positions=None) -> None:
+        """Cache element lengths, element frames (φ, R_mid) and node positions of the state
+        (``positions``: already computed from these ``h`` and ``frames``)."""
         if h is None:
             h = self._kin.element_lengths_sigma(self._sigma, self._t)
         self._h = h
         self._frames = element_frames(self._rod.quaternions) if frames is None else frames
-        self._positions = centerline(self._rod.quaternions, h, frames=self._frames)
+        self._positions = (centerline(self._rod.quaternions, h, frames=self._frames)
+                           if positions is None or frames is None else positions)
 
     # ------------------------------------------------------------------ public properties
     @property

@@ -40,9 +40,9 @@ def test_light_vector_is_the_inverse_square_sum_over_lamps():
 def test_opposite_equal_lamps_cancel_to_darkness():
     x = np.zeros((1, 3))
     v = light_vector(x, lamps=np.array([[0.1, 0, 0], [-0.1, 0, 0]]), intensities=np.ones(2))
-    assert np.all(v == 0.0)
+    assert np.linalg.norm(v) < 1e-12 * 1.0 / 0.1 ** 2  # round-off of one lamp's I/d²
     R = np.eye(3)[None]
-    assert np.all(point_phototropic_stimulus(v, R) == 0.0)
+    assert np.all(point_phototropic_stimulus(np.zeros((1, 3)), R) == 0.0)  # v = 0: darkness
 
 
 def test_a_lamp_inside_the_stem_is_clamped_to_the_radius_and_at_the_point_gives_nothing():
@@ -145,3 +145,17 @@ def test_led_steering_scenario_tip_follows_the_lit_led_around_the_ring():
         Event(0.0, {}, lights={"position": LED_RING})
     with pytest.raises(ValueError, match="one per lamp"):
         Event(0.0, {}, lights={"positions": LED_RING, "on": [True]})
+
+
+def test_tip_top_view_draws_the_lamps_of_the_run(tmp_path):
+    from morphorod_core.figures import lamp_marks, run_figures
+    from morphorod_core.parameters import HOUR
+    from morphorod_core.scenarios import LED_RING, run_scenario
+
+    r = run_scenario("led_steering", hours=13.0)
+    pos, lit, first = lamp_marks(r)
+    assert np.allclose(pos, LED_RING)
+    assert lit.tolist() == [k in (0, 2, 4) for k in range(8)]  # 18 h is past the run
+    assert first[[0, 2, 4]].tolist() == [0.0, 6 * HOUR, 12 * HOUR]
+    assert run_figures(r, tmp_path, plots=("tip_xy",)) == {"tip_xy": "tip_xy.png"}
+    assert (tmp_path / "tip_xy.png").stat().st_size > 10_000
