@@ -209,8 +209,15 @@ class Shoot:
             return point_phototropic_stimulus(v, R, half)
         x = nodes() if callable(nodes) else nodes
         n = R.shape[0]
-        mid = 0.5 * (x[-n - 1:-1] + x[-n:])
         lit = on & (inten > 0.0)
+        if kernels.ENABLED:  # the compiled twin of the three lines below
+            far = np.zeros(3) if self._light is None else far_e * self._light
+            out = np.empty((n, 2))
+            kernels.lamp_stimulus(np.ascontiguousarray(x), np.ascontiguousarray(R), far,
+                                  np.ascontiguousarray(pos[lit]), inten[lit], p["radius"],
+                                  half, out)
+            return out
+        mid = 0.5 * (x[-n - 1:-1] + x[-n:])
         v = light_vector(mid, self._light, far_e, pos[lit], inten[lit], p["radius"])
         return point_phototropic_stimulus(v, R, half)
 

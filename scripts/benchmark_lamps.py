@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from morphorod_core import Shoot, ShootParams  # noqa: E402
+from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
 from morphorod_core.phototropism import light_vector, point_phototropic_stimulus  # noqa: E402
 
 
@@ -61,14 +61,18 @@ def main() -> int:
 
     n = lit.n_elements
     x = lit.positions
-    mid = 0.5 * (x[:-1] + x[1:])
     R = np.tile(np.eye(3), (n, 1, 1))
     reps = 200
     start = time.process_time()
     for _ in range(reps):
+        lit._light_stimulus(R, x)  # what the step calls (compiled unless MORPHOROD_KERNELS=numpy)
+    stim = (time.process_time() - start) / reps
+    mid = 0.5 * (x[:-1] + x[1:])
+    start = time.process_time()
+    for _ in range(reps):
         point_phototropic_stimulus(light_vector(mid, lit.light, 1.0, lamps,
                                                 np.full(args.lamps, 0.01), 5e-4), R)
-    stim = (time.process_time() - start) / reps
+    stim_numpy = (time.process_time() - start) / reps
 
     ratio = best_lit / best_far
     print(f"N = {n} elements, {args.lamps} lamps, best of {args.repeats} blocks of "
@@ -78,7 +82,8 @@ def main() -> int:
     print(f"  ratio lamps/far:     {ratio:8.3f}  (target <= 1.10: "
           f"{'holds' if ratio <= 1.10 else 'MISSED'})")
     print(f"  stimulus alone:      {stim * 1e6:8.1f} us per evaluation "
-          f"({100 * stim / best_far:.1f} % of a step)")
+          f"({100 * stim / best_far:.1f} % of a step; kernels "
+          f"{'on' if kernels.ENABLED else 'off'}), numpy {stim_numpy * 1e6:.1f} us")
     return 0 if ratio <= 1.10 else 1
 
 

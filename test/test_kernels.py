@@ -200,3 +200,38 @@ def test_a_kernel_that_cannot_compile_falls_back_to_numpy(monkeypatch):
     assert kernels.ENABLED is False
     shoot.advance(600.0)
     assert np.all(np.isfinite(shoot.positions))
+
+
+@pytest.mark.parametrize("half, radius", [(0.0, 5e-4), (3.0, 5e-4), (0.0, 0.0)])
+def test_lamp_stimulus_kernel_matches_numpy(half, radius):
+    from scipy.spatial.transform import Rotation
+
+    from morphorod_core.phototropism import light_vector, point_phototropic_stimulus
+
+    rng = np.random.default_rng(4)
+    nodes = np.cumsum(rng.normal(scale=0.01, size=(13, 3)), axis=0)
+    R = Rotation.random(9, random_state=rng).as_matrix()  # the last 9 elements are active
+    lamps = np.vstack([rng.normal(scale=0.1, size=(5, 3)), nodes[6] + 1e-5])  # one in the stem
+    inten = rng.uniform(0.0, 0.02, 6)
+    far = np.array([0.0, 0.6, 0.8])
+    mid = 0.5 * (nodes[-10:-1] + nodes[-9:])
+    ref = point_phototropic_stimulus(light_vector(mid, far, 0.7, lamps, inten, radius), R, half)
+    out = np.empty((9, 2))
+    kernels.lamp_stimulus(nodes, R, 0.7 * far, lamps, inten, radius, half, out)
+    np.testing.assert_allclose(out, ref, rtol=1e-10, atol=1e-13)
+
+
+def test_shoot_with_lamps_same_with_and_without_kernels(monkeypatch):
+    tips = {}
+    for enabled in (True, False):
+        monkeypatch.setattr(kernels, "ENABLED", enabled)
+        shoot = Shoot(ShootParams.paper_constant(length=0.04), n_elements=24)
+        shoot.set_light((0.0, 1.0, 0.0))
+        shoot.set_lights([[0.05, 0.0, 0.04], [0.0, -0.05, 0.02]], [1e-3, 5e-4])
+        out = []
+        for _ in range(6):
+            shoot.advance(1800.0)
+            out.append(shoot.tip)
+        tips[enabled] = np.array(out)
+    assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-10)
+    assert np.linalg.norm(tips[True][-1, :2]) > 1e-3  # the lamps did bend it
