@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from morphorod_core import MorphorodError, Shoot, ShootParams
 from morphorod_core.parameters import BOOL, FLOAT, INT, PARAMETERS, STR, VECTOR3
 
-EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "60"))
+EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None,
                 derandomize="MORPHOROD_FUZZ_EXAMPLES" not in os.environ,
                 suppress_health_check=[HealthCheck.too_slow])
