@@ -172,8 +172,10 @@ def test_stability_map_on_the_engine_equals_the_serial_map(client):
         cpu, seen = [], []
         m = sw.stability_map(p, "length", xs, "growth_rate", ys, client=client, chunk=chunk,
                              cpu_seconds=cpu, progress=lambda d, n: seen.append(d))
-        assert np.array_equal(m.growth_rate, ref.growth_rate)
-        assert np.array_equal(m.frequency, ref.frequency)
+        # the same points in other processes: equal up to the round-off of a BLAS with another
+        # thread count (the workers run single-threaded BLAS; a bare pytest may not)
+        np.testing.assert_allclose(m.growth_rate, ref.growth_rate, rtol=1e-10, atol=1e-300)
+        np.testing.assert_allclose(m.frequency, ref.frequency, rtol=1e-10, atol=1e-300)
         assert len(cpu) == 6 and all(c > 0 for c in cpu)
         assert seen[-1] == 6 and len(seen) == (1 if chunk is None else 2)
 
