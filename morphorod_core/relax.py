@@ -25,6 +25,7 @@ import math
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg
 from scipy.sparse.linalg import LinearOperator, eigsh
 
 from . import rod
@@ -219,6 +220,72 @@ def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=100
                 return (*polished[:1], steps, polished[1])
         k = max(k / 4.0, k_min)
     raise SolverError(f"energy descent did not settle in {max_steps} flow steps")
+
+
+def balanced_moments(quaternions, h, loads):
+    """World contact moments (N+1, 3) that satisfy the box scheme's moment balance exactly for
+    these frames (free tip: m_N = 0, m_e = m_{e+1} + h R_mid c(φ) × n_mid)."""
+    phi, Rm, _ = rod._element_kinematics(quaternions)
+    chord = np.einsum("nij,nj->ni", Rm, rod._chord(phi))
+    jump = h[:, None] * np.cross(chord, rod.contact_force_mid(h, loads))
+    m = np.zeros((h.shape[0] + 1, 3))
+    m[:-1] = np.cumsum(jump[::-1], axis=0)[::-1]
+    return m
+
+
+def minimize_energy(state, h, u_rest, K, loads, *, max_iter=400, gtol=1e-13):
+    """Levenberg–Marquardt minimization of :func:`rod.energy` from ``state``: steps solve
+    (H + μ I) δ = −g with the exact gradient and its finite-difference Hessian, μ raised until
+    the step lowers the energy and lowered after a success. Unlike the flow (whose steps solve
+    the box scheme, stationary for the energy only to O(h²)), every step lowers the energy
+    itself, so it settles in a nearly flat valley (the azimuth of a hanging tip) where the box
+    scheme's O(h²) non-variational part keeps the flow drifting. Returns (RodState with
+    balanced moments, iterations, max |g|). Raises SolverError."""
+    n = h.shape[0]
+    scale = stiffness_scale(h, K)
+    gtol = max(gtol, 1e-12 * scale * math.sqrt(n))
+    q = state.quaternions.copy()
+    e, g = energy_gradient(q, h, u_rest, K, loads)
+    mu = scale
+    for it in range(1, max_iter + 1):
+        apply = _hessian_action(q, h, u_rest, K, loads)
+        rhs = -g[1:].reshape(-1)
+        if 3 * n <= DENSE_MAX:
+            H = np.stack([apply(v) for v in np.eye(3 * n)], axis=1)
+            H = 0.5 * (H + H.T)
+        while True:
+            try:
+                if 3 * n <= DENSE_MAX:
+                    d = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H + mu * np.eye(3 * n)),
+                                               rhs)
+                else:
+                    op = LinearOperator((3 * n, 3 * n), dtype=float,
+                                        matvec=lambda v, m=mu: apply(v) + m * v)
+                    d, status = scipy.sparse.linalg.cg(op, rhs, maxiter=10 * n)
+                    if status < 0 or not np.all(np.isfinite(d)):
+                        raise np.linalg.LinAlgError
+            except np.linalg.LinAlgError:  # H + μ I not positive definite: shift more
+                mu *= 4.0
+                continue
+            dv = np.zeros((n + 1, 3))
+            dv[1:] = d.reshape(n, 3)
+            dv *= min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
+            q_t = quat_mul(q, quat_exp(dv))
+            q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
+            e_t, g_t = energy_gradient(q_t, h, u_rest, K, loads)
+            if e_t < e or mu > 1e12 * scale:
+                break
+            mu *= 4.0
+        if not e_t < e:
+            break  # no descent step left: at the minimum to rounding
+        q, e, g = q_t, e_t, g_t
+        mu = max(mu / 4.0, 1e-6 * scale)
+        if float(np.max(np.abs(g))) < gtol:
+            break
+    norm = float(np.max(np.abs(g)))
+    if not math.isfinite(norm) or norm > 1e3 * gtol:
+        raise SolverError(f"energy minimization did not settle (|g| = {norm:.3e})", it, norm)
+    return rod.RodState(q, balanced_moments(q, h, loads)), it, norm
 
 
 def _newton_plain(x, h, u_rest, K, loads, tol, max_iter):

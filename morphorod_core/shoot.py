@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from . import kernels, lignification, memory, oscillator, relax, statoliths
+from . import rod as rod_mod
 from .differential_growth import rest_curvature_increment
 from .gravitropism import gravitropic_stimulus
 from .growth import GrowthKinematics
@@ -278,6 +279,29 @@ class Shoot:
         q[0] = cur.quaternions[0]
         return RodState(q, cur.moments + ratio * (cur.moments - prev.moments))
 
+    def _minimize(self, h, u_rest, K, loads, t_start):
+        """The energy minimum reached from the last state by Levenberg–Marquardt
+        (relax.minimize_energy), polished by the box scheme's Newton when that converges. Where
+        the box scheme has no equilibrium near the minimum (its O(h²) non-variational part in a
+        nearly free mode) the minimum itself is kept, with its box residual reported."""
+        p = self._params
+        x, iterations, _ = relax.minimize_energy(self._rod, h, u_rest, K, loads)
+        stable, lam, _ = relax.is_stable(x.quaternions, h, u_rest, K, loads)
+        if not stable:
+            raise SolverError(f"the energy minimization ended on a saddle (λ_min = {lam:.3e})",
+                              iterations, lam)
+        try:
+            polished, norm = relax._newton_plain(x, h, u_rest, K, loads, p["solver.tolerance"],
+                                                 p["solver.max_iterations"])
+            if _max_turn(polished.quaternions, x.quaternions) < 0.1:
+                return polished, SolveInfo(iterations, norm, True, time.perf_counter() - t_start)
+        except SolverError:
+            pass
+        m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+        norm = float(np.max(np.abs(rod_mod.residual(x, h, u_rest, K, rod_mod.contact_force_mid(
+            h, loads), m_ref)[0])))
+        return x, SolveInfo(iterations, norm, True, time.perf_counter() - t_start)
+
     def _advance_once(self, dt: float, snap: bool = False) -> dict:
         """One staggered step of length dt; returns the new state without committing it."""
         p = self._params
@@ -325,11 +349,13 @@ class Shoot:
                                                       max_iter=p["solver.max_iterations"])
                 info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
             except SolverError:
-                # last resort when the flow cannot settle (a long, nearly free valley such as
-                # the azimuth of a hanging tip): a load continuation from straight, which may
-                # land on a far branch; the step reports the jump (tip_displacement)
-                rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0), h1,
-                                                     u_rest, K, loads)
+                try:  # the flow drifts in a nearly free valley (the azimuth of a hanging tip)
+                    rod, info = self._minimize(h1, u_rest, K, loads, t_start)
+                except SolverError:
+                    # last resort: a load continuation from straight, which may land on a far
+                    # branch; the step reports the jump (tip_displacement)
+                    rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0),
+                                                         h1, u_rest, K, loads)
         else:
             rod, info = self._solve(self._guess(t1), h1, u_rest, K, loads)
             if _max_turn(self._rod.quaternions, rod.quaternions) > _JUMP:

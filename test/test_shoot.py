@@ -174,7 +174,8 @@ def test_failed_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
     shoot.advance(HOUR)
     before = (shoot.t, shoot.positions, shoot.rest_curvature, shoot.n_elements)
     shoot.update_params(**{"solver.max_iterations": 1, "solver.tolerance": 1e-15})
-    monkeypatch.setattr(relax, "descend", no_descent)  # the last retry fails as well
+    monkeypatch.setattr(relax, "descend", no_descent)  # the last retries fail as well
+    monkeypatch.setattr(relax, "minimize_energy", no_descent)
     with pytest.raises(SolverError, match="failed even when split"):
         shoot.step(600.0)
     assert shoot.t == before[0] and shoot.n_elements == before[3]

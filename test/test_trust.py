@@ -1,6 +1,7 @@
 """Fault drills of issue 7 (core side): each test reproduces a failure of the old code."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -310,3 +311,22 @@ def test_a_rule_refusal_names_the_requested_parameter():
     shoot = Shoot(ShootParams.paper_growing(), n_elements=8)
     with pytest.raises(ValueError, match="parameter 'youngs_modulus': must be <= "):
         shoot.update_params(youngs_modulus=3e9)
+
+
+def test_a_fold_in_a_nearly_free_valley_swings_the_hanging_tip_no_teleport():
+    """Issue 7 item 13: paper_growing at day 7.38 (t = 637380 s, saved by Shoot.save): the
+    branch ends at a fold in the nearly free azimuth of the hanging tip, where the flow drifts
+    (the box scheme is stationary for the energy only to O(h²)). Old: the load continuation from
+    straight put the tip 0.937 m away, almost upright; now the energy's Levenberg–Marquardt
+    minimum from where the shoot was, 5 cm away and still hanging."""
+    from morphorod_core.rod import energy
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_flat_valley_fold.npz")
+    tip0 = shoot.tip
+    info = shoot.step(90.0)
+    assert info.snap_through
+    assert info.tip_displacement < 0.1 and shoot.tip[2] < -0.2  # it still hangs
+    h, u, K, loads = _inputs(shoot)
+    assert relax.is_stable(shoot.quaternions, h, u, K, loads)[0]
+    assert energy(shoot.quaternions, h, u, K, loads) < energy(shoot._prev[1].quaternions, h, u,
+                                                               K, loads)
+    assert np.linalg.norm(shoot.tip - tip0) == pytest.approx(info.tip_displacement, rel=1e-12)
