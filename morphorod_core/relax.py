@@ -233,9 +233,32 @@ def balanced_moments(quaternions, h, loads):
     return m
 
 
+def _banded_hessian(quaternions, h, u_rest, K, loads):
+    """The energy's Hessian in δ_1..δ_N in upper banded storage (5 superdiagonals) from 9
+    finite-difference Hessian actions: each element's energy involves its two end nodes only,
+    so the Hessian is block tridiagonal and nodes 3 apart can be perturbed together."""
+    n = h.shape[0]
+    apply = _hessian_action(quaternions, h, u_rest, K, loads)
+    band = np.zeros((6, 3 * n))
+    r = np.arange(n)
+    for c in range(3):
+        shift = (r - c) % 3
+        i = r - np.where(shift == 1, 1, 0) + np.where(shift == 2, 1, 0)  # the column node
+        ok = (i >= 0) & (i < n)
+        for j in range(3):
+            v = np.zeros((n, 3))
+            v[c::3, j] = 1.0
+            col = apply(v).reshape(n, 3)
+            for k in range(3):
+                p_row, q_col = 3 * r + k, 3 * i + j
+                upper = ok & (p_row <= q_col)
+                band[5 + p_row[upper] - q_col[upper], q_col[upper]] = col[upper, k]
+    return band
+
+
 def minimize_energy(state, h, u_rest, K, loads, *, max_iter=400, gtol=1e-13):
     """Levenberg–Marquardt minimization of :func:`rod.energy` from ``state``: steps solve
-    (H + μ I) δ = −g with the exact gradient and its finite-difference Hessian, μ raised until
+    (H + μ I) δ = −g with the exact gradient and its banded Hessian (9 actions), μ raised until
     the step lowers the energy and lowered after a success. Unlike the flow (whose steps solve
     the box scheme, stationary for the energy only to O(h²)), every step lowers the energy
     itself, so it settles in a nearly flat valley (the azimuth of a hanging tip) where the box
@@ -248,22 +271,13 @@ def minimize_energy(state, h, u_rest, K, loads, *, max_iter=400, gtol=1e-13):
     e, g = energy_gradient(q, h, u_rest, K, loads)
     mu = scale
     for it in range(1, max_iter + 1):
-        apply = _hessian_action(q, h, u_rest, K, loads)
+        band = _banded_hessian(q, h, u_rest, K, loads)
         rhs = -g[1:].reshape(-1)
-        if 3 * n <= DENSE_MAX:
-            H = np.stack([apply(v) for v in np.eye(3 * n)], axis=1)
-            H = 0.5 * (H + H.T)
         while True:
+            shifted = band.copy()
+            shifted[-1] += mu
             try:
-                if 3 * n <= DENSE_MAX:
-                    d = scipy.linalg.cho_solve(scipy.linalg.cho_factor(H + mu * np.eye(3 * n)),
-                                               rhs)
-                else:
-                    op = LinearOperator((3 * n, 3 * n), dtype=float,
-                                        matvec=lambda v, m=mu: apply(v) + m * v)
-                    d, status = scipy.sparse.linalg.cg(op, rhs, maxiter=10 * n)
-                    if status < 0 or not np.all(np.isfinite(d)):
-                        raise np.linalg.LinAlgError
+                d = scipy.linalg.solveh_banded(shifted, rhs)
             except np.linalg.LinAlgError:  # H + μ I not positive definite: shift more
                 mu *= 4.0
                 continue
