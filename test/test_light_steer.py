@@ -11,7 +11,7 @@ from morphorod_core.scenarios import scenario_params
 from morphorod_core.shoot import Shoot
 from morphorod_ros.light_steer import LightSteer, check_value
 from morphorod_ros.shoot_node import ShootNode
-from ros_helpers import RosGraph, fresh_namespace
+from ros_helpers import fresh_namespace
 
 #: A short, stiff, fast case: 4 cm reduced-model shoot, no oscillator.
 CORE = {"length": 0.04, "oscillator.sensitivity": 0.0, "phototropism.sensitivity": 1.0}
@@ -27,13 +27,6 @@ def target():
     shoot.update_params(**{"gravitropism.sensitivity": 0.2})
     shoot.advance(12 * HOUR)
     return shoot.tip
-
-
-@pytest.fixture
-def graph():
-    g = RosGraph()
-    yield g
-    g.close()
 
 
 def start_shoot(graph, ns, **extra):

@@ -1,6 +1,5 @@
 """ROS conventions of the node: /diagnostics, and a paused node that late subscribers still see."""
 
-import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped, PoseArray
 from rclpy.parameter import Parameter
@@ -9,16 +8,9 @@ from std_srvs.srv import SetBool
 
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
 from morphorod_ros.shoot_node import ShootNode
-from ros_helpers import RosGraph, fresh_namespace
+from ros_helpers import fresh_namespace
 
 FAST = dict(n_elements=24, rate=20.0, time_scale=3600.0)
-
-
-@pytest.fixture
-def graph():
-    g = RosGraph()
-    yield g
-    g.close()
 
 
 def start(graph, **params):

@@ -11,7 +11,7 @@ from morphorod_core.parameters import FLOATS, Spec
 from morphorod_ros import ros_conversions as conv
 from morphorod_ros.node_parameters import NODE_SPECS, led_array
 from morphorod_ros.shoot_node import ConfigError, ShootNode
-from ros_helpers import RosGraph, fresh_namespace, set_parameter_like_cli
+from ros_helpers import fresh_namespace, set_parameter_like_cli
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from test_ros_node import FAST, collect
@@ -21,13 +21,6 @@ MARKER_QOS_SUB = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 LEDS = {"leds.positions": (0.05, 0.0, 0.05, 0.0, 0.05, 0.05), "leds.intensities": (0.01,),
         "leds.lit": (True, False), "lamp.intensity": 0.01}
-
-
-@pytest.fixture
-def graph():
-    g = RosGraph()
-    yield g
-    g.close()
 
 
 def start(graph, **params):

@@ -14,20 +14,15 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
+from morphorod_core import relax
+from morphorod_core.errors import SolverError
 from morphorod_core.parameters import DEFAULTS, PARAMETERS
 from morphorod_ros.node_parameters import NODE_PARAMETERS, all_specs
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
 from morphorod_ros.shoot_node import ConfigError, ShootNode
-from ros_helpers import ROOT, RosGraph, fresh_namespace, get_parameters, set_parameter_like_cli
+from ros_helpers import ROOT, fresh_namespace, get_parameters, set_parameter_like_cli
 
 FAST = dict(n_elements=24, rate=20.0, time_scale=3600.0)  # 180 s of plant time per tick
-
-
-@pytest.fixture
-def graph():
-    g = RosGraph()
-    yield g
-    g.close()
 
 
 def start(graph, cli_args=None, **params):
@@ -409,7 +404,13 @@ def test_bad_light_is_refused_and_changes_nothing(graph):
 
 
 # ------------------------------------------------------------------------------------ failure
-def test_solver_failure_is_an_error_and_the_state_is_kept(graph):
+def test_solver_failure_is_an_error_and_the_state_is_kept(graph, monkeypatch):
+    # the energy minimization (relax.minimize_energy) would rescue the step below: make it fail
+    # too, so that every retry of the core fails as in a solve that really cannot be done
+    def no_minimum(*args, **kwargs):
+        raise SolverError("energy minimization disabled by the test", 0, float("nan"))
+
+    monkeypatch.setattr(relax, "minimize_energy", no_minimum)
     node = start(graph)
     tester = graph.node()
     target = node.get_fully_qualified_name()
