@@ -18,7 +18,7 @@ from morphorod_core.shoot import Shoot
 from morphorod_ros import shoot_node
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
 from ros_helpers import set_parameter_like_cli
-from test_ros_node import collect, collect_diagnostics, graph, start  # noqa: F401 (graph is a fixture)
+from test_ros_node import collect, collect_diagnostics, start
 
 #: The node must answer within this (the requirement of issue 7, item 6).
 ANSWER = 1.0
