@@ -654,6 +654,14 @@ class ShootNode(Node):
         return self._loop.achieved_rates()
 
     # ------------------------------------------------------------------ services
+    def _refuse(self, response, message: str):
+        """A failed service call: ``success`` false, the reason in the reply and in the log (one
+        call site with one severity, as rclpy requires)."""
+        response.success = False
+        response.message = message
+        self.get_logger().error(message)
+        return response
+
     def _srv_reset(self, request, response):
         def reset(loop: SimulationLoop) -> float:
             new = copy.deepcopy(loop.shoot)  # a failed initial solve leaves the old one intact
@@ -668,11 +676,9 @@ class ShootNode(Node):
             response.success = True
             response.message = f"reset requested: applied {self._busy_text()}"
         elif command.error is not None:
-            response.success = False
-            response.message = (f"reset failed, state unchanged: {type(command.error).__name__}: "
-                                f"{command.error}")
-            self.get_logger().error(response.message)
-            return response
+            error = command.error
+            return self._refuse(response, f"reset failed, state unchanged: "
+                                          f"{type(error).__name__}: {error}")
         else:
             response.success = True
             response.message = (f"reset to t = 0 with the current parameters "
@@ -735,9 +741,7 @@ class ShootNode(Node):
         try:
             save_atomically(shoot, path)
         except OSError as exc:
-            response.success = False
-            response.message = f"cannot save state to {path}: {exc.strerror or exc}"
-            self.get_logger().error(response.message)
+            return self._refuse(response, f"cannot save state to {path}: {exc.strerror or exc}")
         else:
             response.success = True
             response.message = f"saved t = {shoot.t:g} s to {path}"
@@ -750,10 +754,7 @@ class ShootNode(Node):
             loaded = Shoot.load(path)
             check_loaded_state(loaded)
         except Exception as exc:  # missing, unreadable, not a state file, bad values
-            response.success = False
-            response.message = f"cannot load state from {path}: {exc}"
-            self.get_logger().error(response.message)
-            return response
+            return self._refuse(response, f"cannot load state from {path}: {exc}")
         current = self._params
         fixed = [f"{name}={loaded.params[name]!r} (node: {current[name]!r})"
                  for name, spec in CORE_SPECS.items()
@@ -762,19 +763,13 @@ class ShootNode(Node):
         if loaded.initial_elements != n_node:  # ~/reset would start from the file's count
             fixed.append(f"n_elements={loaded.initial_elements} (node: {n_node})")
         if fixed:
-            response.success = False
-            response.message = (f"{path} was saved with other read-only parameters: "
-                                f"{', '.join(fixed)}; restart the node with those values")
-            self.get_logger().error(response.message)
-            return response
+            return self._refuse(response, f"{path} was saved with other read-only parameters: "
+                                          f"{', '.join(fixed)}; restart the node with those values")
         try:
             tick_plan(self._node_values["time_scale"], self._node_values["rate"],
                       loaded.params["time_step"])
         except ValueError as exc:
-            response.success = False
-            response.message = f"cannot load state from {path}: {exc}"
-            self.get_logger().error(response.message)
-            return response
+            return self._refuse(response, f"cannot load state from {path}: {exc}")
         loaded.set_lights(*self._lights())  # the node's lamps (its parameters) stay in force
 
         def load(loop: SimulationLoop) -> None:
