@@ -8,7 +8,7 @@ leads it from where it was, not to some far branch. This module gives
   rotations of the node frames (the clamp fixed);
 * :func:`lowest_mode`: the smallest eigenvalue and its mode of the energy's Hessian on the
   constraint set (node rotations, inextensible and unshearable by construction), by finite
-  differences of the gradient (dense for small meshes, Lanczos otherwise);
+  differences of the gradient (block tridiagonal: a banded eigenproblem);
 * :func:`descend`: implicit gradient flow (proximal point) of the energy from a given state:
   each step solves the equilibrium with a rotational spring of stiffness ``k`` per length tying
   every element's mid-frame to its position at the start of the step, so every step lowers
@@ -25,15 +25,11 @@ import math
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse.linalg
-from scipy.sparse.linalg import LinearOperator, eigsh
 
 from . import rod
 from .errors import SolverError
 from .rotations import (quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix, right_jacobian,
                         right_jacobian_inv, skew)
-
-DENSE_MAX = 1200  # unknowns (3 N) up to which the Hessian is built densely
 
 
 def _derivatives(phi):
@@ -86,17 +82,12 @@ def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6):
 
 def lowest_mode(quaternions, h, u_rest, K, loads):
     """Smallest eigenvalue of the energy's Hessian in node rotations δ_1..δ_N (the clamp fixed)
-    and its mode (N+1, 3), unit max-norm. Positive: a strict local minimum (stable)."""
+    and its mode (N+1, 3), unit max-norm. Positive: a strict local minimum (stable). The Hessian
+    is block tridiagonal (:func:`_banded_hessian`), so this is a banded eigenproblem, O(N)."""
     n = h.shape[0]
-    apply = _hessian_action(quaternions, h, u_rest, K, loads)
-    if 3 * n <= DENSE_MAX:
-        H = np.stack([apply(e) for e in np.eye(3 * n)], axis=1)
-        w, V = scipy.linalg.eigh(0.5 * (H + H.T), subset_by_index=[0, 0])
-        lam, vec = float(w[0]), V[:, 0]
-    else:
-        op = LinearOperator((3 * n, 3 * n), matvec=apply, dtype=float)
-        w, V = eigsh(op, k=1, which="SA", tol=1e-6, maxiter=20 * n)
-        lam, vec = float(w[0]), V[:, 0]
+    band = _banded_hessian(quaternions, h, u_rest, K, loads)
+    w, V = scipy.linalg.eig_banded(band, lower=False, select="i", select_range=(0, 0))
+    lam, vec = float(w[0]), V[:, 0]
     mode = np.zeros((n + 1, 3))
     mode[1:] = vec.reshape(n, 3)
     return lam, mode / max(float(np.max(np.abs(mode))), 1e-300)

@@ -235,7 +235,7 @@ class Shoot:
         then no unstable equilibrium exists near the straight start."""
         p = self._params
         q_l3 = p.weight_per_length * p["length"] ** 3 / float(np.min(K[:, :2]))
-        if q_l3 < 7.0 or 3 * h.shape[0] > relax.DENSE_MAX:
+        if q_l3 < 7.0 or h.shape[0] > _STABLE_START_MAX:
             return rod
         try:
             stable, _ = relax.stable_equilibrium(rod, h, np.zeros((h.shape[0], 3)), K, loads,
@@ -291,10 +291,11 @@ class Shoot:
             raise SolverError(f"the energy minimization ended on a saddle (λ_min = {lam:.3e})",
                               iterations, lam)
         try:
-            polished, norm = relax._newton_plain(x, h, u_rest, K, loads, p["solver.tolerance"],
-                                                 p["solver.max_iterations"])
+            polished, polish_info = self._solve(x, h, u_rest, K, loads)
             if _max_turn(polished.quaternions, x.quaternions) < 0.1:
-                return polished, SolveInfo(iterations, norm, True, time.perf_counter() - t_start)
+                return polished, SolveInfo(iterations + polish_info.iterations,
+                                           polish_info.residual, True,
+                                           time.perf_counter() - t_start)
         except SolverError:
             pass
         m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
@@ -343,14 +344,14 @@ class Shoot:
         # equilibrium (§3); ``snap``: the branch was lost (a fold), look for a stable one afresh
         if snap:  # go down the energy from where the shoot was (relax.py)
             t_start = time.perf_counter()
-            try:
-                rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
-                                                      tol=p["solver.tolerance"],
-                                                      max_iter=p["solver.max_iterations"])
-                info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+            try:  # Levenberg–Marquardt on the energy: settles in nearly free valleys too
+                rod, info = self._minimize(h1, u_rest, K, loads, t_start)
             except SolverError:
-                try:  # the flow drifts in a nearly free valley (the azimuth of a hanging tip)
-                    rod, info = self._minimize(h1, u_rest, K, loads, t_start)
+                try:  # the implicit gradient flow, slower but another route down
+                    rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
+                                                          tol=p["solver.tolerance"],
+                                                          max_iter=p["solver.max_iterations"])
+                    info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
                 except SolverError:
                     # last resort: a load continuation from straight, which may land on a far
                     # branch; the step reports the jump (tip_displacement)
@@ -362,13 +363,16 @@ class Shoot:
                 # a big move in one step: Newton may have jumped across a fold to a far branch;
                 # the shoot goes where the energy leads from where it was (overdamped, §3)
                 t_start = time.perf_counter()
-                relaxed, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
-                                                          tol=p["solver.tolerance"],
-                                                          max_iter=p["solver.max_iterations"])
+                try:
+                    relaxed, relaxed_info = self._minimize(h1, u_rest, K, loads, t_start)
+                except SolverError:
+                    relaxed, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
+                                                              tol=p["solver.tolerance"],
+                                                              max_iter=p["solver.max_iterations"])
+                    relaxed_info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
                 snap = True  # reported as a snap-through either way: the shoot jumped
                 if _max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
-                    rod = relaxed
-                    info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+                    rod, info = relaxed, relaxed_info
 
         # statoliths (§7): RK4 under the vertical interpolated (cubic in time) through the last
         # steps; for a stiff ratio dt/τa the exact update with the midpoint vertical
@@ -1024,6 +1028,7 @@ def _check_state(d: dict, params: ShootParams) -> None:
             raise ValueError(f"'hist.{name}' must end at t = {t:g} s")
 
 
+_STABLE_START_MAX = 400  # elements up to which the initial state is checked on the Hessian
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
 

@@ -330,3 +330,20 @@ def test_a_fold_in_a_nearly_free_valley_swings_the_hanging_tip_no_teleport():
     assert energy(shoot.quaternions, h, u, K, loads) < energy(shoot._prev[1].quaternions, h, u,
                                                                K, loads)
     assert np.linalg.norm(shoot.tip - tip0) == pytest.approx(info.tip_displacement, rel=1e-12)
+
+
+def test_a_fold_goes_to_the_energy_minimum_without_the_gradient_flow(monkeypatch):
+    """Issue 8 B: the fold of the test above took 16 s when the 100-step gradient flow
+    (relax.descend) ran first and failed before Levenberg–Marquardt; the minimization now comes
+    first (0.3 s) and reaches the same state, so the flow is never called here."""
+    calls = []
+
+    def flow(*args, **kwargs):
+        calls.append(1)
+        raise SolverError("the gradient flow is not expected here", 0, float("nan"))
+
+    monkeypatch.setattr(relax, "descend", flow)
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_flat_valley_fold.npz")
+    info = shoot.step(90.0)
+    assert info.snap_through and not calls
+    assert info.tip_displacement == pytest.approx(0.0528, abs=2e-3) and shoot.tip[2] < -0.2
