@@ -653,6 +653,190 @@ def lamp_stimulus(nodes, R, far, lamps, inten, radius, half, out):
         out[i, 1] = s1 * g
 
 
+# ----------------------------------------------------------------------------- energy (relax.py)
+@_jit
+def _right_jacobian_inv(p0, p1, p2, S, T, out):
+    """rotations.right_jacobian_inv of one rotation vector into out (3, 3)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-4:
+        c = 1.0 / 12.0 + theta2 / 720.0
+    else:
+        c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+    _skew(p0, p1, p2, S)
+    _matmul3(S, S, T)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) + 0.5 * S[i, j] + c * T[i, j]
+
+
+@_jit
+def _right_jacobian(p0, p1, p2, S, T, out):
+    """rotations.right_jacobian of one rotation vector into out (3, 3)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-4:
+        a = 0.5 - theta2 / 24.0
+        b = 1.0 / 6.0 - theta2 / 120.0
+    else:
+        a = (1.0 - math.cos(theta)) / (theta * theta)
+        b = (theta - math.sin(theta)) / (theta * theta * theta)
+    _skew(p0, p1, p2, S)
+    _matmul3(S, S, T)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = (1.0 if i == j else 0.0) - a * S[i, j] + b * T[i, j]
+
+
+@_jit
+def _element_energy_gradient(qa, qb, he, ue, Ke, ne, s4, s33, ge):
+    """One element of relax.energy_gradient (end frames qa, qb): returns (elastic energy, work
+    of the loads) and puts the gradient w.r.t. (δ_a, δ_b) into ge (6,)."""
+    qc, rel, ex, qm = s4[0], s4[1], s4[2], s4[3]
+    R, E, Jri, Jrh, S, T, A, B, Cphi, Tl = (s33[0], s33[1], s33[2], s33[3], s33[4], s33[5],
+                                           s33[6], s33[7], s33[8], s33[9])
+    qc[0], qc[1], qc[2], qc[3] = -qa[0], -qa[1], -qa[2], qa[3]
+    _quat_mul(qc, qb, rel)
+    phi = s4[4]
+    _quat_log(rel[0], rel[1], rel[2], rel[3], phi)
+    p0, p1, p2 = phi[0], phi[1], phi[2]
+    h0, h1, h2 = 0.5 * p0, 0.5 * p1, 0.5 * p2
+    _quat_exp(h0, h1, h2, ex)
+    _quat_mul(qa, ex, qm)
+    _quat_to_matrix(qm, R)
+    _quat_to_matrix(ex, E)
+    s0 = p0 / he - ue[0]
+    s1 = p1 / he - ue[1]
+    s2 = p2 / he - ue[2]
+    k0, k1, k2 = Ke[0] * s0, Ke[1] * s1, Ke[2] * s2  # K (u − u*)
+    elastic = 0.5 * he * (k0 * s0 + k1 * s1 + k2 * s2)
+    theta2, w2, g = _chord_coefficients(p0, p1, p2)
+    c0 = w2 * p0 * p2
+    c1 = w2 * p1 * p2
+    c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
+    f0, f1, f2 = ne[0], ne[1], ne[2]
+    # w = h R_midᵀ n: the work is w · c and ∂(work)/∂δ = Tᵀ w for ∂(R_mid c)/∂δ = R_mid T
+    w0 = he * (R[0, 0] * f0 + R[1, 0] * f1 + R[2, 0] * f2)
+    w1 = he * (R[0, 1] * f0 + R[1, 1] * f1 + R[2, 1] * f2)
+    w2v = he * (R[0, 2] * f0 + R[1, 2] * f1 + R[2, 2] * f2)
+    work = w0 * c0 + w1 * c1 + w2v * c2
+    _right_jacobian_inv(p0, p1, p2, S, T, Jri)
+    _right_jacobian(h0, h1, h2, S, T, Jrh)
+    # relax._derivatives: A = Eᵀ − ½ J_r(φ/2) J_r⁻¹(φ)ᵀ, B = ½ J_r(φ/2) J_r⁻¹(φ)
+    for i in range(3):
+        for j in range(3):
+            a = 0.0
+            b = 0.0
+            for k in range(3):
+                a += Jrh[i, k] * Jri[j, k]
+                b += Jrh[i, k] * Jri[k, j]
+            A[i, j] = E[j, i] - 0.5 * a
+            B[i, j] = 0.5 * b
+    # ∂c/∂φ (rod._chord_jacobian)
+    v0, v1, v2 = p0 * p2, p1 * p2, p2 * p2 - theta2
+    for i in range(3):
+        vi = v0 if i == 0 else (v1 if i == 1 else v2)
+        pi = p0 if i == 0 else (p1 if i == 1 else p2)
+        for j in range(3):
+            pj = p0 if j == 0 else (p1 if j == 1 else p2)
+            val = w2 * p2 if i == j else 0.0
+            if j == 2:
+                val += w2 * pi
+            if i == 2:
+                val -= 2.0 * w2 * pj
+            Cphi[i, j] = val + g * vi * pj
+    _skew(c0, c1, c2, S)
+    # T_l = −[c]× A − C J_r⁻¹ᵀ (left node), T = −[c]× B + C J_r⁻¹ (right node)
+    for i in range(3):
+        for j in range(3):
+            tl = 0.0
+            tr = 0.0
+            for k in range(3):
+                tl += -S[i, k] * A[k, j] - Cphi[i, k] * Jri[j, k]
+                tr += -S[i, k] * B[k, j] + Cphi[i, k] * Jri[k, j]
+            Tl[i, j] = tl
+            T[i, j] = tr
+    for j in range(3):
+        # dlᵀ K(u − u*) with dl = −J_r⁻¹ᵀ, drᵀ K(u − u*) with dr = J_r⁻¹
+        ge[j] = (-(Jri[j, 0] * k0 + Jri[j, 1] * k1 + Jri[j, 2] * k2)
+                 - (Tl[0, j] * w0 + Tl[1, j] * w1 + Tl[2, j] * w2v))
+        ge[3 + j] = ((Jri[0, j] * k0 + Jri[1, j] * k1 + Jri[2, j] * k2)
+                     - (T[0, j] * w0 + T[1, j] * w1 + T[2, j] * w2v))
+    return elastic, work
+
+
+@_jit
+def energy_gradient(q, h, u_rest, K, n_mid):
+    """relax.energy_gradient from n_mid = rod.contact_force_mid(h, loads): (E, g (N+1, 3)),
+    g[0] = 0 (clamp), one pass over the elements."""
+    n = h.shape[0]
+    g = np.zeros((n + 1, 3))
+    s4 = np.empty((5, 4))
+    s33 = np.empty((10, 3, 3))
+    ge = np.empty(6)
+    elastic = 0.0
+    work = 0.0
+    for e in range(n):
+        el, wk = _element_energy_gradient(q[e], q[e + 1], h[e], u_rest[e], K[e], n_mid[e], s4,
+                                          s33, ge)
+        elastic += el
+        work += wk
+        for j in range(3):
+            g[e, j] += ge[j]
+            g[e + 1, j] += ge[3 + j]
+    g[0, :] = 0.0
+    return elastic - work, g
+
+
+@_jit
+def banded_hessian(q, h, u_rest, K, n_mid, eps):
+    """relax._banded_hessian element by element: each element's gradient (its two end nodes)
+    is differenced centrally over the frames q exp(±eps e_j) of those nodes, and the blocks
+    ∂g_p/∂δ_q summed into the upper band (6, 3N) of solveh_banded (node 0, the clamp, left out).
+
+    As relax._banded_hessian, entry (p, q ≥ p) comes from the column q (the derivative of g_p
+    along δ_q), not from a symmetrized block: off an equilibrium the Hessian in right rotations
+    has the antisymmetric part ½[g]× in its diagonal blocks (the connection term)."""
+    n = h.shape[0]
+    band = np.zeros((6, 3 * n))
+    s4 = np.empty((5, 4))
+    s33 = np.empty((10, 3, 3))
+    gp = np.empty(6)
+    gm = np.empty(6)
+    blk = np.zeros((6, 6))
+    qa = np.empty(4)
+    qb = np.empty(4)
+    ex = np.empty(4)
+    inv = 1.0 / (2.0 * eps)
+    for e in range(n):
+        first = 3 if e == 0 else 0  # δ_0 ≡ 0
+        for col in range(first, 6):
+            node = q[e] if col < 3 else q[e + 1]
+            for sgn in range(2):
+                d = eps if sgn == 0 else -eps
+                _quat_exp(d if col % 3 == 0 else 0.0, d if col % 3 == 1 else 0.0,
+                          d if col % 3 == 2 else 0.0, ex)
+                if col < 3:
+                    _quat_mul(node, ex, qa)
+                    for i in range(4):
+                        qb[i] = q[e + 1, i]
+                else:
+                    _quat_mul(node, ex, qb)
+                    for i in range(4):
+                        qa[i] = q[e, i]
+                _element_energy_gradient(qa, qb, h[e], u_rest[e], K[e], n_mid[e], s4, s33,
+                                         gp if sgn == 0 else gm)
+            for row in range(6):
+                blk[row, col] = (gp[row] - gm[row]) * inv
+        for col in range(first, 6):
+            qg = 3 * (e - 1) + col  # global unknown of δ_1..δ_N
+            for row in range(first, 6):
+                pg = 3 * (e - 1) + row
+                if pg <= qg:
+                    band[5 + pg - qg, qg] += blk[row, col]
+    return band
+
+
 _loaded = False
 
 
@@ -691,3 +875,5 @@ def _call_each() -> None:
     relax_statoliths_lagrange(up, np.array([0.0, 1.0]), np.stack([up, up]), 0.0, 1.0, 1.0, 0.25)
     lamp_stimulus(np.zeros((n + 1, 3)), Rm, np.zeros(3), np.ones((1, 3)), np.ones(1), 1e-3, 0.0,
                   np.zeros((n, 2)))
+    energy_gradient(q, h, zeros, K, zeros)
+    banded_hessian(q, h, zeros, K, zeros, 1e-6)

@@ -26,7 +26,7 @@ import math
 import numpy as np
 import scipy.linalg
 
-from . import rod
+from . import kernels, rod
 from .errors import SolverError
 from .rotations import (quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix, right_jacobian,
                         right_jacobian_inv, skew)
@@ -43,9 +43,21 @@ def _derivatives(phi):
     return -JriT, Jri, A, B
 
 
+def _kernel_args(quaternions, h, u_rest, K, loads):
+    return (np.ascontiguousarray(quaternions, float), np.ascontiguousarray(h, float),
+            np.ascontiguousarray(u_rest, float), np.ascontiguousarray(K, float),
+            np.ascontiguousarray(rod.contact_force_mid(h, loads), float))
+
+
 def energy_gradient(quaternions, h, u_rest, K, loads):
     """(E, g): the energy of :func:`rod.energy` and its gradient (N+1, 3) with respect to right
     rotations δ of the node frames (q ← q exp(δ)); g[0] = 0 (clamp)."""
+    if kernels.ENABLED:  # the compiled twin of _energy_gradient_numpy (kernels.py)
+        return kernels.energy_gradient(*_kernel_args(quaternions, h, u_rest, K, loads))
+    return _energy_gradient_numpy(quaternions, h, u_rest, K, loads)
+
+
+def _energy_gradient_numpy(quaternions, h, u_rest, K, loads):
     phi, Rm, _ = rod._element_kinematics(quaternions)
     strain = phi / h[:, None] - u_rest
     Ks = K * strain
@@ -228,6 +240,12 @@ def _banded_hessian(quaternions, h, u_rest, K, loads):
     """The energy's Hessian in δ_1..δ_N in upper banded storage (5 superdiagonals) from 9
     finite-difference Hessian actions: each element's energy involves its two end nodes only,
     so the Hessian is block tridiagonal and nodes 3 apart can be perturbed together."""
+    if kernels.ENABLED:  # the same differences element by element (kernels.banded_hessian)
+        return kernels.banded_hessian(*_kernel_args(quaternions, h, u_rest, K, loads), 1e-6)
+    return _banded_hessian_numpy(quaternions, h, u_rest, K, loads)
+
+
+def _banded_hessian_numpy(quaternions, h, u_rest, K, loads):
     n = h.shape[0]
     apply = _hessian_action(quaternions, h, u_rest, K, loads)
     band = np.zeros((6, 3 * n))

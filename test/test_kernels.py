@@ -6,7 +6,7 @@ from scipy.linalg import lapack
 
 from morphorod_core import Shoot, ShootParams, SolverError, kernels, rod
 from morphorod_core.rod import RodLoads, RodState, solve_equilibrium, straight_state
-from morphorod_core.rotations import quat_exp, quat_from_two_vectors
+from morphorod_core.rotations import quat_exp, quat_from_two_vectors, quat_mul
 
 pytest.importorskip("numba")
 
@@ -235,3 +235,76 @@ def test_shoot_with_lamps_same_with_and_without_kernels(monkeypatch):
         tips[enabled] = np.array(out)
     assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-10)
     assert np.linalg.norm(tips[True][-1, :2]) > 1e-3  # the lamps did bend it
+
+
+def _energy_problem(n, seed, scales):
+    """A bent, twisted rod with rest curvature and gravity; element rotations of sizes scales."""
+    x, h, u_rest, K, loads, _, _ = _problem(n, seed)
+    rng = np.random.default_rng(seed + 100)
+    phi = rng.standard_normal((n, 3))
+    phi *= (np.broadcast_to(scales, (n,)) / np.linalg.norm(phi, axis=1))[:, None]
+    q = np.empty((n + 1, 4))
+    q[0] = x.quaternions[0]
+    for e in range(n):
+        q[e + 1] = quat_mul(q[e], quat_exp(phi[e]))
+    return q, h, u_rest, K, loads
+
+
+# exactly straight elements, the series branches (φ < 1e-4, chord θ < 1e-2) and large bends
+_SCALES = [0.7, 1e-7, 3e-3, 2.5, np.array([0.0, 1e-9, 5e-5, 5e-3, 0.3, 2.9, 0.0])]
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 50])
+def test_energy_gradient_kernel_matches_numpy(n, compiled):
+    from morphorod_core import relax
+
+    for k, scales in enumerate(_SCALES):
+        scales = np.resize(scales, n)
+        args = _energy_problem(n, 10 * n + k, scales)
+        e_ref, g_ref = relax._energy_gradient_numpy(*args)
+        e, g = relax.energy_gradient(*args)
+        assert isinstance(e, float)
+        assert e == pytest.approx(e_ref, rel=1e-12)
+        assert np.allclose(g, g_ref, rtol=0, atol=1e-12 * np.abs(g_ref).max())
+        assert not np.any(g[0])
+
+
+@pytest.mark.parametrize("n", [1, 2, 7, 50])
+def test_banded_hessian_kernel_matches_numpy(n, monkeypatch):
+    """Element by element, the same central differences as the 9 global Hessian actions; entry
+    (p, q ≥ p) is ∂g_p/∂δ_q as there (off an equilibrium the diagonal blocks are not symmetric:
+    their antisymmetric part is ½[g]×, so a symmetrized block would differ by O(|g|))."""
+    from morphorod_core import relax
+
+    for k, scales in enumerate(_SCALES[:4]):
+        args = _energy_problem(n, 20 * n + k, np.resize(scales, n))
+        monkeypatch.setattr(kernels, "ENABLED", False)
+        ref = relax._banded_hessian(*args)
+        monkeypatch.setattr(kernels, "ENABLED", True)
+        band = relax._banded_hessian(*args)
+        assert band.shape == ref.shape == (6, 3 * n)
+        assert np.allclose(band, ref, rtol=0, atol=1e-6 * np.abs(ref).max())
+
+
+def test_minimize_energy_same_minimum_with_and_without_kernels(monkeypatch):
+    from morphorod_core import relax
+
+    n = 16
+    shoot = Shoot(ShootParams.paper_constant(length=0.15), n_elements=n)  # past buckling
+    h, K, loads = shoot._mechanics_inputs(shoot._sigma, shoot.t, shoot._first_active)
+    rng = np.random.default_rng(3)
+    u_rest = 20.0 * rng.standard_normal((n, 3))
+    q = quat_mul(shoot.quaternions, quat_exp(0.2 * rng.standard_normal((n + 1, 3))))
+    q[0] = shoot.quaternions[0]
+    guess = RodState(q, np.zeros((n + 1, 3)))
+    out = {}
+    for enabled in (True, False):
+        monkeypatch.setattr(kernels, "ENABLED", enabled)
+        out[enabled] = relax.minimize_energy(guess, h, u_rest, K, loads)
+    (a, it_a, g_a), (b, it_b, g_b) = out[True], out[False]
+    assert it_a == it_b > 3
+    e_a, e_b = (rod.energy(x.quaternions, h, u_rest, K, loads) for x in (a, b))
+    assert e_a == pytest.approx(e_b, rel=1e-12, abs=1e-12 * abs(rod.energy(q, h, u_rest, K, loads)))
+    assert np.allclose(a.quaternions, b.quaternions, rtol=0, atol=1e-10)
+    assert np.allclose(a.moments, b.moments, rtol=0, atol=1e-10 * np.abs(b.moments).max())
+    assert rod.energy(q, h, u_rest, K, loads) > e_b + 1e-5  # it did go down
