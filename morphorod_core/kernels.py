@@ -654,25 +654,97 @@ def lamp_stimulus(nodes, R, far, lamps, inten, radius, half, out):
 
 
 # ----------------------------------------------------------------------------- energy (relax.py)
+# The element routine works on value tuples (a 3×3 matrix is a row-major 9-tuple): scratch-array
+# views cost ~25 ns per 3×3 product in reference counting and aliasing, tuples ~2 ns.
 @_jit
-def _right_jacobian_inv(p0, p1, p2, S, T, out):
-    """rotations.right_jacobian_inv of one rotation vector into out (3, 3)."""
-    theta2 = p0 * p0 + p1 * p1 + p2 * p2
-    theta = math.sqrt(theta2)
-    if theta < 1e-4:
-        c = 1.0 / 12.0 + theta2 / 720.0
+def _t_qmul(p, q):
+    """_quat_mul on 4-tuples."""
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return (pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz)
+
+
+@_jit
+def _t_qlog(q):
+    """_quat_log (rotations.quat_log) of a 4-tuple."""
+    x, y, z, w = q
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    sn = math.sqrt(x * x + y * y + z * z)
+    theta = 2.0 * math.atan2(sn, w)
+    if sn < 0.5e-4:
+        k = (2.0 / w) * (1.0 - sn * sn / (3.0 * (w * w)))
     else:
-        c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
-    _skew(p0, p1, p2, S)
-    _matmul3(S, S, T)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = (1.0 if i == j else 0.0) + 0.5 * S[i, j] + c * T[i, j]
+        k = theta / sn
+    return x * k, y * k, z * k
 
 
 @_jit
-def _right_jacobian(p0, p1, p2, S, T, out):
-    """rotations.right_jacobian of one rotation vector into out (3, 3)."""
+def _t_qexp(p0, p1, p2):
+    """_quat_exp (rotations.quat_exp) as a 4-tuple."""
+    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    half = 0.5 * theta
+    if theta < 1e-4:
+        k = 0.5 - theta * theta / 48.0
+    else:
+        k = math.sin(half) / theta
+    return p0 * k, p1 * k, p2 * k, math.cos(half)
+
+
+@_jit
+def _t_qmat(q):
+    """_quat_to_matrix of a 4-tuple."""
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+
+
+@_jit
+def _t_mm(a, b):
+    """a @ b."""
+    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+@_jit
+def _t_mm_bt(a, b):
+    """a @ bᵀ."""
+    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2], a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
+            a[0] * b[6] + a[1] * b[7] + a[2] * b[8], a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
+            a[3] * b[3] + a[4] * b[4] + a[5] * b[5], a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[1] + a[8] * b[2], a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
+            a[6] * b[6] + a[7] * b[7] + a[8] * b[8])
+
+
+@_jit
+def _t_lin(a, sa, b, sb):
+    """sa a + sb b."""
+    return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
+            sa * a[3] + sb * b[3], sa * a[4] + sb * b[4], sa * a[5] + sb * b[5],
+            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7], sa * a[8] + sb * b[8])
+
+
+@_jit
+def _t_so3(p0, p1, p2, a, b):
+    """I + a [p]× + b [p]×² (the form of J_r and J_r⁻¹)."""
+    x00, x11, x22 = -(p1 * p1 + p2 * p2), -(p0 * p0 + p2 * p2), -(p0 * p0 + p1 * p1)
+    x01, x02, x12 = p0 * p1, p0 * p2, p1 * p2
+    return (1.0 + b * x00, -a * p2 + b * x01, a * p1 + b * x02,
+            a * p2 + b * x01, 1.0 + b * x11, -a * p0 + b * x12,
+            -a * p1 + b * x02, a * p0 + b * x12, 1.0 + b * x22)
+
+
+@_jit
+def _t_right_jacobian(p0, p1, p2):
+    """rotations.right_jacobian: I − a [φ]× + b [φ]×² (series below 1e-4 rad)."""
     theta2 = p0 * p0 + p1 * p1 + p2 * p2
     theta = math.sqrt(theta2)
     if theta < 1e-4:
@@ -681,33 +753,31 @@ def _right_jacobian(p0, p1, p2, S, T, out):
     else:
         a = (1.0 - math.cos(theta)) / (theta * theta)
         b = (theta - math.sin(theta)) / (theta * theta * theta)
-    _skew(p0, p1, p2, S)
-    _matmul3(S, S, T)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = (1.0 if i == j else 0.0) - a * S[i, j] + b * T[i, j]
+    return _t_so3(p0, p1, p2, -a, b)
 
 
 @_jit
-def _element_energy_gradient(qa, qb, he, ue, Ke, ne, s4, s33, ge):
-    """One element of relax.energy_gradient (end frames qa, qb): returns (elastic energy, work
-    of the loads) and puts the gradient w.r.t. (δ_a, δ_b) into ge (6,)."""
-    qc, rel, ex, qm = s4[0], s4[1], s4[2], s4[3]
-    R, E, Jri, Jrh, S, T, A, B, Cphi, Tl = (s33[0], s33[1], s33[2], s33[3], s33[4], s33[5],
-                                           s33[6], s33[7], s33[8], s33[9])
-    qc[0], qc[1], qc[2], qc[3] = -qa[0], -qa[1], -qa[2], qa[3]
-    _quat_mul(qc, qb, rel)
-    phi = s4[4]
-    _quat_log(rel[0], rel[1], rel[2], rel[3], phi)
-    p0, p1, p2 = phi[0], phi[1], phi[2]
+def _t_right_jacobian_inv(p0, p1, p2):
+    """rotations.right_jacobian_inv: I + ½ [φ]× + c [φ]×² (series below 1e-4 rad)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-4:
+        c = 1.0 / 12.0 + theta2 / 720.0
+    else:
+        c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+    return _t_so3(p0, p1, p2, 0.5, c)
+
+
+@_jit
+def _element_energy_gradient(qa, qb, he, ue, Ke, ne):
+    """One element of relax.energy_gradient with end frames qa, qb (4-tuples): (elastic energy,
+    work of the loads, the gradient w.r.t. (δ_a, δ_b) as a 6-tuple)."""
+    p0, p1, p2 = _t_qlog(_t_qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb))
     h0, h1, h2 = 0.5 * p0, 0.5 * p1, 0.5 * p2
-    _quat_exp(h0, h1, h2, ex)
-    _quat_mul(qa, ex, qm)
-    _quat_to_matrix(qm, R)
-    _quat_to_matrix(ex, E)
-    s0 = p0 / he - ue[0]
-    s1 = p1 / he - ue[1]
-    s2 = p2 / he - ue[2]
+    ex = _t_qexp(h0, h1, h2)
+    R = _t_qmat(_t_qmul(qa, ex))
+    E = _t_qmat(ex)
+    s0, s1, s2 = p0 / he - ue[0], p1 / he - ue[1], p2 / he - ue[2]
     k0, k1, k2 = Ke[0] * s0, Ke[1] * s1, Ke[2] * s2  # K (u − u*)
     elastic = 0.5 * he * (k0 * s0 + k1 * s1 + k2 * s2)
     theta2, w2, g = _chord_coefficients(p0, p1, p2)
@@ -715,54 +785,36 @@ def _element_energy_gradient(qa, qb, he, ue, Ke, ne, s4, s33, ge):
     c1 = w2 * p1 * p2
     c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
     f0, f1, f2 = ne[0], ne[1], ne[2]
-    # w = h R_midᵀ n: the work is w · c and ∂(work)/∂δ = Tᵀ w for ∂(R_mid c)/∂δ = R_mid T
-    w0 = he * (R[0, 0] * f0 + R[1, 0] * f1 + R[2, 0] * f2)
-    w1 = he * (R[0, 1] * f0 + R[1, 1] * f1 + R[2, 1] * f2)
-    w2v = he * (R[0, 2] * f0 + R[1, 2] * f1 + R[2, 2] * f2)
-    work = w0 * c0 + w1 * c1 + w2v * c2
-    _right_jacobian_inv(p0, p1, p2, S, T, Jri)
-    _right_jacobian(h0, h1, h2, S, T, Jrh)
+    # v = h R_midᵀ n: the work is v · c, and ∂(work)/∂δ = Tᵀ v where ∂(R_mid c)/∂δ = R_mid T
+    v0 = he * (R[0] * f0 + R[3] * f1 + R[6] * f2)
+    v1 = he * (R[1] * f0 + R[4] * f1 + R[7] * f2)
+    v2 = he * (R[2] * f0 + R[5] * f1 + R[8] * f2)
+    work = v0 * c0 + v1 * c1 + v2 * c2
+    Jri = _t_right_jacobian_inv(p0, p1, p2)
+    Jrh = _t_right_jacobian(h0, h1, h2)
     # relax._derivatives: A = Eᵀ − ½ J_r(φ/2) J_r⁻¹(φ)ᵀ, B = ½ J_r(φ/2) J_r⁻¹(φ)
-    for i in range(3):
-        for j in range(3):
-            a = 0.0
-            b = 0.0
-            for k in range(3):
-                a += Jrh[i, k] * Jri[j, k]
-                b += Jrh[i, k] * Jri[k, j]
-            A[i, j] = E[j, i] - 0.5 * a
-            B[i, j] = 0.5 * b
-    # ∂c/∂φ (rod._chord_jacobian)
-    v0, v1, v2 = p0 * p2, p1 * p2, p2 * p2 - theta2
-    for i in range(3):
-        vi = v0 if i == 0 else (v1 if i == 1 else v2)
-        pi = p0 if i == 0 else (p1 if i == 1 else p2)
-        for j in range(3):
-            pj = p0 if j == 0 else (p1 if j == 1 else p2)
-            val = w2 * p2 if i == j else 0.0
-            if j == 2:
-                val += w2 * pi
-            if i == 2:
-                val -= 2.0 * w2 * pj
-            Cphi[i, j] = val + g * vi * pj
-    _skew(c0, c1, c2, S)
-    # T_l = −[c]× A − C J_r⁻¹ᵀ (left node), T = −[c]× B + C J_r⁻¹ (right node)
-    for i in range(3):
-        for j in range(3):
-            tl = 0.0
-            tr = 0.0
-            for k in range(3):
-                tl += -S[i, k] * A[k, j] - Cphi[i, k] * Jri[j, k]
-                tr += -S[i, k] * B[k, j] + Cphi[i, k] * Jri[k, j]
-            Tl[i, j] = tl
-            T[i, j] = tr
-    for j in range(3):
-        # dlᵀ K(u − u*) with dl = −J_r⁻¹ᵀ, drᵀ K(u − u*) with dr = J_r⁻¹
-        ge[j] = (-(Jri[j, 0] * k0 + Jri[j, 1] * k1 + Jri[j, 2] * k2)
-                 - (Tl[0, j] * w0 + Tl[1, j] * w1 + Tl[2, j] * w2v))
-        ge[3 + j] = ((Jri[0, j] * k0 + Jri[1, j] * k1 + Jri[2, j] * k2)
-                     - (T[0, j] * w0 + T[1, j] * w1 + T[2, j] * w2v))
-    return elastic, work
+    Et = (E[0], E[3], E[6], E[1], E[4], E[7], E[2], E[5], E[8])
+    A = _t_lin(Et, 1.0, _t_mm_bt(Jrh, Jri), -0.5)
+    JJ = _t_mm(Jrh, Jri)
+    B = _t_lin(JJ, 0.5, JJ, 0.0)
+    # ∂c/∂φ (rod._chord_jacobian): w2 φ3 I + w2 φ e3ᵀ − 2 w2 e3 φᵀ + g v φᵀ, v = φ φ3 − θ² e3
+    u0, u1, u2 = g * p0 * p2, g * p1 * p2, g * (p2 * p2 - theta2)
+    d = w2 * p2
+    C = (d + u0 * p0, u0 * p1, w2 * p0 + u0 * p2,
+         u1 * p0, d + u1 * p1, w2 * p1 + u1 * p2,
+         -2.0 * w2 * p0 + u2 * p0, -2.0 * w2 * p1 + u2 * p1, d + w2 * p2 - 2.0 * w2 * p2 + u2 * p2)
+    Sc = (0.0, -c2, c1, c2, 0.0, -c0, -c1, c0, 0.0)
+    # T_l = −[c]× A − C J_r⁻¹ᵀ (left node), T_r = −[c]× B + C J_r⁻¹ (right node)
+    Tl = _t_lin(_t_mm(Sc, A), -1.0, _t_mm_bt(C, Jri), -1.0)
+    Tr = _t_lin(_t_mm(Sc, B), -1.0, _t_mm(C, Jri), 1.0)
+    # g_a = −J_r⁻¹ K(u − u*) − T_lᵀ v, g_b = J_r⁻¹ᵀ K(u − u*) − T_rᵀ v
+    ge = (-(Jri[0] * k0 + Jri[1] * k1 + Jri[2] * k2) - (Tl[0] * v0 + Tl[3] * v1 + Tl[6] * v2),
+          -(Jri[3] * k0 + Jri[4] * k1 + Jri[5] * k2) - (Tl[1] * v0 + Tl[4] * v1 + Tl[7] * v2),
+          -(Jri[6] * k0 + Jri[7] * k1 + Jri[8] * k2) - (Tl[2] * v0 + Tl[5] * v1 + Tl[8] * v2),
+          (Jri[0] * k0 + Jri[3] * k1 + Jri[6] * k2) - (Tr[0] * v0 + Tr[3] * v1 + Tr[6] * v2),
+          (Jri[1] * k0 + Jri[4] * k1 + Jri[7] * k2) - (Tr[1] * v0 + Tr[4] * v1 + Tr[7] * v2),
+          (Jri[2] * k0 + Jri[5] * k1 + Jri[8] * k2) - (Tr[2] * v0 + Tr[5] * v1 + Tr[8] * v2))
+    return elastic, work, ge
 
 
 @_jit
@@ -771,19 +823,22 @@ def energy_gradient(q, h, u_rest, K, n_mid):
     g[0] = 0 (clamp), one pass over the elements."""
     n = h.shape[0]
     g = np.zeros((n + 1, 3))
-    s4 = np.empty((5, 4))
-    s33 = np.empty((10, 3, 3))
-    ge = np.empty(6)
     elastic = 0.0
     work = 0.0
     for e in range(n):
-        el, wk = _element_energy_gradient(q[e], q[e + 1], h[e], u_rest[e], K[e], n_mid[e], s4,
-                                          s33, ge)
+        el, wk, ge = _element_energy_gradient(
+            (q[e, 0], q[e, 1], q[e, 2], q[e, 3]), (q[e + 1, 0], q[e + 1, 1], q[e + 1, 2],
+                                                   q[e + 1, 3]),
+            h[e], (u_rest[e, 0], u_rest[e, 1], u_rest[e, 2]), (K[e, 0], K[e, 1], K[e, 2]),
+            (n_mid[e, 0], n_mid[e, 1], n_mid[e, 2]))
         elastic += el
         work += wk
-        for j in range(3):
-            g[e, j] += ge[j]
-            g[e + 1, j] += ge[3 + j]
+        g[e, 0] += ge[0]
+        g[e, 1] += ge[1]
+        g[e, 2] += ge[2]
+        g[e + 1, 0] += ge[3]
+        g[e + 1, 1] += ge[4]
+        g[e + 1, 2] += ge[5]
     g[0, :] = 0.0
     return elastic - work, g
 
@@ -799,43 +854,30 @@ def banded_hessian(q, h, u_rest, K, n_mid, eps):
     has the antisymmetric part ½[g]× in its diagonal blocks (the connection term)."""
     n = h.shape[0]
     band = np.zeros((6, 3 * n))
-    s4 = np.empty((5, 4))
-    s33 = np.empty((10, 3, 3))
-    gp = np.empty(6)
-    gm = np.empty(6)
-    blk = np.zeros((6, 6))
-    qa = np.empty(4)
-    qb = np.empty(4)
-    ex = np.empty(4)
     inv = 1.0 / (2.0 * eps)
     for e in range(n):
+        qa = (q[e, 0], q[e, 1], q[e, 2], q[e, 3])
+        qb = (q[e + 1, 0], q[e + 1, 1], q[e + 1, 2], q[e + 1, 3])
+        ue = (u_rest[e, 0], u_rest[e, 1], u_rest[e, 2])
+        Ke = (K[e, 0], K[e, 1], K[e, 2])
+        ne = (n_mid[e, 0], n_mid[e, 1], n_mid[e, 2])
         first = 3 if e == 0 else 0  # δ_0 ≡ 0
         for col in range(first, 6):
-            node = q[e] if col < 3 else q[e + 1]
-            for sgn in range(2):
-                d = eps if sgn == 0 else -eps
-                _quat_exp(d if col % 3 == 0 else 0.0, d if col % 3 == 1 else 0.0,
-                          d if col % 3 == 2 else 0.0, ex)
-                if col < 3:
-                    _quat_mul(node, ex, qa)
-                    for i in range(4):
-                        qb[i] = q[e + 1, i]
-                else:
-                    _quat_mul(node, ex, qb)
-                    for i in range(4):
-                        qa[i] = q[e, i]
-                _element_energy_gradient(qa, qb, h[e], u_rest[e], K[e], n_mid[e], s4, s33,
-                                         gp if sgn == 0 else gm)
-            for row in range(6):
-                blk[row, col] = (gp[row] - gm[row]) * inv
-        for col in range(first, 6):
+            j = col % 3
+            xp = _t_qexp(eps if j == 0 else 0.0, eps if j == 1 else 0.0, eps if j == 2 else 0.0)
+            xm = _t_qexp(-eps if j == 0 else 0.0, -eps if j == 1 else 0.0,
+                         -eps if j == 2 else 0.0)
+            if col < 3:
+                gp = _element_energy_gradient(_t_qmul(qa, xp), qb, h[e], ue, Ke, ne)[2]
+                gm = _element_energy_gradient(_t_qmul(qa, xm), qb, h[e], ue, Ke, ne)[2]
+            else:
+                gp = _element_energy_gradient(qa, _t_qmul(qb, xp), h[e], ue, Ke, ne)[2]
+                gm = _element_energy_gradient(qa, _t_qmul(qb, xm), h[e], ue, Ke, ne)[2]
             qg = 3 * (e - 1) + col  # global unknown of δ_1..δ_N
-            for row in range(first, 6):
+            for row in range(first, col + 1):  # rows p ≤ q of this element's block
                 pg = 3 * (e - 1) + row
-                if pg <= qg:
-                    band[5 + pg - qg, qg] += blk[row, col]
+                band[5 + pg - qg, qg] += (gp[row] - gm[row]) * inv
     return band
-
 
 _loaded = False
 
