@@ -124,3 +124,5 @@
       tolerance: 1.0e-10
       # Newton iterations before the solve is declared failed; [1, 1000]
       max_iterations: 30
+      # where the box scheme has no equilibrium near the energy's minimum (a nearly free valley), the step solves the energy's stationarity instead, to this largest moment imbalance in units of K/length (docs/model.md §3); [1e-12, 0.01]
+      energy_tolerance: 1.0e-05

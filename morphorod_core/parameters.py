@@ -302,6 +302,10 @@ PARAMETERS: tuple[Spec, ...] = (
          low=1e-15, high=1e-3),
     Spec("solver.max_iterations", 30, "-", "Newton iterations before the solve is declared failed",
          kind=INT, low=1, high=1000),
+    Spec("solver.energy_tolerance", 1e-5, "-", "where the box scheme has no equilibrium near the "
+         "energy's minimum (a nearly free valley), the step solves the energy's stationarity "
+         "instead, to this largest moment imbalance in units of K/length (docs/model.md §3)",
+         low=1e-12, high=1e-2),
 )
 
 SPECS: Mapping[str, Spec] = MappingProxyType({s.name: s for s in PARAMETERS})

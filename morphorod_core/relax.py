@@ -92,12 +92,14 @@ def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6):
     return apply
 
 
-def lowest_mode(quaternions, h, u_rest, K, loads):
+def lowest_mode(quaternions, h, u_rest, K, loads, band=None):
     """Smallest eigenvalue of the energy's Hessian in node rotations δ_1..δ_N (the clamp fixed)
     and its mode (N+1, 3), unit max-norm. Positive: a strict local minimum (stable). The Hessian
-    is block tridiagonal (:func:`_banded_hessian`), so this is a banded eigenproblem, O(N)."""
+    is block tridiagonal (:func:`_banded_hessian`, or ``band`` if given), so this is a banded
+    eigenproblem."""
     n = h.shape[0]
-    band = _banded_hessian(quaternions, h, u_rest, K, loads)
+    if band is None:
+        band = _banded_hessian(quaternions, h, u_rest, K, loads)
     w, V = scipy.linalg.eig_banded(band, lower=False, select="i", select_range=(0, 0))
     lam, vec = float(w[0]), V[:, 0]
     mode = np.zeros((n + 1, 3))
@@ -122,11 +124,22 @@ def is_stable(quaternions, h, u_rest, K, loads, rtol=1e-6) -> tuple[bool, float,
     """(stable, λ_min, mode): λ_min > −(rtol × the elastic scale + 10 |g|). The box scheme is
     stationary for the energy only to O(h²): the leftover gradient g bends the Hessian in
     right-trivialized rotations by O(|g|), which must not flag a near-null mode (an isotropic
-    rod turning its bending plane) as unstable."""
-    lam, mode = lowest_mode(quaternions, h, u_rest, K, loads)
+    rod turning its bending plane) as unstable. Decided by a banded Cholesky factorization of
+    the shifted Hessian (positive definite ⟺ λ_min > −slack); the mode is computed only for an
+    unstable state (``None`` when stable)."""
+    band = _banded_hessian(quaternions, h, u_rest, K, loads)
     g = energy_gradient(quaternions, h, u_rest, K, loads)[1]
     slack = rtol * stiffness_scale(h, K) + 10.0 * float(np.max(np.abs(g)))
-    return lam > -slack, lam, mode
+    shifted = band.copy()
+    shifted[-1] += slack
+    try:
+        scipy.linalg.cholesky_banded(shifted, lower=False)
+    except np.linalg.LinAlgError:
+        lam, mode = lowest_mode(quaternions, h, u_rest, K, loads, band=band)
+        return lam > -slack, lam, mode
+    lam = float(scipy.linalg.eigvals_banded(band, lower=False, select="i",
+                                            select_range=(0, 0))[0])
+    return True, lam, None
 
 
 # ------------------------------------------------------------------ anchored Newton (one flow step)
@@ -309,6 +322,75 @@ def minimize_energy(state, h, u_rest, K, loads, *, max_iter=400, gtol=1e-13):
     if not math.isfinite(norm) or norm > 1e3 * gtol:
         raise SolverError(f"energy minimization did not settle (|g| = {norm:.3e})", it, norm)
     return rod.RodState(q, balanced_moments(q, h, loads)), it, norm
+
+
+def newton_energy(state, h, u_rest, K, loads, *, tol=1e-5, max_iter=20):
+    """Newton on the energy's stationarity from ``state`` (a warm start): the equilibrium of
+    the discrete energy itself, which the shoot uses where the box scheme has no equilibrium
+    near the minimum (the nearly free azimuth of a hanging part, docs/model.md §3).
+
+    Steps solve (H + μ) δ = −g with the exact gradient and the banded Hessian by a banded
+    Cholesky factorization, μ = 1e-6 × the elastic scale, or where that is not positive definite
+    μ = is_stable's full slack (+ 10 |g|): a null mode (an isotropic rod turning about a
+    vertical clamp, bent by O(|g|) in right-trivialized rotations off the minimum) is then no
+    saddle, and that μ vanishes with |g| (Levenberg–Marquardt with μ ∝ |g|). The smaller shift
+    comes first because a nearly free mode converges only as λ/(λ + μ) per step. The
+    factorization succeeding is the stability check (as :func:`is_stable`); it is reused while
+    |g| falls fourfold per step (an iteration then costs one gradient). Steps backtrack until
+    the energy decreases (Armijo).
+
+    Converged when the largest moment imbalance |g| is below ``tol`` × m_ref (m_ref = K/ℓ, the
+    box scheme's moment scale): the finite-difference Hessian resolves a nearly free mode no
+    better than about 1e-10 of the stiffest one, so Newton stalls near 1e-6–1e-7 m_ref there,
+    still well below the O(h²) box/energy discrepancy (~1e-4) that sends a step here. Returns
+    (RodState with balanced moments, iterations, max |g| / m_ref); raises SolverError when
+    H + μ is not positive definite, no step lowers the energy, or ``max_iter`` is reached."""
+    n = h.shape[0]
+    m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+    gtol = tol * m_ref
+    shift = 1e-6 * stiffness_scale(h, K)
+    q = state.quaternions.copy()
+    e, g = energy_gradient(q, h, u_rest, K, loads)
+    norm = float(np.max(np.abs(g)))
+    chol = None
+    for it in range(max_iter + 1):
+        if chol is None:  # (also at a converged iterate: the stability check)
+            band = _banded_hessian(q, h, u_rest, K, loads)
+            for mu in (shift, shift + 10.0 * norm):
+                shifted = band.copy()
+                shifted[-1] += mu
+                try:
+                    chol = scipy.linalg.cholesky_banded(shifted, lower=False)
+                    break
+                except (np.linalg.LinAlgError, ValueError):
+                    continue
+            else:
+                raise SolverError("energy Newton: the Hessian is not positive definite (not "
+                                  "near a minimum)", it, norm / m_ref)
+        if norm < gtol:
+            return rod.RodState(q, balanced_moments(q, h, loads)), it, norm / m_ref
+        if it == max_iter:
+            break
+        d = scipy.linalg.cho_solve_banded((chol, False), -g[1:].reshape(-1))
+        slope = float(g[1:].reshape(-1) @ d)  # < 0: H positive definite
+        dv = np.zeros((n + 1, 3))
+        dv[1:] = d.reshape(n, 3)
+        alpha = min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
+        for _ in range(30):
+            q_t = quat_mul(q, quat_exp(alpha * dv))
+            q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
+            e_t, g_t = energy_gradient(q_t, h, u_rest, K, loads)
+            if e_t <= e + 1e-4 * alpha * slope:
+                break
+            alpha *= 0.5
+        else:
+            raise SolverError("energy Newton: no step lowers the energy", it, norm / m_ref)
+        norm_t = float(np.max(np.abs(g_t)))
+        if not norm_t < 0.25 * norm:
+            chol = None  # slow progress: a fresh Hessian at the new iterate
+        q, e, g, norm = q_t, e_t, g_t, norm_t
+    raise SolverError(f"energy Newton did not converge (|g| = {norm / m_ref:.3e} m_ref)",
+                      max_iter, norm / m_ref)
 
 
 def _newton_plain(x, h, u_rest, K, loads, tol, max_iter):

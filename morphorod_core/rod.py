@@ -39,7 +39,9 @@ class SolveInfo:
 
     A :meth:`Shoot.step` adds ``tip_displacement`` (m, how far the tip moved in the step) and
     ``snap_through`` (the quasi-static branch ended at a fold and the shoot went down the energy
-    to another stable equilibrium, docs/model.md §3).
+    to another stable equilibrium, docs/model.md §3). ``energy_minimum``: the state is a stable
+    minimum of the discrete energy where the box scheme has no equilibrium nearby (a nearly
+    free valley, §3); ``residual`` is then the box scheme's residual there.
     """
 
     iterations: int
@@ -48,6 +50,7 @@ class SolveInfo:
     wall_time: float
     tip_displacement: float = 0.0
     snap_through: bool = False
+    energy_minimum: bool = False
 
 
 @dataclass

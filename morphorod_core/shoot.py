@@ -298,10 +298,39 @@ class Shoot:
                                            time.perf_counter() - t_start)
         except SolverError:
             pass
+        return x, SolveInfo(iterations, self._box_residual(x, h, u_rest, K, loads), True,
+                            time.perf_counter() - t_start, energy_minimum=True)
+
+    def _energy_step(self, t1, h, u_rest, K, loads):
+        """(RodState, SolveInfo) of Newton on the energy from the warm start (relax.newton_energy),
+        or (None, None) if that fails (the box scheme's cascade then runs). Every
+        ``_BOX_RETRY``-th step the box scheme's Newton is tried from the result, and taken when
+        it converges nearby: the shoot is out of the valley."""
+        t_start = time.perf_counter()
+        try:
+            x, iterations, _ = relax.newton_energy(self._guess(t1), h, u_rest, K, loads,
+                                                   tol=self._params["solver.energy_tolerance"])
+        except SolverError:
+            return None, None
+        if self._steps % _BOX_RETRY == 0:
+            try:
+                polished, polish_info = solve_equilibrium(
+                    x, h, u_rest, K, loads, tol=self._params["solver.tolerance"],
+                    max_iter=min(10, self._params["solver.max_iterations"]))
+                if _max_turn(polished.quaternions, x.quaternions) < 0.1:
+                    return polished, SolveInfo(iterations + polish_info.iterations,
+                                               polish_info.residual, True,
+                                               time.perf_counter() - t_start)
+            except SolverError:
+                pass
+        return x, SolveInfo(iterations, self._box_residual(x, h, u_rest, K, loads), True,
+                            time.perf_counter() - t_start, energy_minimum=True)
+
+    def _box_residual(self, x, h, u_rest, K, loads) -> float:
+        """Largest scaled residual of the box scheme (rod.residual) at ``x``."""
         m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
-        norm = float(np.max(np.abs(rod_mod.residual(x, h, u_rest, K, rod_mod.contact_force_mid(
+        return float(np.max(np.abs(rod_mod.residual(x, h, u_rest, K, rod_mod.contact_force_mid(
             h, loads), m_ref)[0])))
-        return x, SolveInfo(iterations, norm, True, time.perf_counter() - t_start)
 
     def _advance_once(self, dt: float, snap: bool = False) -> dict:
         """One staggered step of length dt; returns the new state without committing it."""
@@ -358,7 +387,14 @@ class Shoot:
                     rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0),
                                                          h1, u_rest, K, loads)
         else:
-            rod, info = self._solve(self._guess(t1), h1, u_rest, K, loads)
+            rod, info = None, None
+            if self._last_solve.energy_minimum:
+                # the last step ended on the energy's minimum where the box scheme has no
+                # equilibrium (a nearly free valley): stay on the energy until the box scheme
+                # converges again, instead of failing its Newton every step
+                rod, info = self._energy_step(t1, h1, u_rest, K, loads)
+            if rod is None:
+                rod, info = self._solve(self._guess(t1), h1, u_rest, K, loads)
             if _max_turn(self._rod.quaternions, rod.quaternions) > _JUMP:
                 # a big move in one step: Newton may have jumped across a fold to a far branch;
                 # the shoot goes where the energy leads from where it was (overdamped, §3)
@@ -876,7 +912,8 @@ class Shoot:
                                     float(self._last_solve.converged),
                                     self._last_solve.wall_time,
                                     self._last_solve.tip_displacement,
-                                    float(self._last_solve.snap_through)]),
+                                    float(self._last_solve.snap_through),
+                                    float(self._last_solve.energy_minimum)]),
         }
         if self._prev is not None:
             d["prev_t"] = np.float64(self._prev[0])
@@ -906,6 +943,7 @@ class Shoot:
                       if bool(d["has_prev"]) else None)
         ls = d["last_solve"]
         extra = (float(ls[4]), bool(ls[5])) if ls.shape[0] >= 6 else ()
+        extra += (bool(ls[6]),) if ls.shape[0] >= 7 else ()
         self._last_solve = SolveInfo(int(ls[0]), float(ls[1]), bool(ls[2]), float(ls[3]), *extra)
         self._w = {name: np.array(d[f"w.{name}"]) for name in _TROPISMS}
         n_el, n_active = self._sigma.shape[0] - 1, self._statoliths.shape[0]
@@ -1029,6 +1067,7 @@ def _check_state(d: dict, params: ShootParams) -> None:
 
 
 _STABLE_START_MAX = 400  # elements up to which the initial state is checked on the Hessian
+_BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
 

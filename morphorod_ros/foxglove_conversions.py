@@ -245,6 +245,7 @@ DIAGNOSTICS_FIELDS = {
     "tip_jump_max": "number", "snap_throughs": "integer",
     "cpu_fraction": "number", "solver_iterations": ["integer", "string"],
     "solver_residual": ["number", "string"], "solver_converged": "boolean",
+    "solver_energy_minimum": "boolean",
     "solver_wall_time": ["number", "string"], "step_in_progress": "number", "paused": "boolean",
     "error": "string", "light": "string", "light_messages": "integer",
     "light_rejections": "integer",

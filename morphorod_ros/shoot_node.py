@@ -619,12 +619,14 @@ class ShootNode(Node):
                       else "n/a",
                       "solver_residual": float(failure.residual) if failure.residual is not None
                       else "n/a",
-                      "solver_converged": False, "solver_wall_time": "n/a"}
+                      "solver_converged": False, "solver_wall_time": "n/a",
+                      "solver_energy_minimum": False}
         else:
             solver = {"solver_iterations": solve.iterations,
                       "solver_residual": float(solve.residual),
                       "solver_converged": bool(solve.converged),
-                      "solver_wall_time": float(solve.wall_time)}
+                      "solver_wall_time": float(solve.wall_time),
+                      "solver_energy_minimum": bool(solve.energy_minimum)}
         light = shoot.light
         values = {
             "plant_time": shoot.t,

@@ -347,3 +347,64 @@ def test_a_fold_goes_to_the_energy_minimum_without_the_gradient_flow(monkeypatch
     info = shoot.step(90.0)
     assert info.snap_through and not calls
     assert info.tip_displacement == pytest.approx(0.0528, abs=2e-3) and shoot.tip[2] < -0.2
+
+
+def test_newton_on_the_energy_reaches_the_minimum_and_refuses_a_saddle():
+    """relax.newton_energy (issue 8 B): from the box scheme's equilibrium (O(h²) away) it
+    reaches the minimum that Levenberg–Marquardt finds, to its tolerance in units of K/ℓ
+    (a tilted clamp: no symmetry, a unique minimum); from the straight saddle past buckling
+    the Hessian is not positive definite and it refuses."""
+    tilted = Shoot(ShootParams.paper_constant(length=0.2, base_direction=[1.0, 0.0, 1.0]),
+                   n_elements=24)
+    h, u, K, loads = _inputs(tilted)
+    start = tilted._rod
+    x, iterations, imbalance = relax.newton_energy(start, h, u, K, loads, tol=1e-8)
+    m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+    g = relax.energy_gradient(x.quaternions, h, u, K, loads)[1]
+    assert imbalance < 1e-8 and np.max(np.abs(g)) / m_ref == pytest.approx(imbalance)
+    assert 1 <= iterations <= 20
+    lm = relax.minimize_energy(start, h, u, K, loads)[0]
+    assert np.max(np.abs(centerline(x.quaternions, h) - centerline(lm.quaternions, h))) < 1e-6
+    assert relax.is_stable(x.quaternions, h, u, K, loads)[0]
+    shoot = Shoot(ShootParams.paper_constant(length=0.2), n_elements=24)
+    h, u, K, loads = _inputs(shoot)
+    straight = rod_module.solve_equilibrium(straight_state(24, shoot.quaternions[0]), h, u, K,
+                                            loads)[0]
+    with pytest.raises(SolverError, match="not positive definite"):
+        relax.newton_energy(straight, h, u, K, loads)
+
+
+def test_in_a_nearly_free_valley_the_steps_stay_on_the_energy(monkeypatch):
+    """Issue 8 B: paper_growing at day 8.476 (saved right after a step that kept the energy's
+    minimum): the box scheme has no equilibrium near the minimum for many steps while the
+    hanging tip swings. Old: every step failed the box Newton three times and ran
+    Levenberg–Marquardt from the last state (60–140 ms a step). Now the steps solve the
+    energy's stationarity from the warm start: no minimization, the same states (the old code
+    gives this tip to 0.01 mm), each a stable minimum with its moment imbalance below
+    solver.energy_tolerance."""
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
+    assert shoot.last_solve.residual > shoot.params["solver.tolerance"]  # a kept minimum
+    calls = []
+    original = relax.minimize_energy
+
+    def counted(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(relax, "minimize_energy", counted)
+    checked = 0
+    for _ in range(4):
+        n = shoot.n_elements
+        info = shoot.step(90.0)
+        assert info.converged and not info.snap_through
+        if shoot.n_elements != n:
+            continue  # the mesh changed after the solve (new nodes are interpolated)
+        checked += 1
+        h, u, K, loads = _inputs(shoot)
+        m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+        g = relax.energy_gradient(shoot.quaternions, h, u, K, loads)[1]
+        assert np.max(np.abs(g)) < shoot.params["solver.energy_tolerance"] * m_ref
+        assert relax.is_stable(shoot.quaternions, h, u, K, loads)[0]
+    assert checked >= 2 and not calls
+    # the tip the old code reached by four minimizations
+    assert shoot.tip == pytest.approx([-0.298695, -0.069218, -0.386935], abs=1e-4)
