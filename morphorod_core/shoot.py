@@ -11,6 +11,7 @@ order in time is about 3.2, ``backward_euler`` is the reference's first-order sc
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import json
@@ -739,6 +740,32 @@ class Shoot:
         self._u_rest = np.insert(self._u_rest, at, self._u_rest[bent], axis=0)
         self._prev = None
         return True
+
+    def subdivided(self, levels: int = 1) -> "Shoot":
+        """A copy of this shoot whose mature elements are halved ``levels`` times while longer
+        than max_element_length (each piece keeps u*, which subdivides the rest helix exactly;
+        stiffness at the pieces' own material points), put at the energy's minimum reached
+        from this state
+        (relax.minimize_energy). ``levels=0`` only minimizes. For checking how well the graded
+        mesh resolves the mature part: compare the tips of ``subdivided(0)`` and
+        ``subdivided(2)`` (scripts/benchmark_growing.py). Raises SolverError."""
+        if isinstance(levels, bool) or not isinstance(levels, (int, np.integer)) \
+                or not 0 <= levels <= 8:
+            raise ValueError(f"levels must be an integer in [0, 8], got {levels!r}")
+        new = copy.deepcopy(self)
+        for _ in range(int(levels)):
+            k = new._first_active
+            if k < 1:
+                break
+            h = new._kin.element_lengths_sigma(new._sigma[:k + 1], new._t)
+            new._bisect_bent(np.concatenate([[0.0], np.cumsum(h)]), np.full(k, np.inf), 0.0)
+        h, K, loads = new._mechanics_inputs(new._sigma, new._t, new._first_active)
+        x, iterations, _ = relax.minimize_energy(new._rod, h, new._u_rest, K, loads)
+        new._rod, new._prev = x, None
+        new._last_solve = SolveInfo(iterations, new._box_residual(x, h, new._u_rest, K, loads),
+                                    True, 0.0, energy_minimum=True)
+        new._refresh_geometry(h)
+        return new
 
     # ------------------------------------------------------------------ geometry cache
     def _refresh_geometry(self, h, frames=None, positions=None) -> None:

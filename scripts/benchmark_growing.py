@@ -8,7 +8,9 @@ disturb far less than wall time; wall ms shown too), Newton iterations per step 
 mesh (``mesh.grading = 1``) over the first ``--compare-days`` days in the same process and
 prints the tip distance between the two runs (hourly, relative to the shoot's length) and the
 shape at the end of that window (largest distance between the centrelines at equal arc length).
-The targets and whether each holds are printed last; all figures come from this invocation.
+The resolution of the graded mesh at the last day is checked by halving every mature element
+three times (Shoot.subdivided) and comparing the energy minima. The targets and whether each
+holds are printed last; all figures come from this invocation.
 
     ./dev py scripts/benchmark_growing.py                 # 30 days (several minutes)
     ./dev py scripts/benchmark_growing.py --days 4 --compare-days 1
@@ -84,7 +86,23 @@ def run(params: ShootParams, days: float, n_elements: int, compare_days: float, 
             day_counts, day_wall, day_cpu, day_steps, day_iters = [], 0.0, 0.0, 0, 0
             if save_dir:
                 shoot.save(os.path.join(save_dir, f"day{round(shoot.t / DAY):02d}.npz"))
-    return rows, tips, shape
+    return rows, tips, shape, shoot
+
+
+def resolution(shoot, levels: int = 3) -> str:
+    """How well the graded mesh resolves the final state: the energy minima on this mesh and
+    on the mesh with every mature element halved ``levels`` times (Shoot.subdivided)."""
+    t0 = time.process_time()
+    coarse, fine = shoot.subdivided(0), shoot.subdivided(levels)
+    max_len = shoot.params["max_element_length"]
+    refined = int(np.sum(np.ceil(np.diff(shoot.arclength) / max_len - 1e-9)))
+    d_tip = float(np.linalg.norm(coarse.tip - fine.tip))
+    d_shape = shape_distance((fine.arclength, fine.positions), (coarse.arclength, coarse.positions))
+    return (f"resolution at day {shoot.t / DAY:g}: {shoot.n_elements} elements (fully refined: "
+            f"about {refined}); halving the mature elements {levels} times ({fine.n_elements} "
+            f"elements) moves the energy minimum's tip by {1e3 * d_tip:.2f} mm = "
+            f"{100 * d_tip / shoot.length:.3f} % of the length, the centreline by at most "
+            f"{1e3 * d_shape:.2f} mm ({time.process_time() - t0:.1f} s CPU)")
 
 
 def shape_distance(a, b) -> float:
@@ -112,8 +130,12 @@ def main(argv=None) -> int:
     print(f"graded mesh: mesh.grading {params['mesh.grading']:g}, mesh.max_length "
           f"{params['mesh.max_length']:g} m, mesh.fine_length {params['mesh.fine_length']:g} m, "
           f"max_element_length {params['max_element_length']:g} m, dt {params['time_step']:g} s")
-    rows, tips_g, shape_g = run(params, args.days, args.n_elements, args.compare_days,
-                                save_dir=args.save)
+    rows, tips_g, shape_g, final = run(params, args.days, args.n_elements, args.compare_days,
+                                       save_dir=args.save)
+    try:
+        print("\n" + resolution(final))
+    except MorphorodError as exc:
+        print(f"\nresolution check failed: {exc}")
     ok = abs(rows[-1]["day"] - args.days) < 1e-6 if rows else False
     if not ok:
         print(f"\nthe graded run did not reach {args.days:g} days")
@@ -129,7 +151,8 @@ def main(argv=None) -> int:
     if args.compare_days > 0:
         print(f"\nfully refined mesh (mesh.grading 1), first {args.compare_days:g} days:")
         refined = params.replace(**{"mesh.grading": 1.0})
-        _, tips_r, shape_r = run(refined, args.compare_days, args.n_elements, args.compare_days)
+        _, tips_r, shape_r, _ = run(refined, args.compare_days, args.n_elements,
+                                    args.compare_days)
         err = [float(np.linalg.norm(tg - tr)) / lg
                for (_, lg, tg), (_, _, tr) in zip(tips_g, tips_r)]
         worst = int(np.argmax(err))

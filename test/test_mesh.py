@@ -271,3 +271,37 @@ def test_merged_elements_count_as_themselves_in_the_element_limit(monkeypatch):
     monkeypatch.setattr(shoot_module, "MAX_ELEMENTS", 100)
     assert shoot._growth_substeps(3600.0) == 1
     shoot.advance(3600.0)
+
+
+def test_subdivided_splits_every_merged_element_and_keeps_the_kept_nodes():
+    """Shoot.subdivided (issue 8 B, the graded mesh's resolution check): each level halves
+    every mature element still longer than max_element_length, the old material points stay nodes and
+    the rest helix is subdivided exactly (each half keeps u*); the result is an energy minimum
+    close to the graded one."""
+    from morphorod_core import relax
+    base = dict(time_step=900.0, max_element_length=2e-3, **{"mesh.max_length": 0.01,
+                                                             "mesh.fine_length": 2e-3})
+    shoot = Shoot(ShootParams.paper_growing(**base, **{"mesh.grading": 1.3}), n_elements=40)
+    shoot.advance(24 * HOUR)
+    k = shoot.first_growing_element
+    long_ = np.diff(shoot.arclength[:k + 1]) > 2e-3 * (1 + 1e-9)
+    assert long_.sum() >= 5  # there are merged elements to split
+    same = shoot.subdivided(0)
+    fine = shoot.subdivided(2)
+    assert same.n_elements == shoot.n_elements and shoot.n_elements == shoot.subdivided(0).n_elements
+    h = np.diff(shoot.arclength[:k + 1])
+    pieces = np.where(h > 4e-3 * (1 + 1e-9), 4, np.where(long_, 2, 1))  # halved while > 2 mm
+    assert fine.n_elements == shoot.n_elements + int(np.sum(pieces - 1))
+    assert np.all(np.isin(shoot.material_coordinates, fine.material_coordinates))
+    j = np.searchsorted(fine.material_coordinates, shoot.material_coordinates[:k])
+    for i in np.flatnonzero(long_):  # the pieces of element i keep its u*
+        assert np.array_equal(fine.rest_curvature[j[i]:j[i] + pieces[i]],
+                              np.tile(shoot.rest_curvature[i], (pieces[i], 1)))
+    for s in (same, fine):
+        assert s.last_solve.energy_minimum
+        h, K, loads = s._mechanics_inputs(s._sigma, s.t, s._first_active)
+        assert relax.is_stable(s.quaternions, h, s.rest_curvature, K, loads)[0]
+    assert np.linalg.norm(fine.tip - same.tip) < 1e-3 * shoot.length
+    assert shoot.t == fine.t and shoot.n_elements == len(shoot.material_coordinates) - 1
+    with pytest.raises(ValueError, match="levels"):
+        shoot.subdivided(-1)
