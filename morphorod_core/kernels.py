@@ -616,6 +616,59 @@ def extrapolate(q_prev, q_cur, m_prev, m_cur, ratio):
 
 
 @_jit
+def max_turn(qa, qb):
+    """shoot._max_turn: the largest rotation angle (rad) between corresponding node frames."""
+    worst = 0.0
+    qc = np.empty(4)
+    rel = np.empty(4)
+    d = np.empty(3)
+    for k in range(qa.shape[0]):
+        qc[0], qc[1], qc[2], qc[3] = -qa[k, 0], -qa[k, 1], -qa[k, 2], qa[k, 3]
+        _quat_mul(qc, qb[k], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], d)
+        worst = max(worst, math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+    return worst
+
+
+@_jit
+def extrapolate_quadratic(q_a, q_b, q_c, m_a, m_b, m_c, la, lb, lc, max_rotation):
+    """Shoot._guess's quadratic (shoot._extrapolate_quadratic): frames q_c exp(la log(q_c⁻¹ q_a)
+    + lb log(q_c⁻¹ q_b)) (base kept), moments la m_a + lb m_b + lc m_c. Status 1 (nothing
+    extrapolated) if a frame turned more than ``max_rotation`` from b to c, 2 from a to b."""
+    n = q_c.shape[0]
+    q = np.empty_like(q_c)
+    m = np.empty_like(m_c)
+    cc = np.empty(4)
+    bc = np.empty(4)
+    rel = np.empty(4)
+    da = np.empty(3)
+    db = np.empty(3)
+    dab = np.empty(3)
+    ex = np.empty(4)
+    lim2 = max_rotation * max_rotation
+    for k in range(n):
+        cc[0], cc[1], cc[2], cc[3] = -q_c[k, 0], -q_c[k, 1], -q_c[k, 2], q_c[k, 3]
+        _quat_mul(cc, q_b[k], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], db)
+        if db[0] * db[0] + db[1] * db[1] + db[2] * db[2] > lim2:
+            return q, m, 1
+        bc[0], bc[1], bc[2], bc[3] = -q_b[k, 0], -q_b[k, 1], -q_b[k, 2], q_b[k, 3]
+        _quat_mul(bc, q_a[k], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], dab)
+        if dab[0] * dab[0] + dab[1] * dab[1] + dab[2] * dab[2] > lim2:
+            return q, m, 2
+        _quat_mul(cc, q_a[k], rel)
+        _quat_log(rel[0], rel[1], rel[2], rel[3], da)
+        _quat_exp(la * da[0] + lb * db[0], la * da[1] + lb * db[1], la * da[2] + lb * db[2], ex)
+        _quat_mul(q_c[k], ex, q[k])
+        for i in range(3):
+            m[k, i] = la * m_a[k, i] + lb * m_b[k, i] + lc * m_c[k, i]
+    for i in range(4):
+        q[0, i] = q_c[0, i]
+    return q, m, 0
+
+
+@_jit
 def lamp_stimulus(nodes, R, far, lamps, inten, radius, half, out):
     """phototropism.light_vector + point_phototropic_stimulus for the last ``len(R)`` elements:
     the light vector at each element's midpoint (``far`` already weighted), the lamps' distance
@@ -912,6 +965,8 @@ def _call_each() -> None:
     Rm[:] = np.eye(3)
     centerline(phi, Rm, h, np.zeros(3))
     extrapolate(q, q, m, m, 1.0)
+    extrapolate_quadratic(q, q, q, m, m, m, 1.0, 1.0, 1.0, 0.2)
+    max_turn(q, q)
     up = np.zeros((n, 3))
     up[:, 2] = 1.0
     relax_statoliths_lagrange(up, np.array([0.0, 1.0]), np.stack([up, up]), 0.0, 1.0, 1.0, 0.25)

@@ -177,14 +177,43 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     monkeypatch.setattr(kernels, "ENABLED", False)
     ref = rod.centerline(x.quaternions, h, base=base)
     assert np.allclose(got, ref, rtol=0, atol=1e-15)
-    prev, *_ = _problem(13, 9, 0.3)
+    # warm start: states along a smooth motion (frames turning ~0.02 rad a step, the moments
+    # moving), extrapolated linearly (two states) and quadratically (three), compiled and numpy
+    rng = np.random.default_rng(4)
+    spin = 0.01 * rng.standard_normal((14, 3))
+    spin[0] = 0.0
+    dm = 1e-6 * rng.standard_normal((14, 3))
+
+    def state(k):
+        return RodState(quat_mul(x.quaternions, quat_exp(k * spin + 0.3 * k * k * spin[::-1])),
+                        x.moments + k * dm + 0.2 * k * k * dm[::-1])
+
+    cur, prev, older = state(0.0), state(-1.0), state(-2.5)
     shoot = _Shoot.__new__(_Shoot)  # only the fields _guess reads
-    shoot._rod, shoot._prev, shoot._t = x, (10.0, prev), 100.0
-    ref = shoot._guess(190.0)
-    q, m = kernels.extrapolate(prev.quaternions, x.quaternions, prev.moments, x.moments, 1.0)
-    assert np.allclose(q, ref.quaternions, rtol=0, atol=1e-14)
-    assert np.array_equal(q[0], x.quaternions[0])
-    assert np.allclose(m, ref.moments, rtol=0, atol=1e-20)
+    shoot._rod, shoot._t = cur, 100.0
+    for past in (None, (75.0, older)):
+        shoot._prev = (90.0, prev, past)
+        monkeypatch.setattr(kernels, "ENABLED", False)
+        ref = shoot._guess(110.0)
+        monkeypatch.setattr(kernels, "ENABLED", True)
+        got = shoot._guess(110.0)
+        assert np.allclose(got.quaternions, ref.quaternions, rtol=0, atol=1e-14)
+        assert np.array_equal(got.quaternions[0], cur.quaternions[0])
+        assert np.allclose(got.moments, ref.moments, rtol=0, atol=1e-20)
+        assert np.max(np.abs(got.quaternions - cur.quaternions)) > 1e-3  # it did extrapolate
+    # the quadratic reproduces a quadratic path of the moments exactly
+    exact = state(1.0).moments
+    assert np.allclose(got.moments, exact, rtol=0, atol=1e-18)
+    # no extrapolation across a jump (a frame turning more than 0.2 rad in the last step)
+    jump = RodState(quat_mul(cur.quaternions, quat_exp(np.tile([0.0, 0.3, 0.0], (14, 1)))),
+                    cur.moments)
+    for enabled in (False, True):
+        monkeypatch.setattr(kernels, "ENABLED", enabled)
+        for past in (None, (75.0, older)):
+            shoot._prev = (90.0, jump, past)
+            assert np.array_equal(shoot._guess(110.0).quaternions, cur.quaternions)
+    q, m = kernels.extrapolate(prev.quaternions, cur.quaternions, prev.moments, cur.moments, 1.0)
+    assert np.array_equal(q[0], cur.quaternions[0])
 
 
 def test_a_kernel_that_cannot_compile_falls_back_to_numpy(monkeypatch):

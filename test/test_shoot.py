@@ -173,7 +173,9 @@ def test_failed_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
     shoot = Shoot(ShootParams.paper_growing(), n_elements=16)
     shoot.advance(HOUR)
     before = (shoot.t, shoot.positions, shoot.rest_curvature, shoot.n_elements)
-    shoot.update_params(**{"solver.max_iterations": 1, "solver.tolerance": 1e-15})
+    # one Newton iteration cannot follow a sudden 10 mN sideways pull on the tip
+    shoot.update_params(**{"solver.max_iterations": 1, "solver.tolerance": 1e-15,
+                           "perturbation.tip_force": [1e-2, 0.0, 0.0]})
     monkeypatch.setattr(relax, "descend", no_descent)  # the last retries fail as well
     monkeypatch.setattr(relax, "minimize_energy", no_descent)
     with pytest.raises(SolverError, match="failed even when split"):
@@ -181,7 +183,8 @@ def test_failed_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
     assert shoot.t == before[0] and shoot.n_elements == before[3]
     assert np.array_equal(shoot.positions, before[1])
     assert np.array_equal(shoot.rest_curvature, before[2])
-    shoot.update_params(**{"solver.max_iterations": 30, "solver.tolerance": 1e-10})
+    shoot.update_params(**{"solver.max_iterations": 30, "solver.tolerance": 1e-10,
+                           "perturbation.tip_force": [0.0, 0.0, 0.0]})
     shoot.step(600.0)
     assert shoot.t == before[0] + 600.0
 
