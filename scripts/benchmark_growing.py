@@ -10,7 +10,8 @@ prints the tip distance between the two runs (hourly, relative to the shoot's le
 shape at the end of that window (largest distance between the centrelines at equal arc length).
 The resolution of the graded mesh at the last day is checked by halving every mature element
 three times (Shoot.subdivided) and comparing the energy minima. The targets and whether each
-holds are printed last; all figures come from this invocation.
+holds are printed last, with the cost per step and element and the RSS growth once glibc's
+malloc_trim(0) has returned the heap's free pages; all figures come from this invocation.
 
     ./dev py scripts/benchmark_growing.py                 # 30 days (several minutes)
     ./dev py scripts/benchmark_growing.py --days 4 --compare-days 1
@@ -19,6 +20,7 @@ holds are printed last; all figures come from this invocation.
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import sys
 import time
@@ -41,6 +43,16 @@ def rss_mb() -> float:
     except OSError:
         pass
     return 0.0
+
+
+def trimmed_rss_mb() -> float:
+    """RSS after glibc's malloc_trim(0) returns the allocator's free pages to the system (the
+    process's live memory without the heap's retained high-water mark); RSS where unavailable."""
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+    return rss_mb()
 
 
 def run(params: ShootParams, days: float, n_elements: int, compare_days: float, log=True,
@@ -76,6 +88,9 @@ def run(params: ShootParams, days: float, n_elements: int, compare_days: float, 
                        ms=1e3 * day_cpu / max(day_steps, 1),
                        wall=1e3 * day_wall / max(day_steps, 1), iters=day_iters / max(day_steps, 1),
                        rss=rss_mb(), length=shoot.length)
+            # (trimmed at day 1 and at the end only, after the raw figure: an intervention)
+            ends = abs(row["day"] - 1.0) < 1e-9 or hour == hours_total
+            row["rss_trimmed"] = trimmed_rss_mb() if ends else row["rss"]
             rows.append(row)
             if log:
                 print(f"  day {row['day']:5.1f}  N {row['n']:5d} (mean {row['n_mean']:5.1f}, "
@@ -146,6 +161,11 @@ def main(argv=None) -> int:
           f"at the end of the day {last['n']} / {day1['n']} (target <= 2); CPU ms/step {last['ms']:.2f} / {day1['ms']:.2f} "
           f"= {last['ms'] / day1['ms']:.2f} (target <= 2); RSS growth "
           f"{last['rss'] - day1['rss']:+.1f} MB (target <= 30)")
+    print(f"per element: CPU µs per step and element {1e3 * last['ms'] / last['n_mean']:.1f} / "
+          f"{1e3 * day1['ms'] / day1['n_mean']:.1f} = "
+          f"{(last['ms'] / last['n_mean']) / (day1['ms'] / day1['n_mean']):.2f}; RSS growth after "
+          f"malloc_trim(0) {last['rss_trimmed'] - day1['rss_trimmed']:+.1f} MB (the rest is "
+          "the allocator's retained heap)")
     ok &= last["n_mean"] <= 2 * day1["n_mean"] and last["ms"] <= 2 * day1["ms"] \
         and last["rss"] - day1["rss"] <= 30.0
     if args.compare_days > 0:
