@@ -6,7 +6,8 @@ wall seconds it starts a tick of ``time_scale / rate`` plant seconds in sub-step
 ``time_step``, works on it for at most one tick period (a wall-clock budget with sub-step
 granularity), then publishes. A tick that does not fit its budget goes on in the next slice, so
 a slow machine publishes at the requested rate with a smaller real-time factor instead of
-freezing, and no backlog builds up.
+freezing. Time lost to a transient (one slow step, such as a snap-through) is made up by the
+next ticks starting at once, up to :data:`CATCH_UP` seconds of it; no longer backlog builds up.
 
 The executor thread (services, parameter callbacks, subscriptions) never touches the live shoot:
 it posts commands, which the worker runs between two sub-steps (a step in progress always
@@ -35,6 +36,10 @@ from morphorod_core.shoot import Shoot
 RATE_SPAN = 5.0
 #: Longest single wait of the worker: it re-checks its stop flag at least this often (s).
 _MAX_WAIT = 0.25
+#: Wall seconds behind schedule that the loop still makes up (ticks back to back); beyond
+#: this the lost time is dropped, so a persistently slow machine builds no backlog.
+CATCH_UP = 1.0
+
 #: The falling-behind warning is logged at most once per this many seconds.
 PACE_WARNING_PERIOD = 10.0
 #: Most plant-time sub-steps one tick may plan (a float count beyond this is a parameter error).
@@ -254,7 +259,10 @@ class SimulationLoop:
             self._plan = [n_sub, sub]
             self._tick_start = now
             period = 1.0 / self.rate
-            self._next_tick = max(self._next_tick + period, now) if period < 1e9 else now + 1e9
+            # a tick late by a transient (one slow step: a snap-through) is made up by starting
+            # the next ones at once, up to CATCH_UP s behind; more is dropped (no backlog)
+            self._next_tick = (max(self._next_tick + period, now - CATCH_UP) if period < 1e9
+                               else now + 1e9)
         self._slice()
 
     def _slice(self) -> None:

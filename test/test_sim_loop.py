@@ -132,3 +132,32 @@ def test_works_with_a_standard_logger():
     loop = SimulationLoop(Shoot(n_elements=4), 10.0, 600.0, lambda s: None,
                           logging.getLogger("morphorod.test"))
     assert loop.call(lambda lp: lp.shoot.t, 1.0).value == 0.0  # not started: runs in the caller
+
+
+def test_time_lost_to_one_slow_step_is_made_up(monkeypatch):
+    """Issue 8 B: a snap-through step of 0.1–0.5 s used to cost its ticks' plant time for good
+    (paper_growing at 7200x held 0.93 of the rate); the next ticks now start at once until the
+    schedule is caught up (CATCH_UP), so one slow step leaves no lasting deficit."""
+    publishes = []
+    loop = SimulationLoop(Shoot(n_elements=8), 20.0, 3600.0,
+                          lambda s: publishes.append((time.monotonic(), s.t)), Log())
+    real = Shoot.step
+    calls = []
+
+    def step(self, dt=None):
+        calls.append(1)
+        if len(calls) == 12:
+            time.sleep(0.6)  # one slow step: 12 ticks' worth of wall time
+        return real(self, dt)
+
+    monkeypatch.setattr(Shoot, "step", step)
+    loop.start()
+    try:
+        wait(lambda: len(calls) > 12, 30)
+        stalled = time.monotonic()
+        wait(lambda: time.monotonic() > stalled + 2.0)
+        (w0, t0), (w1, t1) = publishes[2], publishes[-1]
+        lag = (w1 - w0) - (t1 - t0) / 3600.0  # wall seconds behind the requested rate
+    finally:
+        assert loop.stop()
+    assert lag < 0.3, lag  # without the catch-up: >= 0.6 s
