@@ -101,27 +101,6 @@ def _quat_to_matrix(q, R):
 
 
 @_jit
-def _skew(v0, v1, v2, S):
-    S[0, 0] = 0.0
-    S[0, 1] = -v2
-    S[0, 2] = v1
-    S[1, 0] = v2
-    S[1, 1] = 0.0
-    S[1, 2] = -v0
-    S[2, 0] = -v1
-    S[2, 1] = v0
-    S[2, 2] = 0.0
-
-
-@_jit
-def _matmul3(A, B, C):
-    """C = A @ B for 3×3 (C must not alias A or B)."""
-    for i in range(3):
-        for j in range(3):
-            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
-
-
-@_jit
 def _chord_coefficients(p0, p1, p2):
     """rod._chord_coefficients: θ², w2(θ), g(θ)."""
     theta2 = p0 * p0 + p1 * p1 + p2 * p2
@@ -138,53 +117,202 @@ def _chord_coefficients(p0, p1, p2):
     return theta2, w2, g
 
 
+# ----------------------------------------------------------------------------- value tuples
+# The per-element routines work on value tuples (a 3×3 matrix is a row-major 9-tuple):
+# scratch-array views cost ~25 ns per 3×3 product in reference counting and aliasing,
+# tuples ~2 ns.
+@_jit
+def _t_qmul(p, q):
+    """_quat_mul on 4-tuples."""
+    px, py, pz, pw = p
+    qx, qy, qz, qw = q
+    return (pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
+            pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz)
+
+
+@_jit
+def _t_qlog(q):
+    """_quat_log (rotations.quat_log) of a 4-tuple."""
+    x, y, z, w = q
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    sn = math.sqrt(x * x + y * y + z * z)
+    theta = 2.0 * math.atan2(sn, w)
+    if sn < 0.5e-4:
+        k = (2.0 / w) * (1.0 - sn * sn / (3.0 * (w * w)))
+    else:
+        k = theta / sn
+    return x * k, y * k, z * k
+
+
+@_jit
+def _t_qexp(p0, p1, p2):
+    """_quat_exp (rotations.quat_exp) as a 4-tuple."""
+    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+    half = 0.5 * theta
+    if theta < 1e-4:
+        k = 0.5 - theta * theta / 48.0
+    else:
+        k = math.sin(half) / theta
+    return p0 * k, p1 * k, p2 * k, math.cos(half)
+
+
+@_jit
+def _t_qmat(q):
+    """_quat_to_matrix of a 4-tuple."""
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
+
+
+@_jit
+def _t_mm(a, b):
+    """a @ b."""
+    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
+            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
+            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
+            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
+
+
+@_jit
+def _t_mm_bt(a, b):
+    """a @ bᵀ."""
+    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2], a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
+            a[0] * b[6] + a[1] * b[7] + a[2] * b[8], a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
+            a[3] * b[3] + a[4] * b[4] + a[5] * b[5], a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
+            a[6] * b[0] + a[7] * b[1] + a[8] * b[2], a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
+            a[6] * b[6] + a[7] * b[7] + a[8] * b[8])
+
+
+@_jit
+def _t_lin(a, sa, b, sb):
+    """sa a + sb b."""
+    return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
+            sa * a[3] + sb * b[3], sa * a[4] + sb * b[4], sa * a[5] + sb * b[5],
+            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7], sa * a[8] + sb * b[8])
+
+
+@_jit
+def _t_so3(p0, p1, p2, a, b):
+    """I + a [p]× + b [p]×² (the form of J_r and J_r⁻¹)."""
+    x00, x11, x22 = -(p1 * p1 + p2 * p2), -(p0 * p0 + p2 * p2), -(p0 * p0 + p1 * p1)
+    x01, x02, x12 = p0 * p1, p0 * p2, p1 * p2
+    return (1.0 + b * x00, -a * p2 + b * x01, a * p1 + b * x02,
+            a * p2 + b * x01, 1.0 + b * x11, -a * p0 + b * x12,
+            -a * p1 + b * x02, a * p0 + b * x12, 1.0 + b * x22)
+
+
+@_jit
+def _t_right_jacobian(p0, p1, p2):
+    """rotations.right_jacobian: I − a [φ]× + b [φ]×² (series below 1e-4 rad)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-4:
+        a = 0.5 - theta2 / 24.0
+        b = 1.0 / 6.0 - theta2 / 120.0
+    else:
+        a = (1.0 - math.cos(theta)) / (theta * theta)
+        b = (theta - math.sin(theta)) / (theta * theta * theta)
+    return _t_so3(p0, p1, p2, -a, b)
+
+
+@_jit
+def _t_right_jacobian_inv(p0, p1, p2):
+    """rotations.right_jacobian_inv: I + ½ [φ]× + c [φ]×² (series below 1e-4 rad)."""
+    theta2 = p0 * p0 + p1 * p1 + p2 * p2
+    theta = math.sqrt(theta2)
+    if theta < 1e-4:
+        c = 1.0 / 12.0 + theta2 / 720.0
+    else:
+        c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+    return _t_so3(p0, p1, p2, 0.5, c)
+
+
+@_jit
+def _t_tr(a):
+    """aᵀ."""
+    return (a[0], a[3], a[6], a[1], a[4], a[7], a[2], a[5], a[8])
+
+
+@_jit
+def _t_scale(a, s):
+    """s a."""
+    return (s * a[0], s * a[1], s * a[2], s * a[3], s * a[4], s * a[5], s * a[6], s * a[7],
+            s * a[8])
+
+
+@_jit
+def _t_scale_rows(a, s0, s1, s2):
+    """diag(s0, s1, s2) a."""
+    return (s0 * a[0], s0 * a[1], s0 * a[2], s1 * a[3], s1 * a[4], s1 * a[5], s2 * a[6],
+            s2 * a[7], s2 * a[8])
+
+
+@_jit
+def _t_skew(v0, v1, v2):
+    """[v]×."""
+    return (0.0, -v2, v1, v2, 0.0, -v0, -v1, v0, 0.0)
+
+
+@_jit
+def _t_store(out, e, a):
+    """out[e] = a for out (n, 3, 3)."""
+    out[e, 0, 0], out[e, 0, 1], out[e, 0, 2] = a[0], a[1], a[2]
+    out[e, 1, 0], out[e, 1, 1], out[e, 1, 2] = a[3], a[4], a[5]
+    out[e, 2, 0], out[e, 2, 1], out[e, 2, 2] = a[6], a[7], a[8]
+
+
 # ----------------------------------------------------------------------------- residual
 @_jit
-def residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, scratch4):
+def residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm):
     """rod.residual: fills res (N, 6), phi (N, 3), Rm (N, 3, 3); returns (max |r|, Σ r²)."""
     n = h.shape[0]
-    qc = scratch4[0]
-    rel = scratch4[1]
-    ex = scratch4[2]
-    qm = scratch4[3]
     norm = 0.0
     merit = 0.0
+    qb = (q[0, 0], q[0, 1], q[0, 2], q[0, 3])
     for e in range(n):
-        qc[0] = -q[e, 0]
-        qc[1] = -q[e, 1]
-        qc[2] = -q[e, 2]
-        qc[3] = q[e, 3]
-        _quat_mul(qc, q[e + 1], rel)
-        _quat_log(rel[0], rel[1], rel[2], rel[3], phi[e])
-        p0, p1, p2 = phi[e, 0], phi[e, 1], phi[e, 2]
-        _quat_exp(0.5 * p0, 0.5 * p1, 0.5 * p2, ex)
-        _quat_mul(q[e], ex, qm)
-        R = Rm[e]
-        _quat_to_matrix(qm, R)
+        qa = qb
+        qb = (q[e + 1, 0], q[e + 1, 1], q[e + 1, 2], q[e + 1, 3])
+        p0, p1, p2 = _t_qlog(_t_qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb))
+        R = _t_qmat(_t_qmul(qa, _t_qexp(0.5 * p0, 0.5 * p1, 0.5 * p2)))
+        phi[e, 0], phi[e, 1], phi[e, 2] = p0, p1, p2
+        _t_store(Rm, e, R)
         M0 = 0.5 * (m[e, 0] + m[e + 1, 0])
         M1 = 0.5 * (m[e, 1] + m[e + 1, 1])
         M2 = 0.5 * (m[e, 2] + m[e + 1, 2])
         he = h[e]
-        for i in range(3):
-            mu = R[0, i] * M0 + R[1, i] * M1 + R[2, i] * M2  # R_midᵀ M̄
-            res[e, i] = phi[e, i] - he * (u_rest[e, i] + mu / K[e, i])
+        # R_midᵀ M̄
+        mu0 = R[0] * M0 + R[3] * M1 + R[6] * M2
+        mu1 = R[1] * M0 + R[4] * M1 + R[7] * M2
+        mu2 = R[2] * M0 + R[5] * M1 + R[8] * M2
+        r0 = p0 - he * (u_rest[e, 0] + mu0 / K[e, 0])
+        r1 = p1 - he * (u_rest[e, 1] + mu1 / K[e, 1])
+        r2 = p2 - he * (u_rest[e, 2] + mu2 / K[e, 2])
         theta2, w2, _ = _chord_coefficients(p0, p1, p2)
         c0 = w2 * p0 * p2
         c1 = w2 * p1 * p2
         c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
-        d0 = R[0, 0] * c0 + R[0, 1] * c1 + R[0, 2] * c2
-        d1 = R[1, 0] * c0 + R[1, 1] * c1 + R[1, 2] * c2
-        d2 = R[2, 0] * c0 + R[2, 1] * c1 + R[2, 2] * c2
+        d0 = R[0] * c0 + R[1] * c1 + R[2] * c2
+        d1 = R[3] * c0 + R[4] * c1 + R[5] * c2
+        d2 = R[6] * c0 + R[7] * c1 + R[8] * c2
         f0, f1, f2 = n_mid[e, 0], n_mid[e, 1], n_mid[e, 2]
-        res[e, 3] = (m[e + 1, 0] - m[e, 0] + he * (d1 * f2 - d2 * f1)) / m_ref
-        res[e, 4] = (m[e + 1, 1] - m[e, 1] + he * (d2 * f0 - d0 * f2)) / m_ref
-        res[e, 5] = (m[e + 1, 2] - m[e, 2] + he * (d0 * f1 - d1 * f0)) / m_ref
-        for i in range(6):
-            r = res[e, i]
-            merit += r * r
-            a = abs(r)
-            if a > norm:
-                norm = a
+        r3 = (m[e + 1, 0] - m[e, 0] + he * (d1 * f2 - d2 * f1)) / m_ref
+        r4 = (m[e + 1, 1] - m[e, 1] + he * (d2 * f0 - d0 * f2)) / m_ref
+        r5 = (m[e + 1, 2] - m[e, 2] + he * (d0 * f1 - d1 * f0)) / m_ref
+        res[e, 0], res[e, 1], res[e, 2] = r0, r1, r2
+        res[e, 3], res[e, 4], res[e, 5] = r3, r4, r5
+        merit += r0 * r0
+        merit += r1 * r1
+        merit += r2 * r2
+        merit += r3 * r3
+        merit += r4 * r4
+        merit += r5 * r5
+        norm = max(norm, abs(r0), abs(r1), abs(r2), abs(r3), abs(r4), abs(r5))
     if merit != merit:  # a NaN anywhere
         norm = math.nan
     return norm, merit
@@ -192,7 +320,18 @@ def residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, scratch4):
 
 # ----------------------------------------------------------------------------- Jacobian
 @_jit
-def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, scratch33):
+def _scatter(ab, row, col, M):
+    """Block (3×3 tuple M) at matrix rows row.., columns col.. into the band storage of
+    :func:`band_jacobian` (``ab[j, kl + ku + i − j] = A[i, j]``)."""
+    for j in range(3):
+        k = _KV + row - col - j
+        ab[col + j, k] = M[j]
+        ab[col + j, k + 1] = M[3 + j]
+        ab[col + j, k + 2] = M[6 + j]
+
+
+@_jit
+def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab):
     """rod._jacobian_blocks scattered into band storage ``ab`` (6N, 3·8+1), zeroed here.
 
     ``ab`` is LAPACK's band storage transposed (``ab[j, kl + ku + i − j] = A[i, j]``), so each
@@ -200,203 +339,188 @@ def band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, scratch33):
     """
     n = h.shape[0]
     ab[:, :] = 0.0
-    Jri = scratch33[0]
-    Jrh = scratch33[1]
-    E = scratch33[2]
-    A = scratch33[3]
-    B = scratch33[4]
-    S = scratch33[5]
-    T = scratch33[6]
-    T2 = scratch33[7]
-    Sc = scratch33[8]
-    Cphi = scratch33[9]
-    HN = scratch33[10]
-    GA = scratch33[11]
-    GB = scratch33[12]
-    DE = scratch33[13]
-    DE1 = scratch33[14]
-    ex = np.empty(4)
+    eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+    neg_eye = (-1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, -1.0)
     for e in range(n):
         p0, p1, p2 = phi[e, 0], phi[e, 1], phi[e, 2]
-        # J_r(φ)⁻¹
-        theta2 = p0 * p0 + p1 * p1 + p2 * p2
-        theta = math.sqrt(theta2)
-        if theta < 1e-4:
-            c = 1.0 / 12.0 + theta2 / 720.0
-        else:
-            c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
-        _skew(p0, p1, p2, S)
-        _matmul3(S, S, T)
-        for i in range(3):
-            for j in range(3):
-                Jri[i, j] = (1.0 if i == j else 0.0) + 0.5 * S[i, j] + c * T[i, j]
-        # J_r(φ/2)
+        Jri = _t_right_jacobian_inv(p0, p1, p2)
         h0, h1, h2 = 0.5 * p0, 0.5 * p1, 0.5 * p2
-        th2 = h0 * h0 + h1 * h1 + h2 * h2
-        th = math.sqrt(th2)
-        if th < 1e-4:
-            a = 0.5 - th2 / 24.0
-            b = 1.0 / 6.0 - th2 / 120.0
-        else:
-            a = (1.0 - math.cos(th)) / (th * th)
-            b = (th - math.sin(th)) / (th * th * th)
-        _skew(h0, h1, h2, S)
-        _matmul3(S, S, T)
-        for i in range(3):
-            for j in range(3):
-                Jrh[i, j] = (1.0 if i == j else 0.0) - a * S[i, j] + b * T[i, j]
-        _quat_exp(h0, h1, h2, ex)
-        _quat_to_matrix(ex, E)
-        # mid-frame perturbation ε = A δ_e + B δ_{e+1}
-        for i in range(3):
-            for j in range(3):
-                s1 = 0.0
-                s2 = 0.0
-                for k in range(3):
-                    s1 += 0.5 * Jrh[i, k] * Jri[j, k]
-                    s2 += 0.5 * Jrh[i, k] * Jri[k, j]
-                A[i, j] = E[j, i] - s1
-                B[i, j] = s2
-        R = Rm[e]
+        Jrh = _t_right_jacobian(h0, h1, h2)
+        E = _t_qmat(_t_qexp(h0, h1, h2))
+        # mid-frame perturbation ε = A δ_e + B δ_{e+1}: A = Eᵀ − ½ J_r(φ/2) J_r⁻¹(φ)ᵀ,
+        # B = ½ J_r(φ/2) J_r⁻¹(φ)
+        A = _t_lin(_t_tr(E), 1.0, _t_mm_bt(Jrh, Jri), -0.5)
+        B = _t_scale(_t_mm(Jrh, Jri), 0.5)
+        R = (Rm[e, 0, 0], Rm[e, 0, 1], Rm[e, 0, 2], Rm[e, 1, 0], Rm[e, 1, 1], Rm[e, 1, 2],
+             Rm[e, 2, 0], Rm[e, 2, 1], Rm[e, 2, 2])
         M0 = 0.5 * (m[e, 0] + m[e + 1, 0])
         M1 = 0.5 * (m[e, 1] + m[e + 1, 1])
         M2 = 0.5 * (m[e, 2] + m[e + 1, 2])
-        mu0 = R[0, 0] * M0 + R[1, 0] * M1 + R[2, 0] * M2
-        mu1 = R[0, 1] * M0 + R[1, 1] * M1 + R[2, 1] * M2
-        mu2 = R[0, 2] * M0 + R[1, 2] * M1 + R[2, 2] * M2
+        mu0 = R[0] * M0 + R[3] * M1 + R[6] * M2
+        mu1 = R[1] * M0 + R[4] * M1 + R[7] * M2
+        mu2 = R[2] * M0 + R[5] * M1 + R[8] * M2
         he = h[e]
         hc0, hc1, hc2 = he / K[e, 0], he / K[e, 1], he / K[e, 2]
         # G = h K⁻¹ [μ]×; G A and G B
-        _skew(mu0, mu1, mu2, S)
-        for i in range(3):
-            hci = hc0 if i == 0 else (hc1 if i == 1 else hc2)
-            for j in range(3):
-                GA[i, j] = hci * (S[i, 0] * A[0, j] + S[i, 1] * A[1, j] + S[i, 2] * A[2, j])
-                GB[i, j] = hci * (S[i, 0] * B[0, j] + S[i, 1] * B[1, j] + S[i, 2] * B[2, j])
+        Smu = _t_skew(mu0, mu1, mu2)
+        GA = _t_scale_rows(_t_mm(Smu, A), hc0, hc1, hc2)
+        GB = _t_scale_rows(_t_mm(Smu, B), hc0, hc1, hc2)
         # HN = (h / m_ref) [n]× R_mid
-        _skew(n_mid[e, 0], n_mid[e, 1], n_mid[e, 2], S)
-        _matmul3(S, R, T)
-        sc = he / m_ref
-        for i in range(3):
-            for j in range(3):
-                HN[i, j] = sc * T[i, j]
+        HN = _t_scale(_t_mm(_t_skew(n_mid[e, 0], n_mid[e, 1], n_mid[e, 2]), R), he / m_ref)
         theta2, w2, g = _chord_coefficients(p0, p1, p2)
-        c0 = w2 * p0 * p2
-        c1 = w2 * p1 * p2
-        c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
-        _skew(c0, c1, c2, Sc)
-        # ∂c/∂φ
-        v0, v1, v2 = p0 * p2, p1 * p2, p2 * p2 - theta2
-        for i in range(3):
-            vi = v0 if i == 0 else (v1 if i == 1 else v2)
-            for j in range(3):
-                pj = p0 if j == 0 else (p1 if j == 1 else p2)
-                val = w2 * p2 if i == j else 0.0
-                if j == 2:
-                    val += w2 * (p0 if i == 0 else (p1 if i == 1 else p2))
-                if i == 2:
-                    val -= 2.0 * w2 * pj
-                Cphi[i, j] = val + g * vi * pj
-        # D_e = HN (Sc A + Cphi Jriᵀ), D_e1 = HN (Sc B − Cphi Jri)
-        for i in range(3):
-            for j in range(3):
-                s1 = 0.0
-                s2 = 0.0
-                for k in range(3):
-                    s1 += Sc[i, k] * A[k, j] + Cphi[i, k] * Jri[j, k]
-                    s2 += Sc[i, k] * B[k, j] - Cphi[i, k] * Jri[k, j]
-                T[i, j] = s1
-                T2[i, j] = s2
-        _matmul3(HN, T, DE)
-        _matmul3(HN, T2, DE1)
-        # scatter: rows 6e + (0..5); columns δ_e = 6e−3, m_e = 6e, δ_{e+1} = 6e+3, m_{e+1} = 6e+6
+        Sc = _t_skew(w2 * p0 * p2, w2 * p1 * p2, w2 * p2 * p2 + (1.0 - w2 * theta2))
+        # ∂c/∂φ (rod._chord_jacobian): w2 φ3 I + w2 φ e3ᵀ − 2 w2 e3 φᵀ + g v φᵀ, v = φ φ3 − θ² e3
+        u0, u1, u2 = g * (p0 * p2), g * (p1 * p2), g * (p2 * p2 - theta2)
+        d = w2 * p2
+        C = (d + u0 * p0, u0 * p1, w2 * p0 + u0 * p2,
+             u1 * p0, d + u1 * p1, w2 * p1 + u1 * p2,
+             -2.0 * w2 * p0 + u2 * p0, -2.0 * w2 * p1 + u2 * p1,
+             d + w2 * p2 - 2.0 * w2 * p2 + u2 * p2)
+        # D_e = HN ([c]× A + Cphi Jriᵀ), D_e1 = HN ([c]× B − Cphi Jri)
+        DE = _t_mm(HN, _t_lin(_t_mm(Sc, A), 1.0, _t_mm_bt(C, Jri), 1.0))
+        DE1 = _t_mm(HN, _t_lin(_t_mm(Sc, B), 1.0, _t_mm(C, Jri), -1.0))
+        # ∂r1/∂m̃ for each of m̃_e and m̃_{e+1}: −½ m_ref h K⁻¹ R_midᵀ
+        s = -0.5 * m_ref
+        dmu = (s * hc0 * R[0], s * hc0 * R[3], s * hc0 * R[6],
+               s * hc1 * R[1], s * hc1 * R[4], s * hc1 * R[7],
+               s * hc2 * R[2], s * hc2 * R[5], s * hc2 * R[8])
+        # rows 6e + (0..5); columns δ_e = 6e−3, m_e = 6e, δ_{e+1} = 6e+3, m_{e+1} = 6e+6
         r0 = 6 * e
-        for i in range(3):
-            hci = hc0 if i == 0 else (hc1 if i == 1 else hc2)
-            for j in range(3):
-                dmu = -0.5 * m_ref * hci * R[j, i]
-                if e > 0:  # δ_0 ≡ 0
-                    col = r0 - 3 + j
-                    ab[col, _KV + r0 + i - col] = -Jri[j, i] - GA[i, j]
-                    ab[col, _KV + r0 + 3 + i - col] = DE[i, j]
-                col = r0 + j
-                ab[col, _KV + r0 + i - col] = dmu
-                ab[col, _KV + r0 + 3 + i - col] = -1.0 if i == j else 0.0
-                col = r0 + 3 + j
-                ab[col, _KV + r0 + i - col] = Jri[i, j] - GB[i, j]
-                ab[col, _KV + r0 + 3 + i - col] = DE1[i, j]
-                if e < n - 1:  # M_N ≡ 0
-                    col = r0 + 6 + j
-                    ab[col, _KV + r0 + i - col] = dmu
-                    ab[col, _KV + r0 + 3 + i - col] = 1.0 if i == j else 0.0
+        if e > 0:  # δ_0 ≡ 0
+            _scatter(ab, r0, r0 - 3, _t_lin(_t_tr(Jri), -1.0, GA, -1.0))
+            _scatter(ab, r0 + 3, r0 - 3, DE)
+        _scatter(ab, r0, r0, dmu)
+        _scatter(ab, r0 + 3, r0, neg_eye)
+        _scatter(ab, r0, r0 + 3, _t_lin(Jri, 1.0, GB, -1.0))
+        _scatter(ab, r0 + 3, r0 + 3, DE1)
+        if e < n - 1:  # M_N ≡ 0
+            _scatter(ab, r0, r0 + 6, dmu)
+            _scatter(ab, r0 + 3, r0 + 6, eye)
 
 
 # ----------------------------------------------------------------------------- band LU (LAPACK)
+# On the flat buffer with unsigned running offsets and a column's 8 multipliers in registers:
+# 2-D signed indexing (a negative-index fix-up per access, which also blocks vectorization) and
+# reloading the multipliers (the compiler cannot prove the update does not overwrite them)
+# cost 2/3 of the time. The arithmetic and its order are dgbtf2's, so the factors are LAPACK's.
+_U = numba.uint64 if numba is not None else int
+
+
 @_jit
 def band_lu(ab, kl, ku, piv):
     """In-place LU with partial pivoting of a band matrix (LAPACK dgbtf2; storage transposed as
-    in :func:`band_jacobian`, so ``ab.T`` is what ``dgbtrf`` returns).
+    in :func:`band_jacobian`, so ``ab.T`` is what ``dgbtrf`` returns; C-contiguous).
 
     Returns 0, or j + 1 if the pivot of column j is exactly zero (LAPACK's info)."""
     n = ab.shape[0]
+    a = ab.reshape(-1)
+    ld = _U(ab.shape[1])
     kv = kl + ku
+    down = ld - _U(1)  # from row i of column c to row i of column c + 1
     info = 0
     ju = 0
     for j in range(n):
         km = min(kl, n - 1 - j)
+        dj = _U(j) * ld + _U(kv)  # the diagonal of column j
         jp = 0
-        big = abs(ab[j, kv])
+        big = abs(a[dj])
         for p in range(1, km + 1):
-            v = abs(ab[j, kv + p])
+            v = abs(a[dj + _U(p)])
             if v > big:
                 big = v
                 jp = p
         piv[j] = j + jp
-        if ab[j, kv + jp] != 0.0:
-            ju = max(ju, min(j + ku + jp, n - 1))
-            if jp != 0:
-                for c in range(j, ju + 1):
-                    r = kv + j - c
-                    tmp = ab[c, r + jp]
-                    ab[c, r + jp] = ab[c, r]
-                    ab[c, r] = tmp
-            if km > 0:
-                rp = 1.0 / ab[j, kv]
-                for p in range(1, km + 1):
-                    ab[j, kv + p] *= rp
-                for c in range(j + 1, ju + 1):
-                    y = ab[c, kv + j - c]
-                    if y != 0.0:
-                        base = kv + j - c
-                        for p in range(1, km + 1):
-                            ab[c, base + p] -= ab[j, kv + p] * y
-        elif info == 0:
-            info = j + 1
+        ujp = _U(jp)
+        if a[dj + ujp] == 0.0:
+            if info == 0:
+                info = j + 1
+            continue
+        ju = max(ju, min(j + ku + jp, n - 1))
+        if jp != 0:  # swap rows j and j + jp in columns j..ju
+            r = dj
+            for c in range(j, ju + 1):
+                tmp = a[r + ujp]
+                a[r + ujp] = a[r]
+                a[r] = tmp
+                r += down
+        rp = 1.0 / a[dj]
+        if km == 8:  # all but the last 8 columns of the rod's band (kl = 8)
+            l1 = a[dj + _U(1)] * rp
+            l2 = a[dj + _U(2)] * rp
+            l3 = a[dj + _U(3)] * rp
+            l4 = a[dj + _U(4)] * rp
+            l5 = a[dj + _U(5)] * rp
+            l6 = a[dj + _U(6)] * rp
+            l7 = a[dj + _U(7)] * rp
+            l8 = a[dj + _U(8)] * rp
+            a[dj + _U(1)], a[dj + _U(2)], a[dj + _U(3)], a[dj + _U(4)] = l1, l2, l3, l4
+            a[dj + _U(5)], a[dj + _U(6)], a[dj + _U(7)], a[dj + _U(8)] = l5, l6, l7, l8
+            r = dj
+            for c in range(j + 1, ju + 1):  # rank-1 update of columns j+1..ju (dger)
+                r += down
+                y = a[r]
+                if y != 0.0:
+                    a[r + _U(1)] -= l1 * y
+                    a[r + _U(2)] -= l2 * y
+                    a[r + _U(3)] -= l3 * y
+                    a[r + _U(4)] -= l4 * y
+                    a[r + _U(5)] -= l5 * y
+                    a[r + _U(6)] -= l6 * y
+                    a[r + _U(7)] -= l7 * y
+                    a[r + _U(8)] -= l8 * y
+        elif km > 0:
+            for p in range(1, km + 1):
+                a[dj + _U(p)] *= rp
+            r = dj
+            for c in range(j + 1, ju + 1):
+                r += down
+                y = a[r]
+                if y != 0.0:
+                    for p in range(1, km + 1):
+                        a[r + _U(p)] -= a[dj + _U(p)] * y
     return info
 
 
 @_jit
 def band_solve(ab, kl, ku, piv, b):
-    """Solve with the factors of :func:`band_lu` in place (LAPACK dgbtrs, no transpose)."""
+    """Solve with the factors of :func:`band_lu` in place (LAPACK dgbtrs, no transpose); unsigned
+    offsets as in :func:`band_lu`."""
     n = ab.shape[0]
+    a = ab.reshape(-1)
+    ld = _U(ab.shape[1])
     kv = kl + ku
-    for j in range(n - 1):
+    for j in range(n - 1):  # L y = P b
         lm = min(kl, n - 1 - j)
-        l = piv[j]
-        if l != j:
-            tmp = b[l]
-            b[l] = b[j]
-            b[j] = tmp
-        bj = b[j]
+        uj = _U(j)
+        ul = _U(piv[j])
+        bj = b[ul]
+        if ul != uj:
+            b[ul] = b[uj]
+            b[uj] = bj
         if bj != 0.0:
-            for p in range(1, lm + 1):
-                b[j + p] -= ab[j, kv + p] * bj
-    for j in range(n - 1, -1, -1):
-        if b[j] != 0.0:
-            b[j] /= ab[j, kv]
-            bj = b[j]
+            dj = uj * ld + _U(kv)
+            if lm == 8:
+                b[uj + _U(1)] -= a[dj + _U(1)] * bj
+                b[uj + _U(2)] -= a[dj + _U(2)] * bj
+                b[uj + _U(3)] -= a[dj + _U(3)] * bj
+                b[uj + _U(4)] -= a[dj + _U(4)] * bj
+                b[uj + _U(5)] -= a[dj + _U(5)] * bj
+                b[uj + _U(6)] -= a[dj + _U(6)] * bj
+                b[uj + _U(7)] -= a[dj + _U(7)] * bj
+                b[uj + _U(8)] -= a[dj + _U(8)] * bj
+            else:
+                for p in range(1, lm + 1):
+                    b[uj + _U(p)] -= a[dj + _U(p)] * bj
+    for j in range(n - 1, -1, -1):  # U x = y
+        uj = _U(j)
+        bj = b[uj]
+        if bj != 0.0:
+            dj = uj * ld + _U(kv)
+            bj /= a[dj]
+            b[uj] = bj
+            off = dj - uj  # column j's row i is at off + i
             for i in range(max(0, j - kv), j):
-                b[i] -= ab[j, kv + i - j] * bj
+                b[_U(i)] -= a[off + _U(i)] * bj
 
 
 # ----------------------------------------------------------------------------- Newton
@@ -425,16 +549,13 @@ def newton(q, m, h, u_rest, K, n_mid, m_ref, tol, max_iter, max_rotation_step):
     dx = np.empty(size)
     dth = np.zeros((n + 1, 3))
     dm = np.zeros((n + 1, 3))
-    s4 = np.empty((4, 4))
-    s33 = np.empty((15, 3, 3))
-    ex = np.empty(4)
-    norm, merit = residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm, s4)
+    norm, merit = residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi, Rm)
     it = 0
     while not norm < tol:
         if it >= max_iter or not math.isfinite(norm):
             return q, m, phi, Rm, it, norm, NOT_CONVERGED
         it += 1
-        band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab, s33)
+        band_jacobian(phi, Rm, m, h, K, n_mid, m_ref, ab)
         info = band_lu(ab, _BAND, _BAND, piv)
         if info != 0:
             return q, m, phi, Rm, info, norm, SINGULAR
@@ -457,15 +578,15 @@ def newton(q, m, h, u_rest, K, n_mid, m_ref, tol, max_iter, max_rotation_step):
         step = min(1.0, max_rotation_step / max(big, 1e-300))
         while True:
             for k in range(n + 1):
-                _quat_exp(step * dth[k, 0], step * dth[k, 1], step * dth[k, 2], ex)
-                _quat_mul(q[k], ex, q_t[k])
-                s = math.sqrt(q_t[k, 0] ** 2 + q_t[k, 1] ** 2 + q_t[k, 2] ** 2 + q_t[k, 3] ** 2)
-                for i in range(4):
-                    q_t[k, i] /= s
+                x0, x1, x2, x3 = _t_qmul((q[k, 0], q[k, 1], q[k, 2], q[k, 3]),
+                                         _t_qexp(step * dth[k, 0], step * dth[k, 1],
+                                                 step * dth[k, 2]))
+                s = math.sqrt(x0 ** 2 + x1 ** 2 + x2 ** 2 + x3 ** 2)
+                q_t[k, 0], q_t[k, 1], q_t[k, 2], q_t[k, 3] = x0 / s, x1 / s, x2 / s, x3 / s
                 for i in range(3):
                     m_t[k, i] = m[k, i] + step * m_ref * dm[k, i]
             norm_t, merit_t = residual(q_t, m_t, h, u_rest, K, n_mid, m_ref, res_t, phi_t,
-                                       Rm_t, s4)
+                                       Rm_t)
             if merit_t < (1.0 - 1e-4 * step) * merit or step < 1e-6:
                 break
             step *= 0.5
@@ -478,7 +599,6 @@ def newton(q, m, h, u_rest, K, n_mid, m_ref, tol, max_iter, max_rotation_step):
         if step < 1e-6 and norm < math.sqrt(tol):
             break  # stagnation in a flat valley (rod._newton)
     return q, m, phi, Rm, it, norm, OK
-
 
 # ----------------------------------------------------------------------------- statoliths (§7)
 @_jit
@@ -707,120 +827,6 @@ def lamp_stimulus(nodes, R, far, lamps, inten, radius, half, out):
 
 
 # ----------------------------------------------------------------------------- energy (relax.py)
-# The element routine works on value tuples (a 3×3 matrix is a row-major 9-tuple): scratch-array
-# views cost ~25 ns per 3×3 product in reference counting and aliasing, tuples ~2 ns.
-@_jit
-def _t_qmul(p, q):
-    """_quat_mul on 4-tuples."""
-    px, py, pz, pw = p
-    qx, qy, qz, qw = q
-    return (pw * qx + px * qw + py * qz - pz * qy, pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw, pw * qw - px * qx - py * qy - pz * qz)
-
-
-@_jit
-def _t_qlog(q):
-    """_quat_log (rotations.quat_log) of a 4-tuple."""
-    x, y, z, w = q
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    sn = math.sqrt(x * x + y * y + z * z)
-    theta = 2.0 * math.atan2(sn, w)
-    if sn < 0.5e-4:
-        k = (2.0 / w) * (1.0 - sn * sn / (3.0 * (w * w)))
-    else:
-        k = theta / sn
-    return x * k, y * k, z * k
-
-
-@_jit
-def _t_qexp(p0, p1, p2):
-    """_quat_exp (rotations.quat_exp) as a 4-tuple."""
-    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-    half = 0.5 * theta
-    if theta < 1e-4:
-        k = 0.5 - theta * theta / 48.0
-    else:
-        k = math.sin(half) / theta
-    return p0 * k, p1 * k, p2 * k, math.cos(half)
-
-
-@_jit
-def _t_qmat(q):
-    """_quat_to_matrix of a 4-tuple."""
-    x, y, z, w = q
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return (1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
-            2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
-            2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy))
-
-
-@_jit
-def _t_mm(a, b):
-    """a @ b."""
-    return (a[0] * b[0] + a[1] * b[3] + a[2] * b[6], a[0] * b[1] + a[1] * b[4] + a[2] * b[7],
-            a[0] * b[2] + a[1] * b[5] + a[2] * b[8], a[3] * b[0] + a[4] * b[3] + a[5] * b[6],
-            a[3] * b[1] + a[4] * b[4] + a[5] * b[7], a[3] * b[2] + a[4] * b[5] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[3] + a[8] * b[6], a[6] * b[1] + a[7] * b[4] + a[8] * b[7],
-            a[6] * b[2] + a[7] * b[5] + a[8] * b[8])
-
-
-@_jit
-def _t_mm_bt(a, b):
-    """a @ bᵀ."""
-    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2], a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
-            a[0] * b[6] + a[1] * b[7] + a[2] * b[8], a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
-            a[3] * b[3] + a[4] * b[4] + a[5] * b[5], a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[1] + a[8] * b[2], a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
-            a[6] * b[6] + a[7] * b[7] + a[8] * b[8])
-
-
-@_jit
-def _t_lin(a, sa, b, sb):
-    """sa a + sb b."""
-    return (sa * a[0] + sb * b[0], sa * a[1] + sb * b[1], sa * a[2] + sb * b[2],
-            sa * a[3] + sb * b[3], sa * a[4] + sb * b[4], sa * a[5] + sb * b[5],
-            sa * a[6] + sb * b[6], sa * a[7] + sb * b[7], sa * a[8] + sb * b[8])
-
-
-@_jit
-def _t_so3(p0, p1, p2, a, b):
-    """I + a [p]× + b [p]×² (the form of J_r and J_r⁻¹)."""
-    x00, x11, x22 = -(p1 * p1 + p2 * p2), -(p0 * p0 + p2 * p2), -(p0 * p0 + p1 * p1)
-    x01, x02, x12 = p0 * p1, p0 * p2, p1 * p2
-    return (1.0 + b * x00, -a * p2 + b * x01, a * p1 + b * x02,
-            a * p2 + b * x01, 1.0 + b * x11, -a * p0 + b * x12,
-            -a * p1 + b * x02, a * p0 + b * x12, 1.0 + b * x22)
-
-
-@_jit
-def _t_right_jacobian(p0, p1, p2):
-    """rotations.right_jacobian: I − a [φ]× + b [φ]×² (series below 1e-4 rad)."""
-    theta2 = p0 * p0 + p1 * p1 + p2 * p2
-    theta = math.sqrt(theta2)
-    if theta < 1e-4:
-        a = 0.5 - theta2 / 24.0
-        b = 1.0 / 6.0 - theta2 / 120.0
-    else:
-        a = (1.0 - math.cos(theta)) / (theta * theta)
-        b = (theta - math.sin(theta)) / (theta * theta * theta)
-    return _t_so3(p0, p1, p2, -a, b)
-
-
-@_jit
-def _t_right_jacobian_inv(p0, p1, p2):
-    """rotations.right_jacobian_inv: I + ½ [φ]× + c [φ]×² (series below 1e-4 rad)."""
-    theta2 = p0 * p0 + p1 * p1 + p2 * p2
-    theta = math.sqrt(theta2)
-    if theta < 1e-4:
-        c = 1.0 / 12.0 + theta2 / 720.0
-    else:
-        c = 1.0 / (theta * theta) - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
-    return _t_so3(p0, p1, p2, 0.5, c)
-
-
 @_jit
 def _element_energy_gradient(qa, qb, he, ue, Ke, ne):
     """One element of relax.energy_gradient with end frames qa, qb (4-tuples): (elastic energy,

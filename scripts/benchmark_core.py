@@ -216,7 +216,6 @@ def kernel_parts(shoot: Shoot, repeats: int = 200) -> dict:
     ab = np.zeros((6 * n, 3 * rod._BAND + 1))
     piv = np.empty(6 * n, np.int64)
     b = np.ones(6 * n)
-    s4, s33 = np.empty((4, 4)), np.empty((15, 3, 3))
 
     def best(fn):
         ts = []
@@ -227,9 +226,9 @@ def kernel_parts(shoot: Shoot, repeats: int = 200) -> dict:
         return min(ts)
 
     out = {"residual": best(lambda: kernels.residual(q, m, h, u_rest, K, n_mid, m_ref, res, phi,
-                                                     Rm, s4)),
+                                                     Rm)),
            "band Jacobian assembly": best(lambda: kernels.band_jacobian(
-               phi, Rm, m, h, K, n_mid, m_ref, ab, s33))}
+               phi, Rm, m, h, K, n_mid, m_ref, ab))}
     lu = ab.copy()
     out["band LU"] = best(lambda: (lu.__setitem__(slice(None), ab),
                                    kernels.band_lu(lu, rod._BAND, rod._BAND, piv)))

@@ -41,7 +41,7 @@ def test_residual_matches_numpy():
         ref, phi_ref, Rm_ref = rod.residual(x, h, u_rest, K, n_mid, m_ref)
         res, phi, Rm = np.empty((9, 6)), np.empty((9, 3)), np.empty((9, 3, 3))
         norm, merit = kernels.residual(x.quaternions, x.moments, h, u_rest, K, n_mid, m_ref,
-                                       res, phi, Rm, np.empty((4, 4)))
+                                       res, phi, Rm)
         assert np.allclose(res, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
         assert np.allclose(phi, phi_ref, rtol=0, atol=1e-14)
         assert np.allclose(Rm, Rm_ref, rtol=0, atol=1e-14)
@@ -59,7 +59,7 @@ def test_band_jacobian_matches_numpy_blocks():
         ref[pat.band_rows, pat.band_cols] = rod._jacobian_blocks(
             phi, Rm, x, h, K, n_mid, m_ref).reshape(-1)[pat.mask]
         ab = np.full_like(ref.T, np.nan)  # the kernel must zero what it does not fill
-        kernels.band_jacobian(phi, Rm, x.moments, h, K, n_mid, m_ref, ab, np.empty((15, 3, 3)))
+        kernels.band_jacobian(phi, Rm, x.moments, h, K, n_mid, m_ref, ab)
         assert np.allclose(ab.T, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
 
 
