@@ -297,20 +297,28 @@ class Shoot:
         (relax.minimize_energy), polished by the box scheme's Newton when that converges. Where
         the box scheme has no equilibrium near the minimum (its O(h²) non-variational part in a
         nearly free mode) the minimum itself is kept, with its box residual reported."""
-        p = self._params
         x, iterations, _ = relax.minimize_energy(self._rod, h, u_rest, K, loads)
         stable, lam, _ = relax.is_stable(x.quaternions, h, u_rest, K, loads)
         if not stable:
             raise SolverError(f"the energy minimization ended on a saddle (λ_min = {lam:.3e})",
                               iterations, lam)
-        try:
-            polished, polish_info = self._solve(x, h, u_rest, K, loads)
-            if _max_turn(polished.quaternions, x.quaternions) < 0.1:
-                return polished, SolveInfo(iterations + polish_info.iterations,
-                                           polish_info.residual, True,
-                                           time.perf_counter() - t_start)
-        except SolverError:
-            pass
+        return self._polished(x, iterations, h, u_rest, K, loads, t_start,
+                              self._params["solver.max_iterations"])
+
+    def _polished(self, x, iterations, h, u_rest, K, loads, t_start, max_iter):
+        """The box scheme's equilibrium from the energy minimum ``x`` if its Newton converges
+        within ``max_iter`` iterations nearby (frames within 0.1 rad), else ``x`` itself, kept
+        as the energy's minimum with its box residual (SolveInfo.energy_minimum)."""
+        if max_iter > 0:
+            try:
+                polished, info = solve_equilibrium(x, h, u_rest, K, loads,
+                                                   tol=self._params["solver.tolerance"],
+                                                   max_iter=max_iter)
+                if _max_turn(polished.quaternions, x.quaternions) < 0.1:
+                    return polished, SolveInfo(iterations + info.iterations, info.residual, True,
+                                               time.perf_counter() - t_start)
+            except SolverError:
+                pass
         return x, SolveInfo(iterations, self._box_residual(x, h, u_rest, K, loads), True,
                             time.perf_counter() - t_start, energy_minimum=True)
 
@@ -325,19 +333,9 @@ class Shoot:
                                                    tol=self._params["solver.energy_tolerance"])
         except SolverError:
             return None, None
-        if self._steps % _BOX_RETRY == 0:
-            try:
-                polished, polish_info = solve_equilibrium(
-                    x, h, u_rest, K, loads, tol=self._params["solver.tolerance"],
-                    max_iter=min(10, self._params["solver.max_iterations"]))
-                if _max_turn(polished.quaternions, x.quaternions) < 0.1:
-                    return polished, SolveInfo(iterations + polish_info.iterations,
-                                               polish_info.residual, True,
-                                               time.perf_counter() - t_start)
-            except SolverError:
-                pass
-        return x, SolveInfo(iterations, self._box_residual(x, h, u_rest, K, loads), True,
-                            time.perf_counter() - t_start, energy_minimum=True)
+        retry = self._steps % _BOX_RETRY == 0
+        return self._polished(x, iterations, h, u_rest, K, loads, t_start,
+                              min(10, self._params["solver.max_iterations"]) if retry else 0)
 
     def _box_residual(self, x, h, u_rest, K, loads) -> float:
         """Largest scaled residual of the box scheme (rod.residual) at ``x``."""
