@@ -268,13 +268,17 @@ class Shoot:
     def _guess(self, t1: float) -> RodState:
         """Extrapolation in time of the last equilibria (docs/model.md §3: warm start): quadratic
         through the last three on the same mesh (about 20 % fewer Newton iterations than
-        linear), linear through two, none across a jump (a frame turned more than 0.2 rad in
-        the last step: extrapolating a snap-through would overshoot)."""
+        linear), linear through two and on the energy's valley floor, none across a jump (a
+        frame turned more than 0.2 rad in the last step: extrapolating a snap-through would
+        overshoot)."""
         cur = self._rod
         if self._prev is None or self._prev[1].quaternions.shape != cur.quaternions.shape:
             return cur.copy()
         t_prev, prev, older = self._prev
-        if older is not None and older[1].quaternions.shape == cur.quaternions.shape:
+        # (not on the energy's valley floor: its nearly free mode swings, and a quadratic
+        # through the swing overshoots: day 9 of paper_growing 8.7 -> 20 ms a step)
+        if older is not None and older[1].quaternions.shape == cur.quaternions.shape \
+                and not self._last_solve.energy_minimum:
             q, m, status = _extrapolate_quadratic(older, (t_prev, prev), (self._t, cur), t1,
                                                   _EXTRAPOLATION_TURN)
             if status == 0:
