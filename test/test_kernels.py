@@ -191,6 +191,7 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     cur, prev, older = state(0.0), state(-1.0), state(-2.5)
     shoot = _Shoot.__new__(_Shoot)  # only the fields _guess reads
     shoot._rod, shoot._t = cur, 100.0
+    shoot._last_solve = rod.SolveInfo(1, 0.0, True, 0.0)
     for past in (None, (75.0, older)):
         shoot._prev = (90.0, prev, past)
         monkeypatch.setattr(kernels, "ENABLED", False)
@@ -204,6 +205,12 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     # the quadratic reproduces a quadratic path of the moments exactly
     exact = state(1.0).moments
     assert np.allclose(got.moments, exact, rtol=0, atol=1e-18)
+    # on the energy's valley floor the guess is linear (the older state is not used)
+    shoot._last_solve = rod.SolveInfo(1, 1e-4, True, 0.0, energy_minimum=True)
+    linear = shoot._guess(110.0)
+    shoot._prev = (90.0, prev, None)
+    assert np.array_equal(linear.quaternions, shoot._guess(110.0).quaternions)
+    assert not np.allclose(linear.moments, exact, rtol=0, atol=1e-18)
     # no extrapolation across a jump (a frame turning more than 0.2 rad in the last step)
     jump = RodState(quat_mul(cur.quaternions, quat_exp(np.tile([0.0, 0.3, 0.0], (14, 1)))),
                     cur.moments)
