@@ -181,12 +181,8 @@ def _t_mm(a, b):
 
 @_jit
 def _t_mm_bt(a, b):
-    """a @ bᵀ."""
-    return (a[0] * b[0] + a[1] * b[1] + a[2] * b[2], a[0] * b[3] + a[1] * b[4] + a[2] * b[5],
-            a[0] * b[6] + a[1] * b[7] + a[2] * b[8], a[3] * b[0] + a[4] * b[1] + a[5] * b[2],
-            a[3] * b[3] + a[4] * b[4] + a[5] * b[5], a[3] * b[6] + a[4] * b[7] + a[5] * b[8],
-            a[6] * b[0] + a[7] * b[1] + a[8] * b[2], a[6] * b[3] + a[7] * b[4] + a[8] * b[5],
-            a[6] * b[6] + a[7] * b[7] + a[8] * b[8])
+    """a @ bᵀ (the same products, summed in the same order, as a @ bᵀ written out)."""
+    return _t_mm(a, _t_tr(b))
 
 
 @_jit
