@@ -42,33 +42,14 @@ def _jit(fn):
 # ----------------------------------------------------------------------------- small 3-vector ops
 @_jit
 def _quat_log(x, y, z, w, out):
-    """rotations.quat_log of one quaternion into out[0:3]."""
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    sn = math.sqrt(x * x + y * y + z * z)
-    theta = 2.0 * math.atan2(sn, w)
-    if sn < 0.5e-4:
-        k = (2.0 / w) * (1.0 - sn * sn / (3.0 * (w * w)))
-    else:
-        k = theta / sn
-    out[0] = x * k
-    out[1] = y * k
-    out[2] = z * k
+    """rotations.quat_log of one quaternion into out[0:3] (:func:`_t_qlog`)."""
+    out[0], out[1], out[2] = _t_qlog((x, y, z, w))
 
 
 @_jit
 def _quat_exp(p0, p1, p2, out):
-    """rotations.quat_exp of one rotation vector into out[0:4]."""
-    theta = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
-    half = 0.5 * theta
-    if theta < 1e-4:
-        k = 0.5 - theta * theta / 48.0
-    else:
-        k = math.sin(half) / theta
-    out[0] = p0 * k
-    out[1] = p1 * k
-    out[2] = p2 * k
-    out[3] = math.cos(half)
+    """rotations.quat_exp of one rotation vector into out[0:4] (:func:`_t_qexp`)."""
+    out[0], out[1], out[2], out[3] = _t_qexp(p0, p1, p2)
 
 
 @_jit
@@ -732,17 +713,19 @@ def extrapolate(q_prev, q_cur, m_prev, m_cur, ratio):
 
 
 @_jit
+def _t_rel_log(a, b, k):
+    """log(a_k⁻¹ b_k) of rows k of two (n, 4) quaternion arrays, as a 3-tuple."""
+    return _t_qlog(_t_qmul((-a[k, 0], -a[k, 1], -a[k, 2], a[k, 3]),
+                           (b[k, 0], b[k, 1], b[k, 2], b[k, 3])))
+
+
+@_jit
 def max_turn(qa, qb):
     """shoot._max_turn: the largest rotation angle (rad) between corresponding node frames."""
     worst = 0.0
-    qc = np.empty(4)
-    rel = np.empty(4)
-    d = np.empty(3)
     for k in range(qa.shape[0]):
-        qc[0], qc[1], qc[2], qc[3] = -qa[k, 0], -qa[k, 1], -qa[k, 2], qa[k, 3]
-        _quat_mul(qc, qb[k], rel)
-        _quat_log(rel[0], rel[1], rel[2], rel[3], d)
-        worst = max(worst, math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]))
+        d0, d1, d2 = _t_rel_log(qa, qb, k)
+        worst = max(worst, math.sqrt(d0 * d0 + d1 * d1 + d2 * d2))
     return worst
 
 
@@ -754,29 +737,18 @@ def extrapolate_quadratic(q_a, q_b, q_c, m_a, m_b, m_c, la, lb, lc, max_rotation
     n = q_c.shape[0]
     q = np.empty_like(q_c)
     m = np.empty_like(m_c)
-    cc = np.empty(4)
-    bc = np.empty(4)
-    rel = np.empty(4)
-    da = np.empty(3)
-    db = np.empty(3)
-    dab = np.empty(3)
-    ex = np.empty(4)
     lim2 = max_rotation * max_rotation
     for k in range(n):
-        cc[0], cc[1], cc[2], cc[3] = -q_c[k, 0], -q_c[k, 1], -q_c[k, 2], q_c[k, 3]
-        _quat_mul(cc, q_b[k], rel)
-        _quat_log(rel[0], rel[1], rel[2], rel[3], db)
-        if db[0] * db[0] + db[1] * db[1] + db[2] * db[2] > lim2:
+        b0, b1, b2 = _t_rel_log(q_c, q_b, k)
+        if b0 * b0 + b1 * b1 + b2 * b2 > lim2:
             return q, m, 1
-        bc[0], bc[1], bc[2], bc[3] = -q_b[k, 0], -q_b[k, 1], -q_b[k, 2], q_b[k, 3]
-        _quat_mul(bc, q_a[k], rel)
-        _quat_log(rel[0], rel[1], rel[2], rel[3], dab)
-        if dab[0] * dab[0] + dab[1] * dab[1] + dab[2] * dab[2] > lim2:
+        c0, c1, c2 = _t_rel_log(q_b, q_a, k)
+        if c0 * c0 + c1 * c1 + c2 * c2 > lim2:
             return q, m, 2
-        _quat_mul(cc, q_a[k], rel)
-        _quat_log(rel[0], rel[1], rel[2], rel[3], da)
-        _quat_exp(la * da[0] + lb * db[0], la * da[1] + lb * db[1], la * da[2] + lb * db[2], ex)
-        _quat_mul(q_c[k], ex, q[k])
+        a0, a1, a2 = _t_rel_log(q_c, q_a, k)
+        ex = _t_qexp(la * a0 + lb * b0, la * a1 + lb * b1, la * a2 + lb * b2)
+        q[k, 0], q[k, 1], q[k, 2], q[k, 3] = _t_qmul(
+            (q_c[k, 0], q_c[k, 1], q_c[k, 2], q_c[k, 3]), ex)
         for i in range(3):
             m[k, i] = la * m_a[k, i] + lb * m_b[k, i] + lc * m_c[k, i]
     for i in range(4):
