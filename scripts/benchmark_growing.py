@@ -164,8 +164,8 @@ def main(argv=None) -> int:
     print(f"per element: CPU µs per step and element {1e3 * last['ms'] / last['n_mean']:.1f} / "
           f"{1e3 * day1['ms'] / day1['n_mean']:.1f} = "
           f"{(last['ms'] / last['n_mean']) / (day1['ms'] / day1['n_mean']):.2f}; RSS growth after "
-          f"malloc_trim(0) {last['rss_trimmed'] - day1['rss_trimmed']:+.1f} MB (the rest is "
-          "the allocator's retained heap)")
+          f"malloc_trim(0) {last['rss_trimmed'] - day1['rss_trimmed']:+.1f} MB (the difference "
+          "is free heap pages the allocator had kept)")
     ok &= last["n_mean"] <= 2 * day1["n_mean"] and last["ms"] <= 2 * day1["ms"] \
         and last["rss"] - day1["rss"] <= 30.0
     if args.compare_days > 0:
