@@ -153,17 +153,24 @@ def test_statolith_kernel_matches_numpy():
         assert np.allclose(got, ref, rtol=0, atol=1e-14)
 
 
-@pytest.mark.parametrize("preset", ["paper_constant", "paper_growing"])
-def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
+def _tips_with_and_without_kernels(monkeypatch, make):
+    """{True: tips, False: tips} of the shoot ``make()`` every 1800 s for 3 h, compiled and numpy."""
     tips = {}
     for enabled in (True, False):
         monkeypatch.setattr(kernels, "ENABLED", enabled)
-        shoot = Shoot(getattr(ShootParams, preset)(), n_elements=24)
+        shoot = make()
         out = []
         for _ in range(6):
             shoot.advance(1800.0)
             out.append(shoot.tip)
         tips[enabled] = np.array(out)
+    return tips
+
+
+@pytest.mark.parametrize("preset", ["paper_constant", "paper_growing"])
+def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
+    tips = _tips_with_and_without_kernels(
+        monkeypatch, lambda: Shoot(getattr(ShootParams, preset)(), n_elements=24))
     assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-12)
 
 
@@ -258,17 +265,13 @@ def test_lamp_stimulus_kernel_matches_numpy(half, radius):
 
 
 def test_shoot_with_lamps_same_with_and_without_kernels(monkeypatch):
-    tips = {}
-    for enabled in (True, False):
-        monkeypatch.setattr(kernels, "ENABLED", enabled)
+    def lit():
         shoot = Shoot(ShootParams.paper_constant(length=0.04), n_elements=24)
         shoot.set_light((0.0, 1.0, 0.0))
         shoot.set_lights([[0.05, 0.0, 0.04], [0.0, -0.05, 0.02]], [1e-3, 5e-4])
-        out = []
-        for _ in range(6):
-            shoot.advance(1800.0)
-            out.append(shoot.tip)
-        tips[enabled] = np.array(out)
+        return shoot
+
+    tips = _tips_with_and_without_kernels(monkeypatch, lit)
     assert np.allclose(tips[True], tips[False], rtol=0, atol=1e-10)
     assert np.linalg.norm(tips[True][-1, :2]) > 1e-3  # the lamps did bend it
 
