@@ -309,6 +309,20 @@ class Shoot:
         return self._polished(x, iterations, h, u_rest, K, loads, t_start,
                               self._params["solver.max_iterations"])
 
+    def _down_the_energy(self, h, u_rest, K, loads):
+        """(RodState, SolveInfo) reached down the energy from the last state: Levenberg–Marquardt
+        (:meth:`_minimize`, which settles in nearly free valleys too), else the implicit gradient
+        flow (relax.descend), slower but another route down. Raises SolverError."""
+        p = self._params
+        t_start = time.perf_counter()
+        try:
+            return self._minimize(h, u_rest, K, loads, t_start)
+        except SolverError:
+            rod, flow_steps, norm = relax.descend(self._rod, h, u_rest, K, loads,
+                                                  tol=p["solver.tolerance"],
+                                                  max_iter=p["solver.max_iterations"])
+            return rod, SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+
     def _polished(self, x, iterations, h, u_rest, K, loads, t_start, max_iter):
         """The box scheme's equilibrium from the energy minimum ``x`` if its Newton converges
         within ``max_iter`` iterations nearby (frames within 0.1 rad), else ``x`` itself, kept
@@ -387,20 +401,13 @@ class Shoot:
 
         # equilibrium (§3); ``snap``: the branch was lost (a fold), look for a stable one afresh
         if snap:  # go down the energy from where the shoot was (relax.py)
-            t_start = time.perf_counter()
-            try:  # Levenberg–Marquardt on the energy: settles in nearly free valleys too
-                rod, info = self._minimize(h1, u_rest, K, loads, t_start)
+            try:
+                rod, info = self._down_the_energy(h1, u_rest, K, loads)
             except SolverError:
-                try:  # the implicit gradient flow, slower but another route down
-                    rod, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
-                                                          tol=p["solver.tolerance"],
-                                                          max_iter=p["solver.max_iterations"])
-                    info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
-                except SolverError:
-                    # last resort: a load continuation from straight, which may land on a far
-                    # branch; the step reports the jump (tip_displacement)
-                    rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0),
-                                                         h1, u_rest, K, loads)
+                # last resort: a load continuation from straight, which may land on a far
+                # branch; the step reports the jump (tip_displacement)
+                rod, info = self._continuation_solve(straight_state(h1.shape[0], self._q0),
+                                                     h1, u_rest, K, loads)
         else:
             rod, info = None, None
             if self._last_solve.energy_minimum:
@@ -413,14 +420,7 @@ class Shoot:
             if _max_turn(self._rod.quaternions, rod.quaternions) > _JUMP:
                 # a big move in one step: Newton may have jumped across a fold to a far branch;
                 # the shoot goes where the energy leads from where it was (overdamped, §3)
-                t_start = time.perf_counter()
-                try:
-                    relaxed, relaxed_info = self._minimize(h1, u_rest, K, loads, t_start)
-                except SolverError:
-                    relaxed, flow_steps, norm = relax.descend(self._rod, h1, u_rest, K, loads,
-                                                              tol=p["solver.tolerance"],
-                                                              max_iter=p["solver.max_iterations"])
-                    relaxed_info = SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+                relaxed, relaxed_info = self._down_the_energy(h1, u_rest, K, loads)
                 snap = True  # reported as a snap-through either way: the shoot jumped
                 if _max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
                     rod, info = relaxed, relaxed_info
