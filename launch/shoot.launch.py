@@ -3,11 +3,15 @@
     ros2 launch morphorod_ros shoot.launch.py
     ros2 launch morphorod_ros shoot.launch.py namespace:=lab1 params_file:=/path/to/my.yaml
     ros2 launch morphorod_ros shoot.launch.py rviz:=true          # rviz2 with config/shoot.rviz
+                                                  # (without rviz2 installed: says so, runs on)
     ros2 launch morphorod_ros shoot.launch.py publish_clock:=true use_sim_time:=true
 
 Needs a ROS 2 install (ros2launch, launch_ros); the pip-only setup has no launch: run
 `shoot_node --ros-args --params-file config/shoot.yaml` (or `./dev run`) instead.
 """
+
+import os
+import shutil
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction
@@ -16,7 +20,11 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 #: Topics of config/shoot.rviz (absolute there), remapped into the launch namespace for rviz2.
-RVIZ_TOPICS = ("/centerline", "/centerline_marker", "/tip")
+RVIZ_TOPICS = ("/centerline", "/centerline_marker", "/tip", "/lamps_marker")
+
+#: Environment variable that makes shoot_node stop when its parent (this launch) dies, so a
+#: launch that fails or is killed leaves no orphan node behind (morphorod_ros._signals).
+EXIT_WITH_PARENT = "MORPHOROD_EXIT_WITH_PARENT"
 
 
 def truthy(text: str) -> bool:
@@ -33,7 +41,33 @@ def clock_warning(use_sim_time: str, publish_clock: str) -> str | None:
     return None
 
 
-def _actions(context):
+def find_rviz2() -> str | None:
+    """The rviz2 executable of the ROS install (ament index, then PATH), or None."""
+    try:
+        from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    except ImportError:
+        return shutil.which("rviz2")
+    try:
+        prefix = get_package_prefix("rviz2")
+    except (PackageNotFoundError, ValueError):
+        return shutil.which("rviz2")
+    path = os.path.join(prefix, "lib", "rviz2", "rviz2")
+    return path if os.access(path, os.X_OK) else shutil.which("rviz2")
+
+
+def rviz_plan(rviz: str, find=find_rviz2) -> tuple[bool, str | None]:
+    """(start rviz2?, the line to log): rviz:=true without rviz2 installed says so and goes on
+    without it, instead of failing the launch (which would leave the shoot node behind)."""
+    if not truthy(rviz):
+        return False, None
+    if find() is None:
+        return False, ("rviz2 is not installed (no package rviz2 in the ament index, none on "
+                       "PATH): running the shoot node without it; install ros-$ROS_DISTRO-rviz2 "
+                       "or use Foxglove (foxglove_port)")
+    return True, None
+
+
+def _actions(context, find=find_rviz2):
     value = {name: LaunchConfiguration(name).perform(context)
              for name in ("use_sim_time", "publish_clock", "rviz")}
     use_sim_time = truthy(value["use_sim_time"])
@@ -53,8 +87,12 @@ def _actions(context):
         arguments=["--ros-args", "--log-level", LaunchConfiguration("log_level")],
         output="screen",
         emulate_tty=True,
+        additional_env={EXIT_WITH_PARENT: str(os.getpid())},  # this launch process
     ))
-    if truthy(value["rviz"]):
+    start_rviz, missing = rviz_plan(value["rviz"], find)
+    if missing:
+        actions.append(LogInfo(msg=missing))
+    if start_rviz:
         actions.append(Node(
             package="rviz2",
             executable="rviz2",

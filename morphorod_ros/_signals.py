@@ -1,9 +1,14 @@
 """Signal handling and clean shutdown shared by the executables (rclpy imported lazily)."""
 
 import contextlib
+import os
 import re
 import signal
+import threading
 import types
+
+#: Set (to 1) by launch/shoot.launch.py: the node stops when its parent process dies.
+EXIT_WITH_PARENT = "MORPHOROD_EXIT_WITH_PARENT"
 
 
 class _SigintGuard:
@@ -38,6 +43,49 @@ def ignore_stop_signals() -> None:
 def install_sigint_guard() -> None:
     """Install :class:`_SigintGuard` as the Python SIGINT handler; call before ``rclpy.init``."""
     signal.signal(signal.SIGINT, _SigintGuard())
+
+
+def _running(pid: int) -> bool:
+    """True while process ``pid`` exists and is not a zombie (an exited, unreaped process)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+    except OSError:  # no /proc: existence only
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+
+def exit_with_parent(environ=os.environ, period: float = 0.5) -> bool:
+    """With ``MORPHOROD_EXIT_WITH_PARENT`` set: SIGTERM this process (a clean stop) as soon as
+    the process that started it is gone, so a ``ros2 launch`` that fails or is killed leaves no
+    orphan node running with PPID 1. The value is that process's pid (shoot.launch.py passes its
+    own, so a launch that died before this line ran is noticed too) or ``1`` for the parent.
+    Off by default: ``nohup shoot_node &`` must outlive its shell. True if armed."""
+    value = environ.get(EXIT_WITH_PARENT, "").strip().lower()
+    if value in ("", "0", "false", "no", "off"):
+        return False
+    watched = int(value) if value.isdigit() and int(value) > 1 else os.getppid()
+
+    def stop() -> None:
+        print(f"the process that started this node ({watched}) is gone: stopping", flush=True)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    def watch() -> None:
+        while _running(watched):
+            threading.Event().wait(period)
+        stop()
+
+    if not _running(watched):
+        stop()  # before rclpy installs its handlers: SIGTERM ends the process at once
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+    return True
 
 
 class RosArgumentsError(ValueError):

@@ -30,7 +30,7 @@ from rclpy.parameter import get_parameter_value
 from std_srvs.srv import SetBool, Trigger
 
 from ._signals import ros_session
-from .ros_conversions import LightRejected, ROS_TYPE_NAMES, normalize_direction
+from .ros_conversions import LightRejected, normalize_direction
 
 #: ``ros2 param get``'s label of each parameter type.
 GET_LABELS = {
@@ -44,6 +44,23 @@ GET_LABELS = {
     ParameterType.PARAMETER_DOUBLE_ARRAY: ("Double values are:", "double_array_value"),
     ParameterType.PARAMETER_STRING_ARRAY: ("String values are:", "string_array_value"),
 }
+
+#: ``ros2 param list --param-type``'s name of each type (ros2param.api.get_parameter_type_string).
+CLI_TYPE_NAMES = {
+    ParameterType.PARAMETER_BOOL: "boolean",
+    ParameterType.PARAMETER_INTEGER: "integer",
+    ParameterType.PARAMETER_DOUBLE: "double",
+    ParameterType.PARAMETER_STRING: "string",
+    ParameterType.PARAMETER_BYTE_ARRAY: "byte array",
+    ParameterType.PARAMETER_BOOL_ARRAY: "boolean array",
+    ParameterType.PARAMETER_INTEGER_ARRAY: "integer array",
+    ParameterType.PARAMETER_DOUBLE_ARRAY: "double array",
+    ParameterType.PARAMETER_STRING_ARRAY: "string array",
+    ParameterType.PARAMETER_NOT_SET: "not set",
+}
+
+#: What ``ros2 param get`` says (on stderr, exit 1) when the node has no such parameter.
+NOT_DECLARED = "Parameter not set"
 
 #: Trigger services of the node (``~/NAME``) by command.
 TRIGGERS = {"step": "step", "reset": "reset", "save": "save_state", "load": "load_state"}
@@ -60,11 +77,16 @@ def set_result_line(successful: bool, reason: str) -> str:
 
 
 def get_value_line(value) -> str:
-    """What ``ros2 param get`` prints for one ``rcl_interfaces/ParameterValue``."""
+    """What ``ros2 param get`` prints for one ``rcl_interfaces/ParameterValue`` (Jazzy: integer
+    and double arrays as lists, ``[0.0, 1.0]``, not ``array('d', [...])``)."""
     if value.type == ParameterType.PARAMETER_NOT_SET:
         return "Parameter not set."
     label, field = GET_LABELS[value.type]
-    return f"{label} {getattr(value, field)}"
+    shown = getattr(value, field)
+    if value.type in (ParameterType.PARAMETER_INTEGER_ARRAY,
+                      ParameterType.PARAMETER_DOUBLE_ARRAY):
+        shown = shown.tolist() if hasattr(shown, "tolist") else list(shown)
+    return f"{label} {shown}"
 
 
 def target_name(node: str, namespace: str) -> str:
@@ -104,12 +126,13 @@ class ShootCtl(Node):
             return [f"  {name}" for name in names]
         descriptors = self._call(DescribeParameters, "describe_parameters",
                                  DescribeParameters.Request(names=names)).descriptors
-        return [f"  {d.name} (type: {ROS_TYPE_NAMES.get(d.type, d.type)})" for d in descriptors]
+        return [f"  {d.name} (type: {CLI_TYPE_NAMES.get(d.type, d.type)})" for d in descriptors]
 
     def get(self, name: str) -> str:
+        """The ``ros2 param get`` line, or :data:`NOT_DECLARED` (rclpy answers no value)."""
         values = self._call(GetParameters, "get_parameters",
                             GetParameters.Request(names=[name])).values
-        return get_value_line(values[0]) if values else "Parameter not set."
+        return get_value_line(values[0]) if values else NOT_DECLARED
 
     def set(self, name: str, text: str) -> tuple[bool, str]:
         request = SetParameters.Request(parameters=[
@@ -185,8 +208,9 @@ def _run(ctl: ShootCtl, options) -> int:
         return 0
     if command == "get":
         line = ctl.get(options.name)
-        print(line)
-        return 1 if line == "Parameter not set." else 0
+        missing = line == NOT_DECLARED
+        print(line, file=sys.stderr if missing else sys.stdout)
+        return 1 if missing else 0
     if command == "set":
         ok, line = ctl.set(options.name, options.value)
     elif command in ("pause", "resume"):

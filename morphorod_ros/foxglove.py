@@ -2,7 +2,9 @@
 
 Started by the node when ``foxglove_port`` is not 0 (``./dev run`` uses 8765); connect Foxglove
 (app or desktop: *Open connection* → *Foxglove WebSocket*) to ``ws://HOST:PORT`` and import
-``config/foxglove_layout.json``. Channels, named relative to the node's namespace:
+``config/foxglove_layout.json`` (root namespace; in another namespace the node writes a layout
+for it, :func:`write_layout`, and logs its path). Channels, named relative to the node's
+namespace:
 
 * ``scene`` (``foxglove.SceneUpdate``): centreline, light arrow, base frame
   (:func:`morphorod_ros.foxglove_conversions.scene_update`);
@@ -17,7 +19,47 @@ stops the simulation.
 
 from __future__ import annotations
 
+import json
+import os
+from pathlib import Path
 from typing import Any, Mapping, Sequence
+
+#: The shipped layout, for the root namespace (``scripts/gen_docs.py`` writes it).
+SHIPPED_LAYOUT = "config/foxglove_layout.json"
+
+
+def layout_directory(environ=os.environ) -> Path:
+    """Where the node writes a layout for its namespace: ``$ROS_HOME/morphorod`` (``~/.ros``)."""
+    home = environ.get("ROS_HOME") or os.path.join(os.path.expanduser("~"), ".ros")
+    return Path(home) / "morphorod"
+
+
+def write_layout(namespace: str, directory: Path | None = None) -> Path:
+    """Write the Foxglove layout whose panels read this namespace's channels (``/plant1/scene``,
+    not the shipped layout's ``/scene``) to ``directory``; returns its path, ``OSError`` if it
+    cannot be written."""
+    from . import foxglove_conversions as fc
+
+    directory = layout_directory() if directory is None else Path(directory)
+    name = namespace.strip("/").replace("/", "_") or "root"
+    path = directory / f"foxglove_layout_{name}.json"
+    directory.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(json.loads(fc.layout(namespace).to_json()), indent=2) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def layout_note(namespace: str, directory: Path | None = None) -> str:
+    """Which layout to import for ``namespace``: the shipped one at the root, else one written
+    for the namespace (or, if that cannot be written, a note that the topics differ)."""
+    if namespace.strip("/") == "":
+        return SHIPPED_LAYOUT
+    try:
+        return f"{write_layout(namespace, directory)} (for namespace {namespace})"
+    except OSError as exc:
+        return (f"{SHIPPED_LAYOUT} with its topics prefixed by {namespace} (cannot write one "
+                f"for this namespace: {exc.strerror or exc})")
 
 
 class FoxgloveError(RuntimeError):

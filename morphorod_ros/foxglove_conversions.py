@@ -248,7 +248,8 @@ DIAGNOSTICS_FIELDS = {
     "solver_energy_minimum": "boolean",
     "solver_wall_time": ["number", "string"], "step_in_progress": "number", "paused": "boolean",
     "error": "string", "light": "string", "light_messages": "integer",
-    "light_rejections": "integer",
+    "light_rejections": "integer", "light_position_messages": "integer",
+    "light_position_rejections": "integer",
 }
 
 

@@ -22,6 +22,7 @@ from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
+from .ros_args import plain_args
 from .ros_conversions import msg_to_seconds, same_frame
 
 #: name → (default, description) of the node's parameters.
@@ -112,9 +113,25 @@ class LightSteer(Node):
         self._pub.publish(out)
 
 
+def usage_parser():
+    """``light_steer``'s own options (only ``--help``); everything else is a ROS argument."""
+    import argparse
+    lines = "\n".join(f"  {name}: {text}" for name, (_, text) in PARAMETERS.items())
+    return argparse.ArgumentParser(
+        prog="light_steer", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__.splitlines()[0].strip("`").replace("``", ""),
+        usage="light_steer [-h] [--ros-args [-p NAME:=VALUE] [-r __ns:=/NS] ...]",
+        epilog=f"parameters (-p NAME:=VALUE, or ros2 param set at runtime):\n{lines}\n"
+               "example:\n  light_steer --ros-args -p target:=[0.03,0.01,0.05] "
+               "-r __ns:=/plant1")
+
+
 def main(args: list[str] | None = None) -> int:
-    """Entry point of ``light_steer``: init, spin until Ctrl-C or shutdown, clean up."""
-    rclpy.init(args=sys.argv if args is None else args)
+    """Entry point of ``light_steer``: init, spin until Ctrl-C or shutdown, clean up;
+    ``--help`` prints the usage and exits 0 without starting a node."""
+    argv = list(sys.argv if args is None else args)
+    usage_parser().parse_args(plain_args(argv)[1:])  # --help exits here, before rclpy.init
+    rclpy.init(args=argv)
     node = None
     try:
         node = LightSteer()

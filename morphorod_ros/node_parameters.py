@@ -59,6 +59,9 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          "light_position topic (off until the first message; 0 = off)", low=0.0, high=1e12),
     Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
          "every interface, reachable from other machines)", kind=STR, runtime=False),
+    Spec("tf_nodes", False, "-", "also publish one /tf frame per rod node (<ns>/shoot_node_<i>), "
+         "besides shoot_base and shoot_tip (needs tf2_msgs, as every ROS install has)",
+         kind=BOOL, runtime=False),
 )
 
 NODE_SPECS: Mapping[str, Spec] = MappingProxyType({s.name: s for s in NODE_PARAMETERS})

@@ -52,6 +52,20 @@ def ros_tokens(argv: Sequence[str]) -> Iterator[str]:
             yield token
 
 
+def plain_args(argv: Sequence[str]) -> list[str]:
+    """The tokens outside ``--ros-args`` … ``--`` sections (what rclpy's ``remove_ros_args``
+    keeps), for an executable's own options such as ``--help``."""
+    out, inside = [], False
+    for token in argv:
+        if token == "--ros-args":
+            inside = True
+        elif token == "--" and inside:
+            inside = False
+        elif not inside:
+            out.append(token)
+    return out
+
+
 def _pairs(tokens: Sequence[str]) -> Iterator[tuple[str, str | None]]:
     tokens = list(tokens)
     i = 0
@@ -179,4 +193,4 @@ def given_values(argv: Sequence[str], fqn: str) -> list[Given]:
     return out
 
 
-__all__ = ["ArgsError", "Given", "check_files", "given_values", "ros_tokens", "typed"]
+__all__ = ["ArgsError", "Given", "check_files", "given_values", "plain_args", "ros_tokens", "typed"]

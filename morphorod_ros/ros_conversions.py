@@ -17,7 +17,7 @@ from typing import Any, Iterable, Mapping, Sequence
 import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray
+from geometry_msgs.msg import Point, PointStamped, Pose, PoseArray, TransformStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from std_msgs.msg import ColorRGBA, Header
@@ -231,6 +231,54 @@ def _marker_template(frame_id: str, stamp: Time, width: float, ns: str, marker_i
     r, g, b, a = (float(c) for c in color)
     marker.color = ColorRGBA(r=r, g=g, b=b, a=a)
     return marker
+
+
+# --------------------------------------------------------------------------------------------
+# TF frames
+
+#: Child frame names of the shoot on /tf, after the namespace prefix (:func:`tf_prefix`).
+BASE_FRAME, TIP_FRAME, NODE_FRAME = "shoot_base", "shoot_tip", "shoot_node_{}"
+
+
+def tf_prefix(namespace: str) -> str:
+    """The frame prefix of a node's namespace: ``/plant1`` → ``plant1/``, ``/`` → ``""`` (tf2
+    frame ids have no leading slash), so two shoots in two namespaces have distinct frames."""
+    ns = namespace.strip("/")
+    return f"{ns}/" if ns else ""
+
+
+def frame_transforms(positions: Any, quaternions: Any, frame_id: str, stamp: Time,
+                     prefix: str = "", nodes: bool = False) -> list[TransformStamped]:
+    """The shoot's frames as ``geometry_msgs/TransformStamped`` from ``frame_id`` (for a
+    ``tf2_msgs/TFMessage`` on /tf): ``<prefix>shoot_base`` at the clamped base and
+    ``<prefix>shoot_tip`` at the apex, each oriented as the director frame there (local z = the
+    tangent d3); with ``nodes``, also ``<prefix>shoot_node_<i>`` for every node i."""
+    p = _as_array("positions", positions, 3)
+    q = unit_quaternions(quaternions)
+    if len(p) != len(q):
+        raise ValueError(f"{len(p)} positions but {len(q)} quaternions")
+    frames = [(BASE_FRAME, 0), (TIP_FRAME, len(p) - 1)]
+    if nodes:
+        frames += [(NODE_FRAME.format(i), i) for i in range(len(p))]
+    out = []
+    for child, i in frames:
+        msg = TransformStamped(header=header(frame_id, stamp), child_frame_id=prefix + child)
+        t, r = msg.transform.translation, msg.transform.rotation
+        t.x, t.y, t.z = (float(v) for v in p[i])
+        r.x, r.y, r.z, r.w = (float(v) for v in q[i])
+        out.append(msg)
+    return out
+
+
+def transforms_from_msg(transforms: Iterable) -> dict[str, tuple[str, np.ndarray, np.ndarray]]:
+    """``TransformStamped`` list → ``{child: (parent, translation (3,), quaternion xyzw (4,))}``
+    (the inverse of :func:`frame_transforms`, for tests and tools)."""
+    out = {}
+    for msg in transforms:
+        t, r = msg.transform.translation, msg.transform.rotation
+        out[msg.child_frame_id] = (msg.header.frame_id, np.array([t.x, t.y, t.z]),
+                                   np.array([r.x, r.y, r.z, r.w]))
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -50,8 +50,8 @@ from morphorod_core.phototropism import normalize_light
 
 from . import ros_args
 from . import ros_conversions as conv
-from ._signals import RosArgumentsError, ros_session
-from .foxglove import FoxgloveError, FoxgloveSink
+from ._signals import RosArgumentsError, exit_with_parent, ros_session
+from .foxglove import FoxgloveError, FoxgloveSink, layout_note
 from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, LED_PARAMETERS, NODE_SPECS, all_specs, find_spec, \
     initial_values, led_array, validate_value
@@ -112,8 +112,10 @@ class ShootNode(Node):
         self._params = shoot.params  # the last accepted parameters (the worker may lag behind)
         self._node_values = {"rate": values["rate"], "time_scale": values["time_scale"]}
         self._adopting = False  # set_parameters from ~/load_state: values already in the shoot
-        self._light_rejections = 0
-        self._light_messages = 0
+        self._light_rejections = 0  # light_direction refused
+        self._light_messages = 0  # light_direction received
+        self._lamp_rejections = 0  # light_position refused
+        self._lamp_messages = 0  # light_position received
         self._leds = leds  # (positions, intensities, on) of the LED array parameters
         self._led_values = {name: values[name] for name in (*LED_PARAMETERS, "lamp.intensity")}
         self._lamp: np.ndarray | None = None  # the movable lamp (light_position), off until set
@@ -130,6 +132,7 @@ class ShootNode(Node):
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pub_clock = (self.create_publisher(ClockMsg, "/clock", 10)
                            if values["publish_clock"] else None)
+        self._tf = self._start_tf(values["tf_nodes"])
         self.create_subscription(Vector3Stamped, "light_direction",
                                  self._contained(self._on_light), 10)
         self.create_subscription(PointStamped, "light_position",
@@ -210,7 +213,7 @@ class ShootNode(Node):
             raise ConfigError(str(exc)) from None
         self.get_logger().info(
             f"Foxglove: connect to {sink.url} (Open connection > Foxglove WebSocket), layout "
-            f"config/foxglove_layout.json; channels {', '.join(sink.topics)}")
+            f"{layout_note(self.get_namespace())}; channels {', '.join(sink.topics)}")
         return sink
 
     # ------------------------------------------------------------------ parameters
@@ -256,9 +259,7 @@ class ShootNode(Node):
                 value = validate_value(spec, conv.ros_value_to_core(spec, item.ros_type,
                                                                     item.value))
             except ValueError as exc:
-                message = f"{exc} ({item.source})"
-                if message not in errors:
-                    errors.append(message)
+                _add_error(errors, str(exc), item.source)
                 continue
             final[spec.name] = value
             explicit[spec.name] = item.explicit
@@ -473,6 +474,10 @@ class ShootNode(Node):
         messages.append((self._pub_lamps, conv.lamps_marker(lamps["positions"], lit, frame, stamp)))
         if self._pub_clock is not None:
             messages.insert(0, (self._pub_clock, ClockMsg(clock=stamp)))
+        if self._tf is not None:
+            tf_type, tf_pub, prefix, nodes = self._tf
+            messages.append((tf_pub, tf_type(transforms=conv.frame_transforms(
+                positions, shoot.quaternions, frame, stamp, prefix, nodes))))
         with self._io_lock:
             if self._closed or not self.context.ok():  # a signal shut rclpy down
                 return
@@ -485,6 +490,30 @@ class ShootNode(Node):
                                              shoot.curvature, 2.0 * shoot.params["radius"],
                                              shoot.light, frame,
                                              lamps=(lamps["positions"], lit))
+
+    #: QoS of /tf as tf2_ros's TransformBroadcaster offers it (DynamicBroadcasterQoS).
+    TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+
+    def _tf_publisher(self, msg_type):
+        """The /tf publisher (absolute, where tf2 listens)."""
+        return self.create_publisher(msg_type, "/tf", self.TF_QOS)
+
+    def _start_tf(self, nodes: bool) -> tuple | None:
+        """``(TFMessage, publisher, prefix, nodes)`` for the shoot's frames on /tf when tf2_msgs
+        is importable (every ROS install has it; the pip-only setup has no wheel), else None."""
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:
+            self.get_logger().info("no tf2_msgs here: the shoot's frames are not published on /tf"
+                                   " (a ROS install has it)")
+            return None
+        prefix = conv.tf_prefix(self.get_namespace())
+        self.get_logger().info(
+            f"/tf: {prefix}{conv.BASE_FRAME} and {prefix}{conv.TIP_FRAME}"
+            + (f" and {prefix}{conv.NODE_FRAME.format('<i>')}" if nodes else "")
+            + f" in '{self._frame_id}'")
+        return TFMessage, self._tf_publisher(TFMessage), prefix, nodes
 
     def _republish_paused(self) -> None:
         """While paused (or stopped by a failure), publish the frozen state again."""
@@ -534,11 +563,11 @@ class ShootNode(Node):
 
     def _on_light_position(self, msg: PointStamped) -> None:
         """The movable lamp moves to the message's point (it is lit from the first message)."""
-        self._light_messages += 1
+        self._lamp_messages += 1
         try:
             position = conv.lamp_from_msg(msg, self._frame_id)
         except ValueError as exc:
-            self._light_rejections += 1
+            self._lamp_rejections += 1
             self.get_logger().warn(f"light_position refused, lamp unchanged: {exc}",
                                    throttle_duration_sec=5.0)
             return
@@ -643,6 +672,8 @@ class ShootNode(Node):
             "light": "dark" if light is None else " ".join(f"{v:.4g}" for v in light),
             "light_rejections": self._light_rejections,
             "light_messages": self._light_messages,
+            "light_position_rejections": self._lamp_rejections,
+            "light_position_messages": self._lamp_messages,
         }
         self._pub_diagnostics.publish(conv.diagnostic_array(
             conv.plant_time_to_msg(shoot.t), self.get_fully_qualified_name(), "morphorod",
@@ -798,6 +829,17 @@ class ShootNode(Node):
         return response
 
 
+def _add_error(errors: list[str], reason: str, source: str) -> None:
+    """Collect one start-up problem once: rcl's parse of a ``-p`` ("ROS arguments") and the
+    node's own reading of the same ``-p`` give the same reason, shown with the ``-p`` itself."""
+    for i, known in enumerate(errors):
+        if known.startswith(reason + " ("):
+            if known == f"{reason} (ROS arguments)":
+                errors[i] = f"{reason} ({source})"
+            return
+    errors.append(f"{reason} ({source})")
+
+
 def check_loaded_state(shoot: Shoot) -> None:
     """``ValueError`` naming the first value of a loaded state that the node cannot run from.
 
@@ -882,10 +924,28 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def usage_parser():
+    """``shoot_node``'s own options (only ``--help``); everything else is a ROS argument."""
+    import argparse
+    return argparse.ArgumentParser(
+        prog="shoot_node", formatter_class=argparse.RawDescriptionHelpFormatter,
+        description=__doc__.splitlines()[0],
+        usage="shoot_node [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] "
+              "[-r __ns:=/NS] ...]",
+        epilog="examples:\n"
+               "  shoot_node --ros-args --params-file config/shoot.yaml\n"
+               "  shoot_node --ros-args -p time_scale:=3600 -p preset:=paper_growing "
+               "-r __ns:=/plant1\n"
+               "parameters: docs/parameters.md, or `shoot_ctl list --param-type` on a running "
+               "node;\ntopics, services and frames: docs/ros_interface.md")
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``shoot_node``: spin until SIGINT/SIGTERM, then exit 0; exit 2 with one
-    line for a bad command line or start-up parameter."""
+    line for a bad command line or start-up parameter; ``--help`` prints the usage, exit 0."""
     argv = list(sys.argv if args is None else args)
+    usage_parser().parse_args(ros_args.plain_args(argv)[1:])  # --help exits here, before rclpy
+    exit_with_parent()  # only under shoot.launch.py (MORPHOROD_EXIT_WITH_PARENT)
     try:
         ros_args.check_files(argv)  # before rclpy.init, whose errors are tracebacks
         with ros_session(argv) as session:

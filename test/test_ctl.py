@@ -53,14 +53,32 @@ def test_list_and_get_print_what_ros2_param_prints(shoot, capsys, monkeypatch):
     assert code == 0 and "  gravitropism.sensitivity" in names and names == sorted(names)
     code, out, _ = run(shoot, capsys, monkeypatch, "list", "--param-type")
     assert "  radius (type: double)" in out.splitlines()
-    assert "  perturbation.load (type: double[])" in out.splitlines()
+    assert "  perturbation.load (type: double array)" in out.splitlines()  # ros2's wording
+    assert "  publish_clock (type: boolean)" in out.splitlines()
     for name, line in [("gravitropism.sensitivity", "Double value is: 0.8"),
                        ("n_elements", "Integer value is: 24"),
                        ("frame_id", "String value is: world"),
                        ("publish_clock", "Boolean value is: False"),
-                       ("perturbation.load", "Double values are: array('d', [0.0, 1e-06, 0.0])")]:
+                       ("perturbation.load", "Double values are: [0.0, 1e-06, 0.0]")]:
         assert run(shoot, capsys, monkeypatch, "get", name)[:2] == (0, line)
-    assert run(shoot, capsys, monkeypatch, "get", "no_such")[:2] == (1, "Parameter not set.")
+    # ros2 param get: rclpy answers no value, and ros2 prints this on stderr, exit 1
+    assert run(shoot, capsys, monkeypatch, "get", "no_such") == (1, "", "Parameter not set")
+
+
+def test_lines_are_ros2_params_lines_without_a_node():
+    """ros2cli's own strings (ros2param/verb/get.py, ros2param/api get_parameter_type_string)."""
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                           double_array_value=[0.0, 1e-6, 0.0])
+    assert ctl.get_value_line(value) == "Double values are: [0.0, 1e-06, 0.0]"
+    value = ParameterValue(type=ParameterType.PARAMETER_INTEGER_ARRAY, integer_array_value=[1, 2])
+    assert ctl.get_value_line(value) == "Integer values are: [1, 2]"
+    value = ParameterValue(type=ParameterType.PARAMETER_BOOL_ARRAY, bool_array_value=[True])
+    assert ctl.get_value_line(value) == "Boolean values are: [True]"
+    assert ctl.get_value_line(ParameterValue()) == "Parameter not set."
+    assert ctl.CLI_TYPE_NAMES[ParameterType.PARAMETER_DOUBLE_ARRAY] == "double array"
+    assert ctl.CLI_TYPE_NAMES[ParameterType.PARAMETER_BOOL] == "boolean"
+    assert len(ctl.CLI_TYPE_NAMES) == 10
 
 
 def test_set_uses_the_yaml_guess_and_the_cli_lines(shoot, capsys, monkeypatch):

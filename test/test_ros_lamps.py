@@ -114,7 +114,8 @@ def test_movable_lamp_on_light_position_steers_the_shoot(graph):
     msg.header.frame_id = "elsewhere"
     msg.point.x, msg.point.z = 0.1, 0.05
     pub.publish(msg)
-    graph.spin_until(lambda: node._light_rejections == 1, 10, "the refusal")
+    graph.spin_until(lambda: node._lamp_rejections == 1, 10, "the refusal")
+    assert node._light_rejections == 0 and node.light_messages == 0  # light_direction's own
     assert node.shoot.lamps["positions"].shape == (8, 3)  # the default ring only, all dark
     msg.header.frame_id = "world"
     pub.publish(msg)

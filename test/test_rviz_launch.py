@@ -90,9 +90,9 @@ def launch_module(monkeypatch):
     return module
 
 
-def _launch(module, **given):
+def _launch(module, rviz2="/opt/ros/jazzy/lib/rviz2/rviz2", **given):
     context = {"use_sim_time": "false", "publish_clock": "", "rviz": "false", **given}
-    return module._actions(context)
+    return module._actions(context, find=lambda: rviz2)
 
 
 def test_launch_arguments_and_the_clock_warning(launch_module):
@@ -125,3 +125,90 @@ def test_launch_rviz_uses_the_shipped_config_in_the_namespace(launch_module):
     topics = {d["Topic"]["Value"] for d in rviz_config()["Visualization Manager"]["Displays"]
               if "Topic" in d}
     assert set(remapped) == topics and all(remapped[t] == t.lstrip("/") for t in topics)
+
+
+def test_launch_without_rviz2_says_so_and_runs_the_node_alone(launch_module):
+    """rviz:=true without rviz2 used to fail the launch (exit 1, shoot_node left with PPID 1)."""
+    shoot, note = _launch(launch_module, rviz="true", rviz2=None)
+    assert shoot.kwargs["executable"] == "shoot_node"
+    assert "rviz2 is not installed" in note.kwargs["msg"] and "\n" not in note.kwargs["msg"]
+    assert launch_module.rviz_plan("false", find=lambda: None) == (False, None)
+    assert launch_module.rviz_plan("true", find=lambda: "/usr/bin/rviz2") == (True, None)
+    start, line = launch_module.rviz_plan("True", find=lambda: None)
+    assert not start and "without it" in line
+    # and the node stops with its launch, whatever ends the launch
+    import os
+    assert shoot.kwargs["additional_env"] == {"MORPHOROD_EXIT_WITH_PARENT": str(os.getpid())}
+
+
+def test_find_rviz2_looks_in_the_ament_index_then_path(launch_module, monkeypatch, tmp_path):
+    index = types.ModuleType("ament_index_python.packages")
+
+    class PackageNotFoundError(KeyError):
+        pass
+
+    prefixes = {}
+
+    def get_package_prefix(name):
+        if name not in prefixes:
+            raise PackageNotFoundError(name)
+        return prefixes[name]
+
+    index.PackageNotFoundError, index.get_package_prefix = PackageNotFoundError, \
+        get_package_prefix
+    monkeypatch.setitem(sys.modules, "ament_index_python", types.ModuleType("ament_index_python"))
+    monkeypatch.setitem(sys.modules, "ament_index_python.packages", index)
+    monkeypatch.setenv("PATH", str(tmp_path / "bin"))
+    assert launch_module.find_rviz2() is None
+    exe = tmp_path / "lib" / "rviz2" / "rviz2"
+    exe.parent.mkdir(parents=True)
+    exe.write_text("#!/bin/sh\n")
+    exe.chmod(0o755)
+    prefixes["rviz2"] = str(tmp_path)
+    assert launch_module.find_rviz2() == str(exe)
+
+
+@pytest.mark.parametrize("when", ["at_once", "running"])
+def test_node_under_launch_stops_when_its_parent_dies(tmp_path, when):
+    """A launch that dies (SIGKILL here: nothing of it runs any more) takes shoot_node with it,
+    also when it dies before the node has even started ("at_once": the failed rviz2 case)."""
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from morphorod_ros._signals import _running
+    from ros_helpers import fresh_domain, ros_env
+
+    pid_file, log = tmp_path / "child.pid", tmp_path / "child.log"
+    parent = subprocess.Popen([sys.executable, "-c", (
+        "import os, subprocess, sys, time\n"
+        f"log = open({str(log)!r}, 'w')\n"
+        "child = subprocess.Popen([sys.executable, '-m', 'morphorod_ros.shoot_node', "
+        "'--ros-args', '-p', 'n_elements:=16', '-p', 'foxglove_port:=0'], stdout=log, "
+        "stderr=subprocess.STDOUT, env=dict(os.environ, MORPHOROD_EXIT_WITH_PARENT="
+        "str(os.getpid())))\n"
+        f"open({str(pid_file)!r}, 'w').write(str(child.pid))\n"
+        "time.sleep(600)\n")], env=ros_env(fresh_domain()))
+    child = None
+    try:
+        deadline = time.monotonic() + 30
+        while not (pid_file.exists() and pid_file.read_text()):
+            assert time.monotonic() < deadline, "the child did not start"
+            time.sleep(0.05)
+        child = int(pid_file.read_text())
+        while when == "running" and "shoot of" not in log.read_text():
+            assert time.monotonic() < deadline + 30, log.read_text()
+            time.sleep(0.1)
+        parent.kill()
+        parent.wait(10)
+        deadline = time.monotonic() + 60
+        while _running(child):
+            assert time.monotonic() < deadline, f"shoot_node {child} outlived its parent"
+            time.sleep(0.1)
+        assert "is gone: stopping" in log.read_text()
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if child is not None and _running(child):
+            os.kill(child, signal.SIGKILL)
