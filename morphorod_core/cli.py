@@ -171,6 +171,14 @@ def _positive(kind):
     return convert
 
 
+def _bag_start(text: str) -> float:
+    from .recording import parse_start_time
+    try:
+        return parse_start_time(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 SET_HELP = ("override a parameter, repeatable: NAME=VALUE with NAME from the parameter table "
             "(docs/parameters.md) and VALUE in SI units (m, s, kg, N, Pa, rad; e.g. "
             "length=0.05, growth_time=72000, perturbation.load=0,1e-8,0)")
@@ -221,6 +229,9 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--progress", action="store_true", help="progress bar even if stderr is "
                      "not a terminal")
     sim.add_argument("--no-bag", action="store_true", help="do not write the rosbag2")
+    sim.add_argument("--bag-start", type=_bag_start, metavar="TIME", help="wall-clock time "
+                     "at which the bag's receive times start (s since the Unix epoch or ISO "
+                     "8601; default: when the run started), plant time added")
     sim.add_argument("--no-figures", action="store_true", help="do not write PNG figures")
     sim.add_argument("--figure-prefix", default="", metavar="TEXT",
                      help="prefix of the PNG file names")
@@ -420,6 +431,8 @@ def _cmd_simulate(args) -> int:
     sample = args.sample if args.sample is not None else default_sample_interval(params)
     record = S.simulate(params, hours * HOUR, n, sample, hours * HOUR / args.shapes,
                         events, bar, scenario_name=sc.name)
+    if args.bag_start is not None:
+        record.started = args.bag_start
     if record.stopped:
         bar.close()
         print(f"{PROG}: warning: {record.stopped}", file=sys.stderr)

@@ -13,8 +13,12 @@ version 9 as written by ROS 2 Jazzy: ``ros2 bag info/play`` read it and Foxglove
 * ``/centerline`` — ``geometry_msgs/msg/PoseArray``, node positions and director frames
   (quaternions ``(x, y, z, w)``, local x, y, z = d1, d2, d3) at every shape sample.
 
-Header stamps and bag receive times are plant time (seconds since the start of the run), frame
-``world`` (z up, REP 103).
+Header stamps are plant time (seconds since the start of the run, as the live node stamps
+them), frame ``world`` (z up, REP 103). The bag's receive (log) times are the run's start on the
+wall clock plus the plant time, so the bag lines up with other recordings of that day; the
+start (``start_time``, s since the Unix epoch) is also kept in the bag's ``custom_data``. Each
+MCAP channel carries ``offered_qos_profiles`` and ``topic_type_hash`` (the RIHS01 type hash)
+and the bag says ``ros_distro: jazzy``, as rosbag2 Jazzy writes them.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import csv
 import json
 import math
 import shutil
+import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -31,6 +36,7 @@ import numpy as np
 from .parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
 
 __all__ = ["write_run", "write_summary", "write_bag", "read_bag", "ros_params_text",
+           "run_start", "parse_start_time",
            "TIP_TOPIC", "CENTERLINE_TOPIC", "TIP_TYPE", "CENTERLINE_TYPE", "BAG_DIR"]
 
 TIP_TOPIC = "/tip"
@@ -39,6 +45,10 @@ TIP_TYPE = "geometry_msgs/msg/PointStamped"
 CENTERLINE_TYPE = "geometry_msgs/msg/PoseArray"
 #: The bag's directory inside a run's output directory.
 BAG_DIR = "bag"
+#: The ROS distribution whose rosbag2 format the bag follows (metadata ``ros_distro``).
+ROS_DISTRO = "jazzy"
+#: ``custom_data`` key of the run's start on the wall clock (ns since the Unix epoch).
+START_KEY = "morphorod.start_time_ns"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -53,9 +63,19 @@ def _pad(arrays: list, width: int) -> tuple[np.ndarray, np.ndarray]:
     return out, counts
 
 
+def run_start(record) -> float:
+    """The wall-clock start of ``record``'s run (s since the epoch): ``record.started`` if set
+    (``simulate`` sets it; ``--bag-start`` overrides it), else now minus its wall time."""
+    started = getattr(record, "started", None)
+    if started is None:
+        started = time.time() - float(getattr(record, "wall_time", 0.0) or 0.0)
+    return float(started)
+
+
 def write_run(record, out: Path, bag: bool = True) -> dict:
     """Write ``tip.csv``, ``shapes.csv``, ``run.npz`` and (``bag``) the rosbag2 of ``record``
-    into ``out``; returns the run summary (see :func:`write_summary`) with its ``files``."""
+    into ``out``; returns the run summary (see :func:`write_summary`) with its ``files``.
+    The bag's receive times start at :func:`run_start`."""
     from . import analysis
 
     out = Path(out)
@@ -102,7 +122,7 @@ def write_run(record, out: Path, bag: bool = True) -> dict:
         if bag_dir.exists():
             shutil.rmtree(bag_dir)
         write_bag(bag_dir, record.times, record.tips, record.shape_times, record.shapes,
-                  record.shape_quaternions)
+                  record.shape_quaternions, start_time=run_start(record))
         files["bag"] = BAG_DIR
     summary["files"] = files
     return summary
@@ -173,15 +193,82 @@ def _stamp(ts, t: float):
                                                    nanosec=ns % 1_000_000_000)
 
 
+def _start_ns(start_time: float | None) -> int:
+    """The bag's start in ns since the epoch (``None``: now); ``ValueError`` if not a time."""
+    if start_time is None:
+        start_time = time.time()
+    if isinstance(start_time, bool) or not isinstance(start_time, (int, float)) \
+            or not math.isfinite(start_time) or not 0.0 <= start_time < 2**62 / 1e9:
+        raise ValueError(f"bag start time must be seconds since the Unix epoch (>= 0), got "
+                         f"{start_time!r}")
+    return int(round(float(start_time) * 1e9))
+
+
+def parse_start_time(text: str) -> float:
+    """A bag start given on the command line: seconds since the Unix epoch (``1766300000``) or
+    an ISO 8601 time (``2026-12-21T09:00:00+01:00``; local time without an offset)."""
+    from datetime import datetime
+
+    try:
+        value = float(text)
+    except ValueError:
+        try:
+            value = datetime.fromisoformat(text.strip()).timestamp()
+        except (ValueError, OverflowError, OSError):
+            raise ValueError(f"expected seconds since the Unix epoch or an ISO 8601 time "
+                             f"(2026-12-21T09:00:00), got {text!r}") from None
+    _start_ns(value)
+    return value
+
+
+def _as_rosbag2_jazzy(writer) -> None:
+    """Make a rosbags MCAP ``Writer`` write what rosbag2 Jazzy writes and rosbags 0.11 leaves
+    out: each channel's ``topic_type_hash`` (rosbags has the RIHS01 hash, ``Connection.digest``,
+    and puts it only in metadata.yaml) and ``ros_distro: jazzy`` (rosbags writes ``rosbags``).
+    The one place that knows rosbags' storage internals; test_recording checks the result with
+    the reference ``mcap`` reader, so a changed rosbags fails there."""
+    from io import BytesIO
+
+    from rosbags.rosbag2.storage_mcap import Channel, write_channel, write_string
+
+    storage = writer.storage
+
+    def add_connection(connection, offered_qos_profiles: str) -> None:
+        metadata = BytesIO()
+        for key, value in (("offered_qos_profiles", offered_qos_profiles),
+                           ("topic_type_hash", connection.digest)):
+            write_string(metadata, key)
+            write_string(metadata, value)
+        storage.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                        connection.ext.serialization_format,
+                                        metadata.getvalue()))
+        storage.channel_stats[connection.id] = 0
+        write_channel(storage.chunk.bio, storage.channels[-1], storage.schemas)
+
+    close = storage.close
+
+    def close_storage(version: int, metadata: str) -> None:
+        close(version, _jazzy_distro(metadata))
+
+    storage.add_connection = add_connection
+    storage.close = close_storage
+
+
+def _jazzy_distro(metadata_yaml: str) -> str:
+    return metadata_yaml.replace("ros_distro: rosbags", f"ros_distro: {ROS_DISTRO}")
+
+
 def write_bag(path, tip_times: Sequence[float], tips, shape_times: Sequence[float] = (),
               shapes: Iterable = (), quaternions: Iterable | None = None,
-              frame_id: str = "world") -> Path:
+              frame_id: str = "world", start_time: float | None = None) -> Path:
     """Write ``/tip`` and ``/centerline`` to a new rosbag2 directory ``path`` (must not exist),
     MCAP storage.
 
     ``tips`` is ``(n, 3)``; ``shapes`` a sequence of ``(N_k+1, 3)`` positions and
     ``quaternions`` the matching ``(N_k+1, 4)`` frames ``(x, y, z, w)`` (identity if omitted).
-    Messages are written in time order. Returns the bag directory.
+    Messages are written in time order, received at ``start_time`` (s since the Unix epoch;
+    default now) plus their plant time; header stamps stay plant time. Returns the bag
+    directory.
     """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
@@ -204,6 +291,7 @@ def write_bag(path, tip_times: Sequence[float], tips, shape_times: Sequence[floa
     def header(t):
         return T["std_msgs/msg/Header"](stamp=_stamp(ts, t), frame_id=frame_id)
 
+    start = _start_ns(start_time)
     messages = []  # (ns, order, topic, message)
     for t, p in zip(tip_times, tips):
         msg = T[TIP_TYPE](header=header(t), point=T["geometry_msgs/msg/Point"](
@@ -221,20 +309,34 @@ def write_bag(path, tip_times: Sequence[float], tips, shape_times: Sequence[floa
     messages.sort(key=lambda m: (m[0], m[1]))
 
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        _as_rosbag2_jazzy(writer)
+        writer.set_custom_data(START_KEY, str(start))
         conns = {TIP_TOPIC: writer.add_connection(TIP_TOPIC, TIP_TYPE, typestore=ts),
                  CENTERLINE_TOPIC: writer.add_connection(CENTERLINE_TOPIC, CENTERLINE_TYPE,
                                                          typestore=ts)}
         types = {TIP_TOPIC: TIP_TYPE, CENTERLINE_TOPIC: CENTERLINE_TYPE}
         for ns, _, topic, msg in messages:
-            writer.write(conns[topic], ns, ts.serialize_cdr(msg, types[topic]))
+            writer.write(conns[topic], start + ns, ts.serialize_cdr(msg, types[topic]))
+    meta = path / "metadata.yaml"
+    meta.write_text(_jazzy_distro(meta.read_text()))
     return path
+
+
+def _bag_start(path: Path) -> float | None:
+    """The run's start kept in ``metadata.yaml``'s ``custom_data`` (s since the epoch)."""
+    import yaml
+
+    info = yaml.safe_load((path / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    value = (info.get("custom_data") or {}).get(START_KEY)
+    return int(value) * 1e-9 if value is not None else None
 
 
 def read_bag(path) -> dict[str, Any]:
     """Read a bag written by :func:`write_bag` back into arrays (for tests and tools).
 
     Returns ``{'tip_times', 'tips', 'tip_frames', 'shape_times', 'shapes', 'quaternions',
-    'topics'}`` with times in s (header stamps) and ``topics`` mapping topic → message type.
+    'topics', 'start_time'}`` with times in s (header stamps: plant time), ``topics`` mapping
+    topic → message type and ``start_time`` the run's start (s since the epoch, or None).
     """
     from rosbags.rosbag2 import Reader
 
@@ -243,6 +345,7 @@ def read_bag(path) -> dict[str, Any]:
                            "shapes": [], "quaternions": []}
     with Reader(Path(path)) as reader:
         topics = {c.topic: c.msgtype for c in reader.connections}
+        out["start_time"] = _bag_start(Path(path))
         for conn, _, raw in reader.messages():
             msg = ts.deserialize_cdr(raw, conn.msgtype)
             stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9

@@ -278,6 +278,8 @@ class Record:
     n_elements: int = 0
     stopped: str | None = None
     wall_time: float = 0.0
+    #: the run's start on the wall clock (s since the Unix epoch): where its bag's times begin
+    started: float | None = None
 
     @property
     def completed(self) -> bool:
@@ -320,6 +322,7 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
     sample_set = set(samples.tolist())
     shape_set = set(shape_at.tolist())
 
+    started = _time.time()
     start = _time.perf_counter()
     shoot = Shoot(params, n_elements)
     times, tips, lengths = [], [], []
@@ -357,7 +360,7 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
                   lengths=np.array(lengths), shape_times=np.array(shape_times), shapes=shapes,
                   shape_quaternions=quats, events=events, scenario=scenario_name,
                   n_elements=int(n_elements), stopped=stopped,
-                  wall_time=_time.perf_counter() - start)
+                  wall_time=_time.perf_counter() - start, started=started)
 
 
 def run_scenario(name: str, hours: float | None = None, n_elements: int | None = None,

@@ -127,7 +127,8 @@ def test_simulate_writes_trajectory_shapes_bag_and_figures(tmp_path, capsys):
                                                                             "ros2msg")}
     assert mc["encodings"] == {"cdr"}
     assert np.allclose(mc["tip_times"], run["times"]) and np.allclose(mc["tips"], tips)
-    assert np.allclose(mc["log_times"], run["times"])  # receive time = plant time
+    start = bag["start_time"]  # receive time = the run's start on the wall clock + plant time
+    assert start > 1.7e9 and np.allclose(mc["log_times"] - start, run["times"], atol=1e-6)
     assert np.allclose(mc["shapes"][-1], run["shapes"][-1])
     assert np.allclose(mc["quaternions"][0], q)
     for name in ("tip_xy.png", "tip_t.png", "shapes_3d.png"):
