@@ -210,3 +210,57 @@ def test_node_refuses_a_taken_foxglove_port(sink):
                 Parameter("n_elements", value=8), Parameter("foxglove_port", value=sink.port)])
     finally:
         graph.close()
+
+
+# ------------------------------------------------------------------------------------ protocol
+def test_the_server_speaks_only_the_sdk_subprotocol(sink):
+    """What README says: foxglove.sdk.v1 only; an older client (foxglove.websocket.v1 alone, or
+    no subprotocol) gets HTTP 400."""
+    import websockets
+
+    async def offer(protocols):
+        try:
+            ws = await websockets.connect(sink.url, subprotocols=protocols, open_timeout=10)
+        except websockets.InvalidStatus as exc:
+            return exc.response.status_code
+        await ws.close()
+        return ws.subprotocol
+
+    assert asyncio.run(offer(["foxglove.sdk.v1"])) == "foxglove.sdk.v1"
+    assert asyncio.run(offer(["foxglove.websocket.v1"])) == 400
+    assert asyncio.run(offer(None)) == 400
+
+
+# ------------------------------------------------------------------------------------ layout
+def test_layout_for_a_namespace_reads_its_channels(tmp_path):
+    from morphorod_ros.foxglove import layout_note, write_layout
+
+    path = write_layout("/plant1", tmp_path)
+    assert path == tmp_path / "foxglove_layout_plant1.json"
+    text = path.read_text()
+    layout = json.loads(text)
+    assert "/plant1/scene" in layout["content"]["items"][0]["content"]["config"]["topics"]
+    assert "/plant1/tip.point.x" in text and '"/scene"' not in text and '"/tip.' not in text
+    assert layout_note("/", tmp_path) == "config/foxglove_layout.json"
+    assert layout_note("/lab/p2", tmp_path).startswith(str(tmp_path / "foxglove_layout_lab_p2"))
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    assert "prefixed by /plant1" in layout_note("/plant1", blocked / "sub")
+
+
+def test_node_in_a_namespace_writes_and_logs_its_layout(tmp_path, monkeypatch):
+    from rclpy.parameter import Parameter
+
+    from morphorod_ros.shoot_node import ShootNode
+    from ros_helpers import RosGraph, fresh_namespace
+
+    monkeypatch.setenv("ROS_HOME", str(tmp_path))
+    graph = RosGraph()
+    ns = fresh_namespace("layout")
+    try:
+        graph.add(ShootNode(context=graph.context, namespace=ns, parameter_overrides=[
+            Parameter("n_elements", value=8), Parameter("foxglove_port", value=free_port())]))
+    finally:
+        graph.close()
+    layout = json.loads((tmp_path / "morphorod" / f"foxglove_layout_{ns[1:]}.json").read_text())
+    assert f"{ns}/scene" in layout["content"]["items"][0]["content"]["config"]["topics"]
