@@ -25,7 +25,7 @@
     foxglove_port: 0
     # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string; read-only
     foxglove_host: "127.0.0.1"
-    # also publish one /tf frame per rod node (<ns>/shoot_node_<i>), besides shoot_base and shoot_tip (needs tf2_msgs, as every ROS install has); true/false; read-only
+    # also publish one /tf frame per rod node (shoot_node_0, shoot_node_1, ... after the namespace), besides shoot_base and shoot_tip (needs tf2_msgs, as every ROS install has); true/false; read-only
     tf_nodes: false
     # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only
     length: 0.068

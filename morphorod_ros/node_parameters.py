@@ -59,8 +59,9 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          "light_position topic (off until the first message; 0 = off)", low=0.0, high=1e12),
     Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
          "every interface, reachable from other machines)", kind=STR, runtime=False),
-    Spec("tf_nodes", False, "-", "also publish one /tf frame per rod node (<ns>/shoot_node_<i>), "
-         "besides shoot_base and shoot_tip (needs tf2_msgs, as every ROS install has)",
+    Spec("tf_nodes", False, "-", "also publish one /tf frame per rod node (shoot_node_0, "
+         "shoot_node_1, ... after the namespace), besides shoot_base and shoot_tip (needs "
+         "tf2_msgs, as every ROS install has)",
          kind=BOOL, runtime=False),
 )
 
