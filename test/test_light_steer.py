@@ -70,10 +70,68 @@ def test_target_changes_at_runtime_and_bad_values_are_refused(graph):
     result = steer.set_parameters([Parameter("target", value=[0.01, 0.02, 0.03])])[0]
     assert result.successful
     assert steer.lamp_position().tolist() == [0.01, 0.02, 0.03]
-    for name, value, match in [("target", [0.0, 1.0], "3 finite numbers"),
-                               ("gain", -1.0, "> 0"), ("frame_id", " ", "non-empty")]:
+    for name, value, match in [("target", [0.0, 1.0], "got [0.0, 1.0]"),
+                               ("gain", -1.0, "range"), ("gain", 1.0, "range"),
+                               ("frame_id", " ", "non-empty"),
+                               ("standoff", 0.9, "must not exceed max_offset")]:
+        if name == "standoff":
+            steer.set_parameters([Parameter("max_offset", value=0.5)])
         result = steer.set_parameters([Parameter(name, value=value)])[0]
-        assert not result.successful and match in result.reason
+        assert not result.successful and match in result.reason, result.reason
+    (descriptor,) = steer.describe_parameters(["gain"])
+    (bounds,) = descriptor.floating_point_range  # `ros2 param describe` shows the range
+    assert (bounds.from_value, bounds.to_value) == (1e-7, 0.1)
+    from array import array
+    with pytest.raises(ValueError, match=r"got \[0.0, 1.0\]$"):  # as ros2 param set sends it
+        check_value("target", array("d", [0.0, 1.0]))
     assert steer.lamp_position().tolist() == [0.01, 0.02, 0.03]
     with pytest.raises(ValueError, match="'target'"):
         check_value("target", [0.0, float("nan"), 0.0])
+
+
+def test_start_up_check_reads_the_shoot_and_refuses_the_default_growing_one(graph):
+    """The node's defaults (paper_growing, 6.8 cm, growing): refused with the reason, where
+    light_steer used to run for hours 15-63 mm off with the lamp drifting away."""
+    ns = fresh_namespace("check")
+    graph.add(ShootNode(context=graph.context, namespace=ns, parameter_overrides=[
+        Parameter("n_elements", value=16)]))
+    steer = graph.add(LightSteer(context=graph.context, namespace=ns, parameter_overrides=[
+        Parameter("target", value=[0.03, 0.01, 0.05])]))
+    reason = steer.check_shoot(executor=graph.executor, timeout=20.0)
+    assert reason is not None and "grows" in reason, reason
+    assert steer.loop.response_time == 1440.0  # read from the shoot: 720 s delay + 720 s memory
+    assert "steering the tip to [0.03, 0.01, 0.05] m" in steer.start_line()
+
+    fixed = fresh_namespace("fixedlen")
+    start_shoot(graph, fixed)  # the set-up above: 4 cm, fixed length
+    ok = graph.add(LightSteer(context=graph.context, namespace=fixed, parameter_overrides=[
+        Parameter("target", value=[0.02, 0.01, 0.02])]))
+    assert ok.check_shoot(executor=graph.executor, timeout=20.0) is None
+
+
+def test_main_refuses_with_one_line_and_exit_2(graph):
+    import subprocess
+    import sys
+    import threading
+
+    from ros_helpers import ROOT, ros_env
+
+    ns = fresh_namespace("main")
+    graph.add(ShootNode(context=graph.context, namespace=ns, parameter_overrides=[
+        Parameter("n_elements", value=16)]))
+    stop = threading.Event()
+    spinner = threading.Thread(target=lambda: graph.spin_until(stop.is_set, 120, "the test"),
+                               daemon=True)
+    spinner.start()
+    try:
+        done = subprocess.run([sys.executable, "-m", "morphorod_ros.light_steer", "--ros-args",
+                               "-p", "target:=[0.03, 0.01, 0.05]", "-r", f"__ns:={ns}"],
+                              cwd=ROOT, capture_output=True, text=True, timeout=90,
+                              env=ros_env(graph.domain))
+    finally:
+        stop.set()
+        spinner.join(10)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0].startswith("light_steer: cannot steer the shoot to [0.03, 0.01, 0.05]: "
+                               "the shoot grows"), lines
