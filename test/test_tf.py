@@ -1,9 +1,12 @@
 """The shoot's frames on /tf: the pure converter, and the node's publishing path.
 
-tf2_msgs has no wheel on PyPI (``pip index versions ros-jazzy-tf2-msgs``: none) and building its
-type support needs a ROS build toolchain, so the node's path is tested here with a stand-in
-``tf2_msgs.msg.TFMessage`` and a recording publisher; on a ROS install the real ones are used."""
+tf2_msgs has no wheel on PyPI (``pip index versions ros-jazzy-tf2-msgs``: none). The last test
+builds it with the rosidl generator wheels and the system compiler (test/rosidl_build.py, ~10 s,
+cached in the temp directory) and checks /tf over real Fast DDS, with the type hash a Jazzy
+install announces; the others use a stand-in ``TFMessage`` and a recording publisher, so they
+run where no compiler is."""
 
+import os
 import sys
 import types
 
@@ -112,3 +115,53 @@ def test_without_tf2_msgs_the_node_runs_and_says_so(graph, monkeypatch):
     node = graph.add(ShootNode(context=graph.context, namespace=fresh_namespace("notf"),
                                parameter_overrides=[Parameter("n_elements", value=8)]))
     assert node._tf is None
+
+
+#: What a Jazzy node announces for tf2_msgs/msg/TFMessage (the same hash whatever builds it).
+TF_MESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+
+
+@pytest.fixture(scope="module")
+def real_tf2_msgs():
+    """tf2_msgs built from its definition with the rosidl wheels (skipped without a compiler)."""
+    import pathlib
+    import shutil
+    import tempfile
+
+    if not (shutil.which("gcc") and shutil.which("g++")):
+        pytest.skip("no C/C++ compiler to build tf2_msgs with")
+    pytest.importorskip("rosidl_generator_py")
+    from rosidl_build import build_tf2_msgs, load_tf2_msgs
+    cache = pathlib.Path(tempfile.gettempdir()) / f"morphorod-rosidl-{os.getuid()}"
+    load_tf2_msgs(build_tf2_msgs(cache))
+    from tf2_msgs.msg import TFMessage
+    return TFMessage
+
+
+def test_node_publishes_tf_over_dds_with_the_real_message(graph, real_tf2_msgs):
+    from morphorod_ros.shoot_node import ShootNode
+    ns = fresh_namespace("realtf")
+    node = graph.add(ShootNode(context=graph.context, namespace=ns, parameter_overrides=[
+        Parameter(k, value=v) for k, v in dict(n_elements=16, rate=20.0,
+                                               time_scale=3600.0).items()]))
+    assert node._tf is not None and node._tf[0] is real_tf2_msgs
+    got, tips = [], []
+    tester = graph.node()
+    tester.create_subscription(real_tf2_msgs, "/tf", got.append, node.TF_QOS)
+    tester.create_subscription(PointStamped, f"{ns}/tip", tips.append, 10)
+    graph.spin_until(lambda: len(got) >= 3 and len(tips) >= 3, 30, "/tf and tip messages")
+    (info,) = tester.get_publishers_info_by_topic("/tf")
+    assert str(info.topic_type_hash) == TF_MESSAGE_HASH
+    prefix = ns.strip("/") + "/"
+    stamps = {(t.header.stamp.sec, t.header.stamp.nanosec): t for t in tips}
+    matched = 0
+    for msg in got:
+        frames = conv.transforms_from_msg(msg.transforms)
+        assert set(frames) == {prefix + "shoot_base", prefix + "shoot_tip"}
+        stamp = msg.transforms[0].header.stamp
+        tip = stamps.get((stamp.sec, stamp.nanosec))
+        if tip is not None:
+            matched += 1
+            assert np.allclose(frames[prefix + "shoot_tip"][1],
+                               [tip.point.x, tip.point.y, tip.point.z])
+    assert matched >= 2
