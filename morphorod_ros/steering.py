@@ -10,9 +10,9 @@ passes it, which drives the shoot to nutate ("flutter"): the loop never settles.
 * integrates the tip error low-pass filtered over ``response_time``, with the gain scheduled on
   it: at most ``1 / (GAIN_MARGIN · response_time)``;
 * keeps the lamp in a bounded workspace: ``|lamp − target| ≤ max_offset``, ``z ≥ floor`` (if
-  given: not under a table) and at least ``standoff`` from the tip (so the light direction never flips
-  as the tip passes the lamp), with clamping anti-windup (the integrator state is the clamped
-  offset, so a bound stops integration in its direction instead of winding up);
+  given: not under a table) and at least ``standoff`` from the tip (so the light direction
+  never flips as the tip passes the lamp), with clamping anti-windup (the integrator state is
+  the clamped offset, so a bound stops integration in its direction instead of winding up);
 * says when the target is out of reach: the lamp held at a bound while the filtered error stays
   above ``tolerance`` for ``STALL_TIMES · response_time``; the lamp then stays where it is.
 

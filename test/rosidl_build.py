@@ -48,9 +48,8 @@ def build_tf2_msgs(root: pathlib.Path) -> pathlib.Path:
     convert_msg_to_idl(src, "tf2_msgs", pathlib.Path("msg/TFMessage.msg"), out / "idl" / "msg")
     files = [f"{out / 'idl'}:msg/TFMessage.idl"]
     share = [str(prefix / "share")]
-    hashes = generate_type_hashes(package_name="tf2_msgs", interface_files=files,
-                                  include_paths=share, output_path=out / "hash")
-    del hashes
+    generate_type_hashes(package_name="tf2_msgs", interface_files=files, include_paths=share,
+                         output_path=out / "hash")
     gen = out / "gen"
     for name, extension in [("c", GenerateC), ("py", GeneratePython),
                             ("typesupport_c", GenerateCTypesupport),
