@@ -33,7 +33,18 @@ def build_tf2_msgs(root: pathlib.Path) -> pathlib.Path:
         return out / "python"
     if out.exists():
         shutil.rmtree(out)
-    os.environ.setdefault("AMENT_PREFIX_PATH", str(prefix))
+    before = os.environ.get("AMENT_PREFIX_PATH")
+    os.environ.setdefault("AMENT_PREFIX_PATH", str(prefix))  # the generators find templates so
+    try:
+        return _build(out, prefix, stamp)
+    finally:  # other tests start processes with this environment
+        if before is None:
+            os.environ.pop("AMENT_PREFIX_PATH", None)
+        else:
+            os.environ["AMENT_PREFIX_PATH"] = before
+
+
+def _build(out: pathlib.Path, prefix: pathlib.Path, stamp: str) -> pathlib.Path:
     from rosidl_adapter.msg import convert_msg_to_idl
     from rosidl_cli.command.hash.api import generate_type_hashes
     from rosidl_generator_c.cli import GenerateC
