@@ -5,7 +5,7 @@ See docs/model.md for the physics; the public API is :class:`ShootParams` and :c
 
 from .parameters import PARAMETERS, ShootParams, Spec
 from .errors import MorphorodError, SolverError, StepError
-from .rod import SolveInfo
+from .mechanics.rod import SolveInfo
 from .shoot import Shoot
 
 __all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError",

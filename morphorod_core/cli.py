@@ -32,7 +32,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .figures import PLOTS
+from .analysis.figures import PLOTS
 from .parameters import BOOL, FLOAT, HOUR, INT, STR, VECTOR3, ShootParams, spec
 
 __all__ = ["main", "parse_assignment", "parse_value", "UsageError"]
@@ -151,7 +151,7 @@ def _writable_file(flag: str, path: Path, formats: Sequence[str]) -> None:
 
 
 def _figure_formats() -> tuple[str, ...]:
-    from .figures import file_formats
+    from .analysis.figures import file_formats
 
     return file_formats()
 
@@ -298,7 +298,7 @@ def _cmd_scenarios(args) -> int:
     sc = _checked(S.scenario, args.name)
     params = _checked(sc.params, **_overrides(args.set))
     if args.ros_params:
-        from .recording import ros_params_text
+        from .analysis.recording import ros_params_text
 
         path = Path(args.ros_params)
         _writable_file("--ros-params", path, ("yaml", "yml"))
@@ -372,11 +372,11 @@ def _write_outputs(record, out: Path, bag: bool, figures: bool, prefix: str,
                    figures_dir: str | None, xy_last: float | None, plots: Sequence[str]) -> dict:
     """The data files and bag (:mod:`.recording`), the figures (:mod:`.figures`, into
     ``figures_dir`` if given), then ``run.json`` listing them all."""
-    from . import recording
+    from .analysis import recording
 
     summary = recording.write_run(record, out, bag=bag)
     if figures and record.times.size >= 2:
-        from .figures import run_figures
+        from .analysis.figures import run_figures
 
         fig_dir = out if figures_dir is None else Path(figures_dir)
         fig_dir.mkdir(parents=True, exist_ok=True)
@@ -442,7 +442,7 @@ def _cmd_simulate(args) -> int:
 # analyze
 # ------------------------------------------------------------------------------------------------
 def _cmd_analyze(args) -> int:
-    from . import analysis as an
+    from .analysis import metrics as an
 
     path = Path(args.run) / "run.npz"
     if not path.is_file():
@@ -490,7 +490,7 @@ def _range(text: str, what: str) -> np.ndarray:
 
 
 def _cmd_stability(args) -> int:
-    from . import stability as stab
+    from .analysis import stability as stab
 
     from . import scenarios as S
 
@@ -531,8 +531,8 @@ def _cmd_stability(args) -> int:
     state = "UNSTABLE" if eig[0].real > 0 else "stable"
     print(f"straight shoot: {state}")
     if args.map:
-        from . import sweep
-        from .figures import stability_map_figure
+        from .analysis import sweep
+        from .analysis.figures import stability_map_figure
 
         bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
         m = _checked(sweep.stability_map, params, args.x, xs, args.y, ys,
@@ -544,7 +544,7 @@ def _cmd_stability(args) -> int:
 
 def stability_map_axes_check(params: ShootParams, x_name: str, xs, y_name: str, ys) -> None:
     """``ValueError`` naming the parameter if a map corner is outside the parameter table."""
-    from .stability import PSEUDO_PARAMETERS
+    from .analysis.stability import PSEUDO_PARAMETERS
 
     def set_(p, name, v):
         if name in PSEUDO_PARAMETERS:
@@ -564,7 +564,7 @@ def stability_map_axes_check(params: ShootParams, x_name: str, xs, y_name: str, 
 # ------------------------------------------------------------------------------------------------
 def _grid_axis(text: str, log: bool) -> tuple[str, list]:
     """``NAME=A:B:N`` (N values, linear or with ``log`` geometric) or ``NAME=v1,v2,...``."""
-    from .stability import PSEUDO_PARAMETERS
+    from .analysis.stability import PSEUDO_PARAMETERS
 
     name, sep, values = text.partition("=")
     name = name.strip()
@@ -605,7 +605,7 @@ def _grid_axis(text: str, log: bool) -> tuple[str, list]:
 
 def _cmd_sweep(args) -> int:
     from . import scenarios as S
-    from . import sweep
+    from .analysis import sweep
 
     _checked(sweep.check_dependencies)
     sc = _checked(S.scenario, args.scenario)

@@ -21,7 +21,7 @@ Library use::
     record = run_scenario("graviceptive", hours=48)      # Record: times, tips, shapes, ...
 
 The numbers quoted in the descriptions (ℓ*, critical growth rate) come from
-:mod:`morphorod_core.stability` for Table 1 values (see docs/validation.md).
+:mod:`morphorod_core.analysis.stability` for Table 1 values (see docs/validation.md).
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .parameters import HOUR, MINUTE, SPECS, ShootParams
-from .phototropism import normalize_lamps
-from .rod import SolverError
+from .biology.phototropism import normalize_lamps
+from .mechanics.rod import SolverError
 
 __all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
            "list_scenarios", "Record", "simulate", "run_scenario", "BASES"]

@@ -21,21 +21,23 @@ from typing import Any
 
 import numpy as np
 
-from . import kernels, lignification, memory, oscillator, relax, statoliths
-from . import rod as rod_mod
-from .differential_growth import rest_curvature_increment
-from .gravitropism import gravitropic_stimulus
-from .growth import GrowthKinematics
-from .history import DelayHistory
+from . import kernels
+from .biology import lignification, memory, oscillator, statoliths
+from .mechanics import relax
+from .mechanics import rod as rod_mod
+from .biology.differential_growth import rest_curvature_increment
+from .biology.gravitropism import gravitropic_stimulus
+from .biology.growth import GrowthKinematics
+from .biology.history import DelayHistory
 from .errors import MorphorodError, SolverError, StepError
-from .mesh import coarsen_mature, split_long_elements_sigma
+from .mechanics.mesh import coarsen_mature, split_long_elements_sigma
 from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
-from .phototropism import (light_vector, normalize_lamps, normalize_light, phototropic_stimulus,
+from .biology.phototropism import (light_vector, normalize_lamps, normalize_light, phototropic_stimulus,
                            point_phototropic_stimulus)
-from .proprioception import proprioceptive_stimulus
-from .rod import (RodLoads, RodState, SolveInfo, centerline, element_frames,
+from .biology.proprioception import proprioceptive_stimulus
+from .mechanics.rod import (RodLoads, RodState, SolveInfo, centerline, element_frames,
                   solve_equilibrium, straight_state)
-from .rotations import (quat_conj, quat_exp, quat_from_two_vectors, quat_log, quat_mul)
+from .mechanics.rotations import (quat_conj, quat_exp, quat_from_two_vectors, quat_log, quat_mul)
 
 _Z = np.array([0.0, 0.0, 1.0])
 _SIGMA_MIN = 1e-290  # smallest σ (m) a refinement may create: spacings stay normal floats

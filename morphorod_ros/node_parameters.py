@@ -16,7 +16,7 @@ import numpy as np
 
 from morphorod_core.parameters import (BOOL, BOOLS, DEFAULTS, FLOAT, FLOATS, INT, PARAMETERS, STR,
                                        VECTOR3, Spec)
-from morphorod_core.phototropism import normalize_lamps
+from morphorod_core.biology.phototropism import normalize_lamps
 from morphorod_core.scenarios import LED_RING, NAMES, scenario_params
 
 #: Parameter presets: the one list of ``morphorod_core.scenarios`` (the paper's two bases, every

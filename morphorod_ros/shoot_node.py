@@ -46,7 +46,7 @@ from visualization_msgs.msg import Marker
 from morphorod_core import SolverError
 from morphorod_core.parameters import ShootParams
 from morphorod_core.shoot import Shoot
-from morphorod_core.phototropism import normalize_light
+from morphorod_core.biology.phototropism import normalize_light
 
 from . import ros_args
 from . import ros_conversions as conv

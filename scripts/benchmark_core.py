@@ -31,8 +31,11 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
-from morphorod_core import history, rod, shoot as shoot_mod, statoliths  # noqa: E402
-from morphorod_core.growth import GrowthKinematics  # noqa: E402
+from morphorod_core import shoot as shoot_mod  # noqa: E402
+from morphorod_core.biology import history  # noqa: E402
+from morphorod_core.mechanics import rod  # noqa: E402
+from morphorod_core.biology import statoliths  # noqa: E402
+from morphorod_core.biology.growth import GrowthKinematics  # noqa: E402
 
 HOUR = 3600.0
 FENICS_40H = 790.0  # s: the authors' code for the 40 hours (issue 8, measured on this machine)

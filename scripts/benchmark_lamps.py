@@ -24,7 +24,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
-from morphorod_core.phototropism import light_vector, point_phototropic_stimulus  # noqa: E402
+from morphorod_core.biology.phototropism import light_vector, point_phototropic_stimulus  # noqa: E402
 
 
 def block_time(shoot: Shoot, steps: int) -> float:

@@ -30,9 +30,9 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
-from morphorod_core import sweep as sw  # noqa: E402
+from morphorod_core.analysis import sweep as sw  # noqa: E402
 from morphorod_core.scenarios import run_scenario, scenario_params  # noqa: E402
-from morphorod_core.sweep import MAP_MIN_CHUNK, map_chunk  # noqa: E402
+from morphorod_core.analysis.sweep import MAP_MIN_CHUNK, map_chunk  # noqa: E402
 
 
 def _uptime() -> str:
@@ -49,7 +49,7 @@ def _warm(client) -> None:
 
 
 def _warm_worker() -> None:
-    from morphorod_core import stability
+    from morphorod_core.analysis import stability
     from morphorod_core.scenarios import run_scenario
 
     run_scenario("graviceptive", hours=1.0, n_elements=8)

@@ -11,7 +11,7 @@ import yaml
 
 from morphorod_core import cli
 from morphorod_core.scenarios import SCENARIOS, scenario_params
-from morphorod_core.recording import CENTERLINE_TYPE, TIP_TYPE, read_bag
+from morphorod_core.analysis.recording import CENTERLINE_TYPE, TIP_TYPE, read_bag
 
 TINY = ["--n-elements", "8", "--set", "time_step=300"]
 
@@ -250,7 +250,8 @@ def test_console_script_is_declared_and_runs():
 @pytest.fixture
 def no_computation(monkeypatch):
     """Make any simulation or stability computation fail the test."""
-    from morphorod_core import scenarios, stability
+    from morphorod_core import scenarios
+    from morphorod_core.analysis import stability
 
     def boom(*args, **kwargs):
         raise AssertionError("computed before the output was checked")

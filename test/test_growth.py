@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from morphorod_core.growth import GrowthClock, GrowthKinematics, make_profile
-from morphorod_core.mesh import split_long_elements, split_long_elements_sigma
-from morphorod_core.lignification import youngs_modulus
+from morphorod_core.biology.growth import GrowthClock, GrowthKinematics, make_profile
+from morphorod_core.mechanics.mesh import split_long_elements, split_long_elements_sigma
+from morphorod_core.biology.lignification import youngs_modulus
 from morphorod_core.parameters import DAY, HOUR, ShootParams
 
 TAU = 20 * HOUR

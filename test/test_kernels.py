@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from scipy.linalg import lapack
 
-from morphorod_core import Shoot, ShootParams, SolverError, kernels, rod
-from morphorod_core.rod import RodLoads, RodState, solve_equilibrium, straight_state
-from morphorod_core.rotations import quat_exp, quat_from_two_vectors, quat_mul
+from morphorod_core import Shoot, ShootParams, SolverError, kernels
+from morphorod_core.mechanics import rod
+from morphorod_core.mechanics.rod import RodLoads, RodState, solve_equilibrium, straight_state
+from morphorod_core.mechanics.rotations import quat_exp, quat_from_two_vectors, quat_mul
 
 pytest.importorskip("numba")
 
@@ -130,7 +131,7 @@ def test_compiled_solve_raises_the_numpy_errors(compiled, monkeypatch):
 
 
 def test_statolith_kernel_matches_numpy():
-    from morphorod_core import statoliths
+    from morphorod_core.biology import statoliths
     from morphorod_core.shoot import _lagrange_weights
 
     rng = np.random.default_rng(3)
@@ -249,7 +250,7 @@ def test_a_kernel_that_cannot_compile_falls_back_to_numpy(monkeypatch):
 def test_lamp_stimulus_kernel_matches_numpy(half, radius):
     from scipy.spatial.transform import Rotation
 
-    from morphorod_core.phototropism import light_vector, point_phototropic_stimulus
+    from morphorod_core.biology.phototropism import light_vector, point_phototropic_stimulus
 
     rng = np.random.default_rng(4)
     nodes = np.cumsum(rng.normal(scale=0.01, size=(13, 3)), axis=0)
@@ -295,7 +296,7 @@ _SCALES = [0.7, 1e-7, 3e-3, 2.5, np.array([0.0, 1e-9, 5e-5, 5e-3, 0.3, 2.9, 0.0]
 
 @pytest.mark.parametrize("n", [1, 2, 7, 50])
 def test_energy_gradient_kernel_matches_numpy(n, compiled):
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     for k, scales in enumerate(_SCALES):
         scales = np.resize(scales, n)
@@ -313,7 +314,7 @@ def test_banded_hessian_kernel_matches_numpy(n, monkeypatch):
     """Element by element, the same central differences as the 9 global Hessian actions; entry
     (p, q ≥ p) is ∂g_p/∂δ_q as there (off an equilibrium the diagonal blocks are not symmetric:
     their antisymmetric part is ½[g]×, so a symmetrized block would differ by O(|g|))."""
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     for k, scales in enumerate(_SCALES[:4]):
         args = _energy_problem(n, 20 * n + k, np.resize(scales, n))
@@ -326,7 +327,7 @@ def test_banded_hessian_kernel_matches_numpy(n, monkeypatch):
 
 
 def test_minimize_energy_same_minimum_with_and_without_kernels(monkeypatch):
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     n = 16
     shoot = Shoot(ShootParams.paper_constant(length=0.15), n_elements=n)  # past buckling

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from morphorod_core.parameters import ShootParams
-from morphorod_core.phototropism import (MAX_LAMPS, light_vector, normalize_lamps,
+from morphorod_core.biology.phototropism import (MAX_LAMPS, light_vector, normalize_lamps,
                                          phototropic_stimulus, point_phototropic_stimulus)
 from morphorod_core.shoot import Shoot
 
@@ -148,7 +148,7 @@ def test_led_steering_scenario_tip_follows_the_lit_led_around_the_ring():
 
 
 def test_tip_top_view_draws_the_lamps_of_the_run(tmp_path):
-    from morphorod_core.figures import lamp_marks, run_figures
+    from morphorod_core.analysis.figures import lamp_marks, run_figures
     from morphorod_core.parameters import HOUR
     from morphorod_core.scenarios import LED_RING, run_scenario
 

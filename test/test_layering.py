@@ -37,8 +37,8 @@ import sys, runpy
 sys.modules['morphorod_ros'] = None   # any `import morphorod_ros...` now raises ImportError
 sys.modules['rclpy'] = None
 import pkgutil, importlib, morphorod_core
-for m in pkgutil.iter_modules(morphorod_core.__path__):
-    importlib.import_module('morphorod_core.' + m.name)
+for m in pkgutil.walk_packages(morphorod_core.__path__, 'morphorod_core.'):
+    importlib.import_module(m.name)
 from morphorod_core import cli
 out = sys.argv[1]
 assert cli.main(['scenarios', 'graviceptive', '--ros-params', out + '/g.yaml']) == 0

@@ -5,8 +5,8 @@ import io
 import numpy as np
 import pytest
 
-from morphorod_core.history import DelayHistory
-from morphorod_core.memory import relax, relax_weights
+from morphorod_core.biology.history import DelayHistory
+from morphorod_core.biology.memory import relax, relax_weights
 
 TAU_R = 720.0  # 12 min reaction time (§8)
 TAU_M = 720.0  # 12 min memory time (§8)

@@ -6,12 +6,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from morphorod_core.growth import GrowthKinematics
-from morphorod_core.lignification import youngs_modulus
-from morphorod_core.mesh import coarsen_mature, compose_rest_curvature, graded_length
+from morphorod_core.biology.growth import GrowthKinematics
+from morphorod_core.biology.lignification import youngs_modulus
+from morphorod_core.mechanics.mesh import coarsen_mature, compose_rest_curvature, graded_length
 from morphorod_core.parameters import HOUR, ShootParams
-from morphorod_core.rod import RodLoads, centerline, solve_equilibrium, straight_state
-from morphorod_core.rotations import quat_exp, quat_mul
+from morphorod_core.mechanics.rod import RodLoads, centerline, solve_equilibrium, straight_state
+from morphorod_core.mechanics.rotations import quat_exp, quat_mul
 from morphorod_core.shoot import Shoot
 
 TAU = 20 * HOUR
@@ -278,7 +278,7 @@ def test_subdivided_splits_every_merged_element_and_keeps_the_kept_nodes():
     every mature element still longer than max_element_length, the old material points stay nodes and
     the rest helix is subdivided exactly (each half keeps u*); the result is an energy minimum
     close to the graded one."""
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
     base = dict(time_step=900.0, max_element_length=2e-3, **{"mesh.max_length": 0.01,
                                                              "mesh.fine_length": 2e-3})
     shoot = Shoot(ShootParams.paper_growing(**base, **{"mesh.grading": 1.3}), n_elements=40)

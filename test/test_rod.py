@@ -6,9 +6,9 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
 
 from morphorod_core import ShootParams, SolverError
-from morphorod_core.rod import (RodLoads, centerline, darboux, solve_equilibrium,
+from morphorod_core.mechanics.rod import (RodLoads, centerline, darboux, solve_equilibrium,
                                 straight_state)
-from morphorod_core.rotations import quat_from_two_vectors, quat_to_matrix
+from morphorod_core.mechanics.rotations import quat_from_two_vectors, quat_to_matrix
 
 P = ShootParams.paper_constant()
 EI = P["youngs_modulus"] * P.second_moment
@@ -155,8 +155,8 @@ def test_failure_raises_specific_error():
 
 def test_jacobian_is_exact_against_finite_differences():
     """Newton's quadratic convergence (and the saddle escape) rely on the exact band Jacobian."""
-    from morphorod_core import rod
-    from morphorod_core.rotations import quat_exp, quat_mul
+    from morphorod_core.mechanics import rod
+    from morphorod_core.mechanics.rotations import quat_exp, quat_mul
 
     n, length = 5, 0.05
     h = np.full(n, length / n)

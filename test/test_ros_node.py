@@ -14,7 +14,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
-from morphorod_core import relax
+from morphorod_core.mechanics import relax
 from morphorod_core.errors import SolverError
 from morphorod_core.parameters import DEFAULTS, PARAMETERS
 from morphorod_ros.node_parameters import NODE_PARAMETERS, all_specs

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from morphorod_core import ShootParams
-from morphorod_core import analysis as an
-from morphorod_core import stability as st
+from morphorod_core.analysis import metrics as an
+from morphorod_core.analysis import stability as st
 from morphorod_core.parameters import HOUR, MINUTE
 from morphorod_core.scenarios import (SCENARIOS, Event, Scenario, list_scenarios, run_scenario,
                                       scenario, scenario_params, simulate)

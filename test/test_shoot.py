@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from morphorod_core import Shoot, ShootParams, SolverError
-from morphorod_core.rotations import quat_rotate
+from morphorod_core.mechanics.rotations import quat_rotate
 
 HOUR = 3600.0
 STIFF = dict(youngs_modulus=1e12, youngs_modulus_mature=1e12)  # elasticity negligible (§6)
@@ -165,7 +165,7 @@ def test_bad_time_steps_are_rejected(bad):
 
 
 def test_failed_solve_raises_and_leaves_the_state_unchanged(monkeypatch):
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     def no_descent(*args, **kwargs):
         raise SolverError("energy descent did not settle")

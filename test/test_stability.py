@@ -8,7 +8,7 @@ import pytest
 from scipy.optimize import brentq, curve_fit
 from scipy.special import jv, lambertw
 
-from morphorod_core import stability as st
+from morphorod_core.analysis import stability as st
 from morphorod_core.parameters import HOUR, MINUTE, ShootParams
 
 GRAVI = {"proprioception.sensitivity": 0.0}  # α = η = 0: graviceptive case
@@ -355,7 +355,7 @@ def test_nonlinear_shoot_decays_below_and_grows_above_critical_length(eta, hours
 
 
 def test_unfollowable_eigenvalue_gives_a_specific_error():
-    from morphorod_core.stability import StabilityError
+    from morphorod_core.analysis.stability import StabilityError
 
     rigid = ShootParams.paper_constant(youngs_modulus=1e12, youngs_modulus_mature=1e12,
                                        **{"proprioception.sensitivity": 0.0})

@@ -5,8 +5,8 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
-from morphorod_core.gravitropism import gravitropic_stimulus
-from morphorod_core.statoliths import relax_statoliths, statolith_step, vertical_in_directors
+from morphorod_core.biology.gravitropism import gravitropic_stimulus
+from morphorod_core.biology.statoliths import relax_statoliths, statolith_step, vertical_in_directors
 
 TAU_A = 120.0  # 2 min (§8)
 
@@ -120,7 +120,7 @@ def test_gravity_off_freezes_statoliths_and_zeroes_the_stimulus():
 
 
 def test_moving_vertical_rk4_is_fourth_order_and_matches_fixed_e_update():
-    from morphorod_core.statoliths import relax_statoliths_moving
+    from morphorod_core.biology.statoliths import relax_statoliths_moving
 
     tau_a = 120.0
     h0 = np.array([[np.sin(0.4), 0.0, np.cos(0.4)], [0.0, np.sin(1.0), np.cos(1.0)]])

@@ -8,8 +8,9 @@ import signal
 import numpy as np
 import pytest
 
-from morphorod_core import cli, stability
-from morphorod_core import sweep as sw
+from morphorod_core import cli
+from morphorod_core.analysis import stability
+from morphorod_core.analysis import sweep as sw
 from morphorod_core.parameters import HOUR, ShootParams
 from morphorod_core.scenarios import scenario_params, simulate
 
@@ -331,14 +332,14 @@ def test_dask_is_imported_only_by_the_sweep_module_and_only_when_used():
     import sys
     from pathlib import Path
 
-    core = Path(sw.__file__).parent
-    users = sorted(p.name for p in core.glob("*.py")
+    core = Path(sw.__file__).parents[1]
+    users = sorted(p.name for p in core.rglob("*.py")
                    for node in ast.walk(ast.parse(p.read_text(encoding="utf-8")))
                    if isinstance(node, (ast.Import, ast.ImportFrom))
                    and any((n.name if isinstance(node, ast.Import) else node.module or "")
                            .split(".")[0] in ("dask", "distributed") for n in node.names))
     assert set(users) == {"sweep.py"}
-    probe = ("import sys, morphorod_core.sweep, morphorod_core.cli, morphorod_core.scenarios; "
+    probe = ("import sys, morphorod_core.analysis.sweep, morphorod_core.cli, morphorod_core.scenarios; "
              "print(sorted(m for m in ('dask', 'distributed', 'pandas', 'xarray') "
              "if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,

@@ -5,12 +5,12 @@ import pytest
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
-from morphorod_core.differential_growth import rest_curvature_increment
-from morphorod_core.gravitropism import direction_stimulus, gravitropic_stimulus
-from morphorod_core.oscillator import oscillator, oscillator_integral
-from morphorod_core.phototropism import light_in_directors, normalize_light, phototropic_stimulus
-from morphorod_core.proprioception import proprioceptive_stimulus
-from morphorod_core.statoliths import vertical_in_directors
+from morphorod_core.biology.differential_growth import rest_curvature_increment
+from morphorod_core.biology.gravitropism import direction_stimulus, gravitropic_stimulus
+from morphorod_core.biology.oscillator import oscillator, oscillator_integral
+from morphorod_core.biology.phototropism import light_in_directors, normalize_light, phototropic_stimulus
+from morphorod_core.biology.proprioception import proprioceptive_stimulus
+from morphorod_core.biology.statoliths import vertical_in_directors
 
 R_SHOOT = 5e-4
 

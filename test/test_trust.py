@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from morphorod_core import MorphorodError, Shoot, ShootParams, SolverError, StepError
-from morphorod_core import relax
-from morphorod_core import rod as rod_module
-from morphorod_core.rod import RodLoads, centerline, solve_equilibrium, straight_state
+from morphorod_core.mechanics import relax
+from morphorod_core.mechanics import rod as rod_module
+from morphorod_core.mechanics.rod import RodLoads, centerline, solve_equilibrium, straight_state
 
 HOUR = 3600.0
 
@@ -221,8 +221,8 @@ def _inputs(shoot):
 
 
 def test_energy_gradient_matches_finite_differences():
-    from morphorod_core.rod import energy
-    from morphorod_core.rotations import quat_exp, quat_mul
+    from morphorod_core.mechanics.rod import energy
+    from morphorod_core.mechanics.rotations import quat_exp, quat_mul
     shoot = Shoot(ShootParams.paper_constant(length=0.06), n_elements=10)
     h, _, K, loads = _inputs(shoot)
     rng = np.random.default_rng(3)
@@ -274,7 +274,7 @@ def _curled_up_then_heavy():
 
 def test_a_fold_goes_down_the_energy_from_where_the_shoot_was():
     """Old: Newton converged across the fold to the far, folded-back branch (tip at x < 0)."""
-    from morphorod_core.rod import energy
+    from morphorod_core.mechanics.rod import energy
     shoot = _curled_up_then_heavy()
     tip0 = shoot.tip
     h0, u0, K0, loads0 = _inputs(shoot)
@@ -319,7 +319,7 @@ def test_a_fold_in_a_nearly_free_valley_swings_the_hanging_tip_no_teleport():
     (the box scheme is stationary for the energy only to O(h²)). Old: the load continuation from
     straight put the tip 0.937 m away, almost upright; now the energy's Levenberg–Marquardt
     minimum from where the shoot was, 5 cm away and still hanging."""
-    from morphorod_core.rod import energy
+    from morphorod_core.mechanics.rod import energy
     shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_flat_valley_fold.npz")
     tip0 = shoot.tip
     info = shoot.step(90.0)

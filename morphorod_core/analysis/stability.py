@@ -72,7 +72,7 @@ from numpy.polynomial import chebyshev as _cheb
 from numpy.polynomial import polynomial as _poly
 from scipy.optimize import brentq
 
-from .parameters import ShootParams
+from ..parameters import ShootParams
 
 __all__ = [
     "Onset",
@@ -809,7 +809,7 @@ def _setter(name: str):
     if name in PSEUDO_PARAMETERS:
         target, conv = PSEUDO_PARAMETERS[name]
         return lambda p, v: p.replace(**{target: conv(float(v))})
-    from .parameters import spec
+    from ..parameters import spec
 
     spec(name)  # ValueError naming close matches
     return lambda p, v: p.replace(**{name: float(v)})

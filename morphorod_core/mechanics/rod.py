@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack
 
-from . import kernels
-from .errors import SolverError
+from .. import kernels
+from ..errors import SolverError
 from .rotations import (cross, quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix,
                         right_jacobian, right_jacobian_inv, skew)
 

@@ -11,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .parameters import HOUR, ShootParams
+from ..parameters import HOUR, ShootParams
 
 __all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure",
            "lamp_marks"]
@@ -217,7 +217,7 @@ def _shapes_figure(plt, record, out, prefix, xy) -> str:
 def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
     """Orbit metrics in sliding windows (amplitude, minor/major, dominant signed frequency) and
     the complex spectrum of the last third of the run."""
-    from . import analysis as an
+    from . import metrics as an
 
     t, tips = record.times, record.tips
     if t.size < 32 or t[-1] - t[0] < 4 * HOUR:
@@ -320,7 +320,7 @@ def _label(name: str) -> str:
 
     if name in PSEUDO_PARAMETERS:
         return f"{name} [1/s]"
-    from .parameters import spec
+    from ..parameters import spec
 
     unit = spec(name).unit
     return name if unit in ("", "-") else f"{name} [{unit}]"

@@ -44,7 +44,7 @@ import numpy as np
 from .rotations import quat_exp, quat_log, quat_mul
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .growth import GrowthKinematics
+    from ..biology.growth import GrowthKinematics
 
 __all__ = ["Refinement", "split_long_elements", "split_long_elements_sigma", "graded_length",
            "Coarsening", "coarsen_mature", "compose_rest_curvature"]

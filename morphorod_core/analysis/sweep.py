@@ -34,7 +34,7 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 
 import numpy as np
 
-from .parameters import HOUR, ShootParams, spec
+from ..parameters import HOUR, ShootParams, spec
 
 __all__ = ["sweep", "stability_map", "engine", "run_point", "orbit_metrics", "point_key",
            "grid_points", "to_dataset", "write_results", "map_chunk", "check_dependencies",
@@ -108,7 +108,7 @@ def _base(base, overrides: Mapping[str, Any]):
     if isinstance(base, ShootParams):
         return base.replace(**overrides), (), None, 64, None
     if isinstance(base, str):
-        from . import scenarios as S
+        from .. import scenarios as S
 
         sc = S.scenario(base)
         return sc.params(**overrides), sc.events, sc.hours, sc.n_elements, sc.name
@@ -138,7 +138,7 @@ def orbit_metrics(t, tips, cycles: float = 4.0) -> dict:
     run; ``classification`` one of static, decaying, growing, pendular, elliptic, circular,
     epitrochoid, hypotrochoid.
     """
-    from . import analysis as an
+    from . import metrics as an
 
     t = np.asarray(t, dtype=float)
     tips = np.asarray(tips, dtype=float)
@@ -166,7 +166,7 @@ def orbit_metrics(t, tips, cycles: float = 4.0) -> dict:
 
 
 def _classify(t, tips, T: float, ratio: float, pattern: str, cycles: float) -> str:
-    from . import analysis as an
+    from . import metrics as an
 
     if not math.isfinite(T) or not T > 0:
         return "static"
@@ -203,7 +203,7 @@ def _linear_rate(params: ShootParams) -> float:
 def run_point(task: Mapping[str, Any]) -> dict:
     """Simulate one grid point and return its metrics row (never raises for a model failure:
     the row's ``status``/``error`` say what went wrong)."""
-    from .scenarios import Event, simulate
+    from ..scenarios import Event, simulate
 
     wall, cpu = time.perf_counter(), time.process_time()
     row: dict = {k: math.nan for k in METRICS}

@@ -28,7 +28,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
+from ..parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
 
 __all__ = ["write_run", "write_summary", "write_bag", "read_bag", "ros_params_text",
            "TIP_TOPIC", "CENTERLINE_TOPIC", "TIP_TYPE", "CENTERLINE_TYPE", "BAG_DIR"]
@@ -56,7 +56,7 @@ def _pad(arrays: list, width: int) -> tuple[np.ndarray, np.ndarray]:
 def write_run(record, out: Path, bag: bool = True) -> dict:
     """Write ``tip.csv``, ``shapes.csv``, ``run.npz`` and (``bag``) the rosbag2 of ``record``
     into ``out``; returns the run summary (see :func:`write_summary`) with its ``files``."""
-    from . import analysis
+    from . import metrics as analysis
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -26,8 +26,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-from . import kernels, rod
-from .errors import SolverError
+from .. import kernels
+from . import rod
+from ..errors import SolverError
 from .rotations import (quat_conj, quat_exp, quat_log, quat_mul, quat_to_matrix, right_jacobian,
                         right_jacobian_inv, skew)
 
