@@ -2,7 +2,7 @@
 """Benchmark of morphorod_core: per-step cost and where it goes, scaling in N, the 40-hour run.
 
 Every figure is measured in this run on the reduced paper case (ℓ0 = 6.8 cm, Table 1), with the
-compiled kernels (morphorod_core/kernels.py) and, as the baseline, the numpy code they mirror
+compiled kernels (morphorod_core/kernels/) and, as the baseline, the numpy code they mirror
 (MORPHOROD_KERNELS=numpy behaviour), alternating the two and keeping the best of k (the machine
 may be shared: the load average is printed with each section):
   1. wall and CPU time per step for N = 64 … 4096 at the default time step; fitted scaling
@@ -31,7 +31,8 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
-from morphorod_core import shoot as shoot_mod  # noqa: E402
+from morphorod_core.mechanics import equilibrium  # noqa: E402
+from morphorod_core.step import grow, remodel, sense  # noqa: E402
 from morphorod_core.biology import history  # noqa: E402
 from morphorod_core.mechanics import rod  # noqa: E402
 from morphorod_core.biology import statoliths  # noqa: E402
@@ -167,14 +168,14 @@ def breakdown(n: int, hours: float, compiled: bool) -> tuple[dict, float, int]:
                 b.wrap(GrowthKinematics, name, "growth kinematics")
             for name in ("at", "push", "set_horizon"):
                 b.wrap(history.DelayHistory, name, "delay histories")
-            b.wrap(shoot_mod, "_memory_step", "memories (§6)")
-            b.wrap(shoot_mod, "rest_curvature_increment", "rest curvature (§6)")
+            b.wrap(sense, "memory_step", "memories (§6)")
+            b.wrap(remodel, "rest_curvature_increment", "rest curvature (§6)")
             b.wrap(kernels, "relax_statoliths_lagrange", "statoliths (§7)")
             b.wrap(statoliths, "relax_statoliths_moving", "statoliths (§7)")
             b.wrap(statoliths, "relax_statoliths", "statoliths (§7)")
-            b.wrap(Shoot, "_stimuli", "stimuli (§6)")
-            b.wrap(Shoot, "_guess", "warm start")
-            b.wrap(Shoot, "_refresh_geometry", "geometry (centreline)")
+            b.wrap(sense, "stimuli", "stimuli (§6)")
+            b.wrap(equilibrium, "guess", "warm start")
+            b.wrap(grow, "refresh_geometry", "geometry (centreline)")
             b.wrap(Shoot, "step", "total", inclusive=True)
             steps0 = shoot.steps
             shoot.advance(hours * HOUR)

@@ -132,7 +132,7 @@ def test_compiled_solve_raises_the_numpy_errors(compiled, monkeypatch):
 
 def test_statolith_kernel_matches_numpy():
     from morphorod_core.biology import statoliths
-    from morphorod_core.shoot import _lagrange_weights
+    from morphorod_core.step.sense import lagrange_weights as _lagrange_weights
 
     rng = np.random.default_rng(3)
     n = 11
@@ -176,7 +176,9 @@ def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
 
 
 def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
-    from morphorod_core.shoot import Shoot as _Shoot
+    from types import SimpleNamespace
+
+    from morphorod_core.mechanics.equilibrium import guess
 
     x, h, *_ = _problem(13, 8, 0.3)
     phi, Rm = rod.element_frames(x.quaternions)
@@ -197,15 +199,15 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
                         x.moments + k * dm + 0.2 * k * k * dm[::-1])
 
     cur, prev, older = state(0.0), state(-1.0), state(-2.5)
-    shoot = _Shoot.__new__(_Shoot)  # only the fields _guess reads
-    shoot._rod, shoot._t = cur, 100.0
-    shoot._last_solve = rod.SolveInfo(1, 0.0, True, 0.0)
+    warm = SimpleNamespace()  # only the fields the warm start reads
+    warm.rod, warm.t = cur, 100.0
+    warm.last_solve = rod.SolveInfo(1, 0.0, True, 0.0)
     for past in (None, (75.0, older)):
-        shoot._prev = (90.0, prev, past)
+        warm.prev = (90.0, prev, past)
         monkeypatch.setattr(kernels, "ENABLED", False)
-        ref = shoot._guess(110.0)
+        ref = guess(warm, 110.0)
         monkeypatch.setattr(kernels, "ENABLED", True)
-        got = shoot._guess(110.0)
+        got = guess(warm, 110.0)
         assert np.allclose(got.quaternions, ref.quaternions, rtol=0, atol=1e-14)
         assert np.array_equal(got.quaternions[0], cur.quaternions[0])
         assert np.allclose(got.moments, ref.moments, rtol=0, atol=1e-20)
@@ -214,10 +216,10 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     exact = state(1.0).moments
     assert np.allclose(got.moments, exact, rtol=0, atol=1e-18)
     # on the energy's valley floor the guess is linear (the older state is not used)
-    shoot._last_solve = rod.SolveInfo(1, 1e-4, True, 0.0, energy_minimum=True)
-    linear = shoot._guess(110.0)
-    shoot._prev = (90.0, prev, None)
-    assert np.array_equal(linear.quaternions, shoot._guess(110.0).quaternions)
+    warm.last_solve = rod.SolveInfo(1, 1e-4, True, 0.0, energy_minimum=True)
+    linear = guess(warm, 110.0)
+    warm.prev = (90.0, prev, None)
+    assert np.array_equal(linear.quaternions, guess(warm, 110.0).quaternions)
     assert not np.allclose(linear.moments, exact, rtol=0, atol=1e-18)
     # no extrapolation across a jump (a frame turning more than 0.2 rad in the last step)
     jump = RodState(quat_mul(cur.quaternions, quat_exp(np.tile([0.0, 0.3, 0.0], (14, 1)))),
@@ -225,8 +227,8 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     for enabled in (False, True):
         monkeypatch.setattr(kernels, "ENABLED", enabled)
         for past in (None, (75.0, older)):
-            shoot._prev = (90.0, jump, past)
-            assert np.array_equal(shoot._guess(110.0).quaternions, cur.quaternions)
+            warm.prev = (90.0, jump, past)
+            assert np.array_equal(guess(warm, 110.0).quaternions, cur.quaternions)
     q, m = kernels.extrapolate(prev.quaternions, cur.quaternions, prev.moments, cur.moments, 1.0)
     assert np.array_equal(q[0], cur.quaternions[0])
 

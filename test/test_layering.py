@@ -32,6 +32,80 @@ def test_no_core_module_imports_ros():
     assert not offending, "morphorod_core must not import ROS code:\n" + "\n".join(offending)
 
 
+# The floors of morphorod_core, lowest first (docs/design.md, "The house at a glance"): a module
+# imports from its own floor or below, never from above; mechanics and biology, side by side on
+# one floor, do not import each other (a type-checking import aside).
+FLOORS = [{"errors", "parameters", "kernels"}, {"mechanics", "biology"}, {"state"}, {"step"},
+          {"state_file", "shoot"}, {"scenarios"}, {"analysis", "cli"}]
+_FLOOR = {unit: level for level, units in enumerate(FLOORS) for unit in units}
+
+
+def _core_imports(path: Path):
+    """(line, imported morphorod_core module, at module level?) of one core file, relative
+    imports resolved; imports under ``if TYPE_CHECKING:`` are left out."""
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    package = parts if parts[-1] == "__init__" else parts[:-1]
+    package = [p for p in package if p != "__init__"]
+    tree = ast.parse(path.read_text(encoding="utf-8"))
+    skip = {id(n) for node in ast.walk(tree) if isinstance(node, ast.If)
+            and getattr(node.test, "id", getattr(node.test, "attr", "")) == "TYPE_CHECKING"
+            for n in ast.walk(node)}
+    top = {id(n) for n in tree.body}
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.ImportFrom):
+            base = package[:len(package) - node.level + 1] if node.level else []
+            if node.module:
+                names = [".".join(base + node.module.split("."))]
+            else:
+                names = [".".join(base + [a.name]) for a in node.names]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        for name in names:
+            if name.split(".")[0] == "morphorod_core":
+                yield node.lineno, name, id(node) in top
+
+
+def _unit(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def test_imports_run_down_the_floors_and_never_in_a_circle():
+    offending, graph = [], {}
+    for path in sorted(CORE.rglob("*.py")):
+        rel = path.relative_to(ROOT).with_suffix("")
+        me = ".".join(p for p in rel.parts if p != "__init__")
+        unit = _unit(me)
+        if me == "morphorod_core":
+            continue  # the package's front door re-exports the public names
+        assert unit in _FLOOR, f"{rel}: put its folder or module on a floor of FLOORS"
+        for line, name, top in _core_imports(path):
+            other = _unit(name)
+            if top:
+                graph.setdefault(me, set()).add(name)
+            if other == "__init__" or _FLOOR.get(other, 99) > _FLOOR[unit] \
+                    or {unit, other} == {"mechanics", "biology"}:
+                offending.append(f"{rel}:{line}: {unit} imports {name}")
+    assert not offending, "imports must run down the floors:\n" + "\n".join(offending)
+
+    def cycle_from(node, stack):
+        if node in stack:
+            return stack[stack.index(node):] + [node]
+        for nxt in graph.get(node, ()):
+            found = cycle_from(nxt, stack + [node])
+            if found:
+                return found
+        return None
+
+    for start in graph:
+        found = cycle_from(start, [])
+        assert found is None, "import circle: " + " -> ".join(found)
+
+
 _BLOCKED = """
 import sys, runpy
 sys.modules['morphorod_ros'] = None   # any `import morphorod_ros...` now raises ImportError

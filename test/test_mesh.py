@@ -263,7 +263,7 @@ def test_short_graded_run_agrees_with_the_refined_run():
 def test_merged_elements_count_as_themselves_in_the_element_limit(monkeypatch):
     """Only growing elements get longer: the step's element estimate must count a merged mature
     element once, not as the ℓ/max_element_length pieces a refined mesh would have."""
-    import morphorod_core.shoot as shoot_module
+    import morphorod_core.step.grow as shoot_module
 
     shoot = Shoot(ShootParams.paper_growing(**CHEAP), n_elements=20)
     shoot.advance(6 * TAU)

@@ -87,19 +87,20 @@ def test_any_exception_in_a_step_restores_the_last_good_state(monkeypatch):
     shoot.advance(HOUR)
     before = _state(shoot)
     calls = {"n": 0}
-    real = Shoot._refine
+    from morphorod_core.mechanics import mesh
+    real = mesh.refine
 
-    def broken(self):
+    def broken(params, state, graded):
         calls["n"] += 1
-        self._u_rest = self._u_rest * np.nan  # half-done work before the failure
+        state.u_rest = state.u_rest * np.nan  # half-done work before the failure
         raise ZeroDivisionError("injected")
 
-    monkeypatch.setattr(Shoot, "_refine", broken)
+    monkeypatch.setattr(mesh, "refine", broken)
     with pytest.raises(StepError, match="ZeroDivisionError: injected") as exc:
         shoot.step(600.0)
     assert isinstance(exc.value, MorphorodError) and calls["n"] == 1
     _assert_same(_state(shoot), before)
-    monkeypatch.setattr(Shoot, "_refine", real)
+    monkeypatch.setattr(mesh, "refine", real)
     shoot.step(600.0)  # it goes on from the kept state
     assert shoot.t == before[0] + 600.0
 

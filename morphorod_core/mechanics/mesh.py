@@ -27,10 +27,12 @@ composed rotation): to leading order the end of the pair moves sideways by
 ``h_a h_b |u*_a − u*_b| / 2`` (small-angle arcs), which ``mesh.shape_tolerance`` bounds per unit
 merged length, so the merges of one level shift the rest shape by at most that fraction of the
 length. Stiffness is not merged at all: the shoot evaluates the lignification law at
-the merged element's own material points (see ``Shoot._mechanics_inputs``).
+the merged element's own material points (see ``step/grow.py``, ``mechanics_inputs``).
 
 Node arrays are σ = ℓ0 − S (or S for the legacy float-S refinement), **base first**; indices of
-:class:`Refinement` and :class:`Coarsening` refer to that order.
+:class:`Refinement` and :class:`Coarsening` refer to that order. The end of the module adapts a
+shoot's state (``ShootState``) with them: :func:`refine`, :func:`drop_mature`, :func:`coarsen`,
+:func:`bisect_bent`, each replacing the state's fields it changes (never writing in place).
 """
 
 from __future__ import annotations
@@ -41,13 +43,17 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
-from .rotations import quat_exp, quat_log, quat_mul
+from ..errors import StepError
+from ..parameters import MAX_ELEMENTS
+from .rod import RodState
+from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..biology.growth import GrowthKinematics
 
 __all__ = ["Refinement", "split_long_elements", "split_long_elements_sigma", "graded_length",
-           "Coarsening", "coarsen_mature", "compose_rest_curvature"]
+           "Coarsening", "coarsen_mature", "compose_rest_curvature", "refine", "drop_mature",
+           "coarsen", "bisect_bent"]
 
 
 # ============================================================================ refinement (§4)
@@ -280,3 +286,142 @@ def coarsen_mature(s_nodes, u_rest, n_mature: int, fine_length: float, ratio: fl
     u_new = np.concatenate([u_rest[old_index], u_rest[m:]], axis=0)
     u_new[:merged.shape[0]][merged] = u[merged]
     return Coarsening(keep_all, u_new)
+
+
+# ============================================================================ a shoot's mesh
+def refine(params, state, graded: bool) -> bool:
+    """Split elements longer than ``max_element_length``; carry every field and history.
+
+    On the graded mesh only the growing elements are checked (merged mature ones are long
+    on purpose); on the refined mesh every element is, as the initial mesh may be coarse.
+    """
+    if params["reduced_model"]:
+        return False
+    k = state.first_active
+    start = k if graded else 0
+    split = split_long_elements_sigma(state.kin, state.sigma[start:], state.t,
+                                      params["max_element_length"])
+    if split is None:
+        return False
+    sigma_new = np.concatenate([state.sigma[:start], split.nodes])
+    if sigma_new.shape[0] - 1 > MAX_ELEMENTS:
+        raise StepError(f"refinement needs {sigma_new.shape[0] - 1} elements (limit "
+                        f"{MAX_ELEMENTS}): raise max_element_length")
+    head = np.arange(start)
+    node_lo = np.concatenate([head, split.node_left + start])
+    node_hi = np.concatenate([head, split.node_right + start])
+    node_w = np.concatenate([np.zeros(start), split.node_weight])
+    k_new = start + int(np.count_nonzero(split.element_parent < k - start))
+    q = state.rod.quaternions
+    # node frames: geodesic interpolation between the bracketing old nodes
+    rel = quat_log(quat_mul(quat_conj(q[node_lo]), q[node_hi]))
+    q_new = quat_mul(q[node_lo], quat_exp(node_w[:, None] * rel))
+    m_new = (1.0 - node_w)[:, None] * state.rod.moments[node_lo] \
+        + node_w[:, None] * state.rod.moments[node_hi]
+    # element fields: linear interpolation in material coordinate between old midpoints
+    # (bracketed in −σ, increasing base to tip like S, negation exact)
+    mid_old = -0.5 * (state.sigma[:-1] + state.sigma[1:])
+    mid_new = -0.5 * (sigma_new[:-1] + sigma_new[1:])
+
+    def interp(a, i_old, i_new):
+        lo, hi, w = _bracket(mid_old[i_old:], mid_new[i_new:])
+        return (1.0 - w)[:, None] * a[lo] + w[:, None] * a[hi]
+
+    state.u_rest = np.concatenate([state.u_rest[:start],
+                                   interp(state.u_rest[start:], start, start)])
+    state.w = {name: interp(v, k, k_new) for name, v in state.w.items()}
+    hs = interp(state.statoliths, k, k_new)
+    state.statoliths = hs / np.linalg.norm(hs, axis=1, keepdims=True)
+    lo, hi, w = _bracket(mid_old[k:], mid_new[k_new:])
+    for hist in state.hist.values():
+        hist.remap_points(lo, hi, w)
+    state.sigma = sigma_new
+    state.rod = RodState(q_new, m_new)
+    state.prev = None  # node count changed: no extrapolation across a refinement
+    return True
+
+
+def drop_mature(params, state) -> None:
+    """Forget memories, statoliths and histories of elements that left the growth zone for
+    good (their tip-side node is out; exit is monotone in time): with G = 0 they can no
+    longer change the rest curvature (§6)."""
+    k = state.first_active
+    if params["reduced_model"]:
+        return
+    growing = state.kin.in_zone_sigma(state.sigma[k + 1:], state.t)
+    drop = int(np.argmax(growing))  # the tip node (σ = 0) is always in the zone
+    if drop == 0:
+        return
+    state.w = {name: v[drop:] for name, v in state.w.items()}
+    state.statoliths = state.statoliths[drop:]
+    n = state.statoliths.shape[0]
+    keep = np.arange(drop, drop + n)
+    for hist in state.hist.values():
+        hist.remap_points(keep, keep, np.zeros(n))
+
+
+def coarsen(params, state) -> bool:
+    """Merge mature elements up to the graded length (:func:`coarsen_mature`); the rest
+    rotation of each merged element is the composition of its parts, the frames and moments
+    of the kept nodes (and of the previous step, for the warm start) are kept as they are."""
+    p = params
+    k = state.first_active
+    if k < 2:
+        return False
+    h = state.kin.element_lengths_sigma(state.sigma[:k + 1], state.t)  # frozen in time
+    s_nodes = np.concatenate([[0.0], np.cumsum(h)])
+    q = state.rod.quaternions
+    turn = np.linalg.norm(quat_log(quat_mul(quat_conj(q[:k]), q[1:k + 1])), axis=1)
+    if bisect_bent(params, state, s_nodes, turn, 2.0 * p["mesh.max_rotation"]):
+        return True
+    c = coarsen_mature(s_nodes, state.u_rest[:k], k, p["max_element_length"],
+                       p["mesh.grading"], p["mesh.max_length"], p["mesh.fine_length"],
+                       p["mesh.shape_tolerance"], p["mesh.max_rotation"], turn)
+    if c is None:
+        return False
+    keep = np.concatenate([c.keep, np.arange(k + 1, state.sigma.shape[0])])
+    state.sigma = state.sigma[keep]
+    state.u_rest = np.concatenate([c.rest_curvature, state.u_rest[k:]])
+    state.rod = RodState(state.rod.quaternions[keep], state.rod.moments[keep])
+    if state.prev is not None:
+        def kept(past):
+            t_past, rod = past
+            if rod.quaternions.shape[0] != keep[-1] + 1:
+                return None
+            return t_past, RodState(rod.quaternions[keep], rod.moments[keep])
+        prev = kept(state.prev[:2])
+        older = None if prev is None or state.prev[2] is None else kept(state.prev[2])
+        state.prev = None if prev is None else (*prev, older)
+    return True
+
+
+def bisect_bent(params, state, s_nodes: np.ndarray, turn: np.ndarray, limit: float) -> bool:
+    """Halve the mature elements that the load bent beyond ``limit`` (rad): each half keeps
+    the element's u*, which subdivides its rest helix exactly; frames are interpolated
+    geodesically, moments linearly, the new node's σ is the material point at mid-length."""
+    long_ = np.diff(s_nodes) > params["max_element_length"]
+    bent = np.flatnonzero((turn > limit) & long_)
+    if bent.size == 0:
+        return False
+    s_mid = 0.5 * (s_nodes[bent] + s_nodes[bent + 1])
+    sigma_mid = np.clip(state.kin.material_coordinate_sigma(s_mid, state.t),
+                        state.sigma[bent + 1], state.sigma[bent])
+    q, m = state.rod.quaternions, state.rod.moments
+    rel = quat_log(quat_mul(quat_conj(q[bent]), q[bent + 1]))
+    q_mid = quat_mul(q[bent], quat_exp(0.5 * rel))
+    m_mid = 0.5 * (m[bent] + m[bent + 1])
+    at = bent + 1  # insert before the element's upper node
+    state.sigma = np.insert(state.sigma, at, sigma_mid)
+    state.rod = RodState(np.insert(q, at, q_mid, axis=0), np.insert(m, at, m_mid, axis=0))
+    state.u_rest = np.insert(state.u_rest, at, state.u_rest[bent], axis=0)
+    state.prev = None
+    return True
+
+
+def _bracket(x_old: np.ndarray, x_new: np.ndarray):
+    """Indices and weights for linear interpolation of x_new within sorted x_old (clamped ends)."""
+    hi = np.clip(np.searchsorted(x_old, x_new, side="right"), 1, x_old.shape[0] - 1)
+    lo = hi - 1
+    span = x_old[hi] - x_old[lo]
+    w = np.clip((x_new - x_old[lo]) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    return lo, hi, w

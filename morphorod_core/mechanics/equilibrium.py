@@ -1,0 +1,249 @@
+"""Stage *equilibrate* (docs/model.md §3): the ladder of attempts that finds the shoot's equilibrium.
+
+Each rung is a small function returning ``(RodState, SolveInfo)`` or raising
+:class:`SolverError`:
+
+1. :func:`box_newton` — the box scheme's banded Newton (rod.py) from the warm start
+   (:func:`guess`, extrapolated in time);
+2. :func:`energy_step` — Newton on the energy (relax.newton_energy) while the last step ended
+   on the energy's minimum in a nearly free valley (the *valley policy*), with a try of the box
+   scheme every ``_BOX_RETRY`` steps;
+3. :func:`down_the_energy` — Levenberg–Marquardt down the energy from the last state, else the
+   implicit gradient flow: where the branch ended (a fold: snap-through) or Newton jumped;
+4. :func:`continuation_solve` — a load continuation from the straight rod: the start, and the
+   last resort after a fold.
+
+:func:`equilibrate` runs the ladder for one step, including the *fold policy* (a frame turning
+more than ``_JUMP`` in one step is checked against the energy's descent from where the shoot
+was); :func:`stable_start` checks the initial equilibrium on the Hessian. A new energy term
+(contact) goes into rod.py / relax.py; a new policy is a rung here.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .. import kernels
+from ..errors import SolverError
+from . import relax
+from . import rod as rod_mod
+from .rod import RodLoads, RodState, SolveInfo, solve_equilibrium, straight_state
+from .rotations import quat_conj, quat_exp, quat_log, quat_mul
+
+_STABLE_START_MAX = 400  # elements up to which the initial state is checked on the Hessian
+_BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
+_EXTRAPOLATION_TURN = 0.2  # rad: a frame turning more than this in a step is not extrapolated
+_JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
+
+
+def equilibrate(params, state, t1: float, h, u_rest, K, loads, snap: bool = False):
+    """(RodState, SolveInfo, snapped) at ``t1`` from the state's last equilibrium.
+
+    ``snap``: the branch was lost (a fold), look for a stable one afresh down the energy, last
+    a continuation from straight (which may land on a far branch; the step reports the jump).
+    """
+    if snap:
+        try:
+            rod, info = down_the_energy(params, state.rod, h, u_rest, K, loads)
+        except SolverError:
+            rod, info = continuation_solve(params, straight_state(h.shape[0], state.q0),
+                                           h, u_rest, K, loads)
+        return rod, info, True
+    rod, info = None, None
+    if state.last_solve.energy_minimum:
+        # the last step ended on the energy's minimum where the box scheme has no
+        # equilibrium (a nearly free valley): stay on the energy until the box scheme
+        # converges again, instead of failing its Newton every step
+        rod, info = energy_step(params, state, t1, h, u_rest, K, loads)
+    if rod is None:
+        rod, info = box_newton(params, guess(state, t1), h, u_rest, K, loads)
+    if max_turn(state.rod.quaternions, rod.quaternions) > _JUMP:
+        # a big move in one step: Newton may have jumped across a fold to a far branch;
+        # the shoot goes where the energy leads from where it was (overdamped, §3)
+        relaxed, relaxed_info = down_the_energy(params, state.rod, h, u_rest, K, loads)
+        snap = True  # reported as a snap-through either way: the shoot jumped
+        if max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
+            rod, info = relaxed, relaxed_info
+    return rod, info, snap
+
+
+# ----------------------------------------------------------------------------- the rungs
+def box_newton(params, guess_state: RodState, h, u_rest, K, loads, check_stability=False):
+    """The box scheme's Newton (rod.solve_equilibrium) with the solver parameters."""
+    return solve_equilibrium(guess_state, h, u_rest, K, loads, tol=params["solver.tolerance"],
+                             max_iter=params["solver.max_iterations"],
+                             check_stability=check_stability)
+
+
+def continuation_solve(params, guess_state, h, u_rest, K, loads, levels: int = 6):
+    """Initial equilibrium from the straight rod; on failure ramp the loads (continuation).
+
+    The stability check matters here: past self-weight buckling (§3) Newton from the straight
+    guess finds the near-straight saddle. Later steps track the branch continuously.
+    """
+    try:
+        return box_newton(params, guess_state, h, u_rest, K, loads, check_stability=True)
+    except SolverError:
+        if levels == 0:
+            raise
+    state, info = guess_state, None
+    for lam in np.linspace(0.0, 1.0, 9)[1:]:
+        scaled = RodLoads(loads.f * lam, loads.P * lam)
+        state, info = continuation_solve(params, state, h, u_rest, K, scaled, levels - 1)
+    return state, info
+
+
+def stable_start(params, rod, h, K, loads):
+    """The initial equilibrium checked on the energy's Hessian (relax.py); a saddle (the
+    straight rod past self-weight buckling, §3) is left down the energy to a stable one.
+    Skipped when the weight is below Greenhill's first buckling load (q ℓ³ / EI < 7.8):
+    then no unstable equilibrium exists near the straight start."""
+    p = params
+    q_l3 = p.weight_per_length * p["length"] ** 3 / float(np.min(K[:, :2]))
+    if q_l3 < 7.0 or h.shape[0] > _STABLE_START_MAX:
+        return rod
+    try:
+        stable, _ = relax.stable_equilibrium(rod, h, np.zeros((h.shape[0], 3)), K, loads,
+                                             tol=p["solver.tolerance"],
+                                             max_iter=p["solver.max_iterations"])
+    except SolverError:
+        return rod  # no stable one found: keep the solve's (documented limit)
+    stable.frames = None
+    return stable
+
+
+def minimize(params, rod, h, u_rest, K, loads, t_start):
+    """The energy minimum reached from ``rod`` by Levenberg–Marquardt
+    (relax.minimize_energy), polished by the box scheme's Newton when that converges. Where
+    the box scheme has no equilibrium near the minimum (its O(h²) non-variational part in a
+    nearly free mode) the minimum itself is kept, with its box residual reported."""
+    x, iterations, _ = relax.minimize_energy(rod, h, u_rest, K, loads)
+    stable, lam, _ = relax.is_stable(x.quaternions, h, u_rest, K, loads)
+    if not stable:
+        raise SolverError(f"the energy minimization ended on a saddle (λ_min = {lam:.3e})",
+                          iterations, lam)
+    return polished(params, x, iterations, h, u_rest, K, loads, t_start,
+                    params["solver.max_iterations"])
+
+
+def down_the_energy(params, rod, h, u_rest, K, loads):
+    """(RodState, SolveInfo) reached down the energy from ``rod``: Levenberg–Marquardt
+    (:func:`minimize`, which settles in nearly free valleys too), else the implicit gradient
+    flow (relax.descend), slower but another route down. Raises SolverError."""
+    t_start = time.perf_counter()
+    try:
+        return minimize(params, rod, h, u_rest, K, loads, t_start)
+    except SolverError:
+        x, flow_steps, norm = relax.descend(rod, h, u_rest, K, loads,
+                                            tol=params["solver.tolerance"],
+                                            max_iter=params["solver.max_iterations"])
+        return x, SolveInfo(flow_steps, norm, True, time.perf_counter() - t_start)
+
+
+def polished(params, x, iterations, h, u_rest, K, loads, t_start, max_iter):
+    """The box scheme's equilibrium from the energy minimum ``x`` if its Newton converges
+    within ``max_iter`` iterations nearby (frames within 0.1 rad), else ``x`` itself, kept
+    as the energy's minimum with its box residual (SolveInfo.energy_minimum)."""
+    if max_iter > 0:
+        try:
+            near, info = solve_equilibrium(x, h, u_rest, K, loads,
+                                           tol=params["solver.tolerance"], max_iter=max_iter)
+            if max_turn(near.quaternions, x.quaternions) < 0.1:
+                return near, SolveInfo(iterations + info.iterations, info.residual, True,
+                                       time.perf_counter() - t_start)
+        except SolverError:
+            pass
+    return x, SolveInfo(iterations, box_residual(x, h, u_rest, K, loads), True,
+                        time.perf_counter() - t_start, energy_minimum=True)
+
+
+def energy_step(params, state, t1, h, u_rest, K, loads):
+    """(RodState, SolveInfo) of Newton on the energy from the warm start (relax.newton_energy),
+    or (None, None) if that fails (the box scheme's Newton then runs). Every
+    ``_BOX_RETRY``-th step the box scheme's Newton is tried from the result, and taken when
+    it converges nearby: the shoot is out of the valley."""
+    t_start = time.perf_counter()
+    try:
+        x, iterations, _ = relax.newton_energy(guess(state, t1), h, u_rest, K, loads,
+                                               tol=params["solver.energy_tolerance"])
+    except SolverError:
+        return None, None
+    retry = state.steps % _BOX_RETRY == 0
+    return polished(params, x, iterations, h, u_rest, K, loads, t_start,
+                    min(10, params["solver.max_iterations"]) if retry else 0)
+
+
+def box_residual(x, h, u_rest, K, loads) -> float:
+    """Largest scaled residual of the box scheme (rod.residual) at ``x``."""
+    m_ref = float(np.min(K[:, 0])) / float(np.sum(h))
+    return float(np.max(np.abs(rod_mod.residual(x, h, u_rest, K, rod_mod.contact_force_mid(
+        h, loads), m_ref)[0])))
+
+
+# ----------------------------------------------------------------------------- the warm start
+def guess(state, t1: float) -> RodState:
+    """Extrapolation in time of the last equilibria (docs/model.md §3: warm start): quadratic
+    through the last three on the same mesh (about 20 % fewer Newton iterations than
+    linear), linear through two and on the energy's valley floor, none across a jump (a
+    frame turned more than 0.2 rad in the last step: extrapolating a snap-through would
+    overshoot)."""
+    cur = state.rod
+    if state.prev is None or state.prev[1].quaternions.shape != cur.quaternions.shape:
+        return cur.copy()
+    t_prev, prev, older = state.prev
+    # (not on the energy's valley floor: its nearly free mode swings, and a quadratic
+    # through the swing overshoots: day 9 of paper_growing 8.7 -> 20 ms a step)
+    if older is not None and older[1].quaternions.shape == cur.quaternions.shape \
+            and not state.last_solve.energy_minimum:
+        q, m, status = extrapolate_quadratic(older, (t_prev, prev), (state.t, cur), t1,
+                                             _EXTRAPOLATION_TURN)
+        if status == 0:
+            return RodState(q, m)
+        if status == 1:
+            return cur.copy()
+    elif max_turn(prev.quaternions, cur.quaternions) > _EXTRAPOLATION_TURN:
+        return cur.copy()
+    ratio = (t1 - state.t) / (state.t - t_prev)
+    if kernels.ENABLED:  # the compiled twin of the lines below
+        return RodState(*kernels.extrapolate(prev.quaternions, cur.quaternions, prev.moments,
+                                             cur.moments, ratio))
+    dq = quat_log(quat_mul(quat_conj(prev.quaternions), cur.quaternions))
+    q = quat_mul(cur.quaternions, quat_exp(ratio * dq))
+    q[0] = cur.quaternions[0]
+    return RodState(q, cur.moments + ratio * (cur.moments - prev.moments))
+
+
+def extrapolate_quadratic(a, b, c, t1: float, max_rotation: float):
+    """The quadratic (Lagrange) through the states (t, RodState) a, b, c at t1: frames in the
+    body-frame rotations relative to c, d(t) with d(t_c) = 0, q = q_c exp(d(t1)) (base kept),
+    moments componentwise. Returns (q, m, status): status 1 (no result) if a frame turned more
+    than ``max_rotation`` from b to c, 2 from a to b."""
+    (ta, sa), (tb, sb), (tc, sc) = a, b, c
+    la = (t1 - tb) * (t1 - tc) / ((ta - tb) * (ta - tc))
+    lb = (t1 - ta) * (t1 - tc) / ((tb - ta) * (tb - tc))
+    lc = (t1 - ta) * (t1 - tb) / ((tc - ta) * (tc - tb))
+    if kernels.ENABLED:  # the compiled twin of the lines below
+        return kernels.extrapolate_quadratic(sa.quaternions, sb.quaternions, sc.quaternions,
+                                             sa.moments, sb.moments, sc.moments, la, lb, lc,
+                                             max_rotation)
+    qc_inv = quat_conj(sc.quaternions)
+    db = quat_log(quat_mul(qc_inv, sb.quaternions))
+    if np.max(np.linalg.norm(db, axis=1)) > max_rotation:
+        return None, None, 1
+    if max_turn(sa.quaternions, sb.quaternions) > max_rotation:
+        return None, None, 2
+    d = la * quat_log(quat_mul(qc_inv, sa.quaternions)) + lb * db
+    q = quat_mul(sc.quaternions, quat_exp(d))
+    q[0] = sc.quaternions[0]
+    return q, la * sa.moments + lb * sb.moments + lc * sc.moments, 0
+
+
+def max_turn(qa: np.ndarray, qb: np.ndarray) -> float:
+    """Largest rotation angle (rad) between corresponding node frames of two states."""
+    if qa.shape != qb.shape:
+        return 0.0
+    if kernels.ENABLED:  # the compiled twin of the line below
+        return kernels.max_turn(qa, qb)
+    return float(np.max(np.linalg.norm(quat_log(quat_mul(quat_conj(qa), qb)), axis=1)))

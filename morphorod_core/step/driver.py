@@ -1,0 +1,158 @@
+"""The staggered time step (docs/model.md §6): the stages in the model's order, over one state.
+
+From t_n to t_{n+1} = t_n + dt (:func:`advance_once`):
+
+    sense       memories of the delayed stimuli (step/sense.py)
+    remodel     rest curvature u* (step/remodel.py)
+    grow        element lengths, stiffness, loads at t_{n+1} (step/grow.py)
+    equilibrate the equilibrium (mechanics/equilibrium.py)
+    sense       statoliths and the new stimuli in the new frames (step/sense.py)
+
+then :func:`commit` pushes the stimuli into the histories and the mesh follows the growth
+(grow.adapt_mesh). The coupled step is block-triangular, so it is solved in that order; with
+``time_scheme = high_order`` (cubic delay reads, Gauss–Legendre memory convolution, RK4
+statoliths) the observed order in time is about 3.2, ``backward_euler`` is the reference's first
+order (docs/model.md §10, "the time scheme"). :func:`step` adds the sub-steps and retries, and
+restores the state whole on any failure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..biology import statoliths
+from ..biology.growth import GrowthKinematics
+from ..biology.history import DelayHistory
+from ..errors import MorphorodError, SolverError, StepError
+from ..mechanics import equilibrium, mesh
+from ..mechanics.rod import element_frames, straight_state
+from ..state import HISTORIES, TROPISMS, ShootState, base_frame, checkpoint, refresh_geometry
+from ..state import rollback
+from . import grow, remodel, sense
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def start(params, n: int, light=None, lamps=None) -> ShootState:
+    """The initial state: t = 0, straight rest shape, the initial equilibrium (checked for
+    stability), statoliths and constant stimulus histories. Builds a new state, touching none."""
+    p = params
+    kin = GrowthKinematics(p["length"], p["growth_zone_length"], p["growth_time"],
+                           profile=p["growth_profile"], reduced=p["reduced_model"])
+    # material points are indexed by σ = ℓ0 − S, the material distance from the tip (full
+    # precision at the tip for arbitrarily long runs, growth.py); nodes base first, σ
+    # decreasing from ℓ0 to 0
+    state = ShootState(t=0.0, steps=0, n_initial=n, kin=kin,
+                       sigma=np.linspace(p["length"], 0.0, n + 1), q0=base_frame(p), rod=None,
+                       prev=None, last_solve=None, u_rest=np.zeros((n, 3)),
+                       w={name: np.zeros((n, 2)) for name in TROPISMS},
+                       statoliths=np.zeros((n, 3)), hist={}, light=light)
+    if lamps is not None:
+        state.lamps = lamps
+    h, K, loads = grow.mechanics_inputs(p, state, state.sigma, 0.0, 0)
+    rod, state.last_solve = equilibrium.continuation_solve(
+        p, straight_state(n, state.q0), h, np.zeros((n, 3)), K, loads)
+    state.rod = equilibrium.stable_start(p, rod, h, K, loads)
+    refresh_geometry(state, h)
+    e0 = statoliths.vertical_in_directors(state.frames[1])
+    if p["statolith_initial"] == "axial":  # h(0) = d3, as the reference code
+        state.statoliths = np.tile(_Z, (n, 1))
+    else:  # h(0) = e, at rest for a constant past (§7)
+        state.statoliths = e0
+    stim = sense.stimuli(p, state, state.statoliths, state.frames[0] / h[:, None],
+                         state.frames[1], state.positions)
+    state.hist = {name: DelayHistory(0.0, stim[name], p[f"{name}.reaction_time"])
+                  for name in TROPISMS}
+    state.hist["vertical"] = DelayHistory(0.0, e0, 3.5 * p["time_step"])
+    mesh.drop_mature(p, state)
+    return state
+
+
+def advance_once(params, state: ShootState, dt: float, snap: bool = False) -> dict:
+    """One staggered step of length dt; returns the new fields without committing them."""
+    t1 = state.t + dt
+    w_new, mean = sense.memories(params, state, dt)
+    u_rest = remodel.rest_curvature(params, state, mean, dt)
+    h1, K, loads = grow.mechanics_inputs(params, state, state.sigma, t1, state.first_active)
+    rod, info, snapped = equilibrium.equilibrate(params, state, t1, h1, u_rest, K, loads, snap)
+    frames = rod.frames if rod.frames is not None else element_frames(rod.quaternions)
+    h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt)
+    return dict(t=t1, rod=rod, info=info, snapped=snapped, u_rest=u_rest, w=w_new,
+                statoliths=h_stat, stimuli=stimuli, h=h1, frames=frames, positions=positions)
+
+
+def commit(params, state: ShootState, new: dict) -> None:
+    """Make ``new`` (from :func:`advance_once`) the state; the histories and the mesh follow."""
+    state.prev = (state.t, state.rod, None if state.prev is None else state.prev[:2])
+    state.t = new["t"]
+    state.rod = new["rod"]
+    state.last_solve = new["info"]
+    state.u_rest = new["u_rest"]
+    state.w = new["w"]
+    state.statoliths = new["statoliths"]
+    dt = new["t"] - state.prev[0]
+    for name in HISTORIES:
+        state.hist[name].push(new["t"], new["stimuli"][name])
+    if 3.5 * dt > state.hist["vertical"].horizon:  # keep the last three steps' verticals
+        state.hist["vertical"].set_horizon(3.5 * dt)
+    state.steps += 1
+    grow.adapt_mesh(params, state, new["h"], new["frames"], new["positions"])
+
+
+def step(params, state: ShootState, dt: float):
+    """Advance ``state`` by ``dt`` (validated by the caller) in growth sub-steps, each with the
+    retries of :func:`step_once`; returns the SolveInfo with the step's tip displacement and
+    snap-through. Any failure raises a MorphorodError with the state restored whole."""
+    token = checkpoint(state)
+    tip0 = state.positions[-1].copy()
+    try:
+        n_sub = grow.growth_substeps(params, state, dt)
+        snapped = False
+        for _ in range(n_sub):
+            snapped |= step_once(params, state, dt / n_sub)
+        if not (np.all(np.isfinite(state.positions)) and np.all(np.isfinite(state.u_rest))
+                and np.all(np.isfinite(state.statoliths))):
+            raise StepError("the step produced a non-finite state")
+    except BaseException as exc:
+        rollback(state, token)
+        if isinstance(exc, MorphorodError) or not isinstance(exc, Exception):
+            raise
+        raise StepError(f"step of {dt:g} s at t = {state.t:g} s failed ({type(exc).__name__}: "
+                        f"{exc}); the state is unchanged") from exc
+    state.last_solve = dataclasses.replace(
+        state.last_solve, snap_through=snapped,
+        tip_displacement=float(np.linalg.norm(state.positions[-1] - tip0)))
+    return state.last_solve
+
+
+def step_once(params, state: ShootState, dt: float) -> bool:
+    """One step; a failed solve is retried in 8 sub-steps, then down the energy from the last
+    state (the branch ended at a fold: snap-through, §3). Raises with the state rolled back.
+    Returns whether the shoot snapped through (left its branch down the energy)."""
+    try:
+        new = advance_once(params, state, dt)
+        commit(params, state, new)
+        return new["snapped"]
+    except SolverError:
+        pass
+    token = checkpoint(state)
+    try:
+        snapped = False
+        for _ in range(8):
+            new = advance_once(params, state, dt / 8.0)
+            commit(params, state, new)
+            snapped |= new["snapped"]
+        return snapped
+    except SolverError as exc:
+        rollback(state, token)
+        first = exc
+    try:  # the equilibrium branch ended (a fold: the shoot snaps through, §3)
+        commit(params, state, advance_once(params, state, dt, snap=True))
+        return True
+    except SolverError:
+        rollback(state, token)
+        raise SolverError(f"step of {dt:g} s at t = {state.t:g} s failed even when split "
+                          f"into 8 and by descending the energy from the last state: {first}",
+                          first.iterations, first.residual) from None

@@ -1,0 +1,130 @@
+"""Stage *grow* (docs/model.md §4, §5): the material at the step's end, and the mesh that follows it.
+
+:func:`mechanics_inputs` gives the element lengths of the growth map, the stiffness of
+lignification and the dead loads at a time; :func:`growth_substeps` splits a step that would
+outgrow the refinement; :func:`adapt_mesh` runs after a committed step: refinement of the zone,
+dropping the biology of mature elements, graded coarsening (``mechanics/mesh.py``). A new
+material law (thickening: a radius that grows) is a change of :func:`mechanics_inputs`.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+
+from ..biology import lignification
+from ..errors import StepError
+from ..mechanics import equilibrium, mesh, relax
+from ..mechanics.rod import RodLoads, SolveInfo
+from ..parameters import MAX_ELEMENTS
+from ..state import refresh_geometry
+from .sense import GL_NODES, GL_WEIGHTS
+
+_Z = np.array([0.0, 0.0, 1.0])
+_SIGMA_MIN = 1e-290  # smallest σ (m) a refinement may create: spacings stay normal floats
+
+
+def mechanics_inputs(params, state, sigma: np.ndarray, t: float, k: int):
+    """Element lengths, stiffnesses (§3, §5) and dead loads (§3) at time t (nodes σ; the
+    elements before ``k`` are mature).
+
+    Growing elements take E at their midpoint. A mature element, possibly merged from many
+    (mesh.py), takes the law at its own material points: the harmonic mean of E by 3-point
+    Gauss in arc length (series springs: the element's compliance ∫ ds / EI), with the exact
+    exit times of mature points ``kin.mature_exit_time(s)``.
+    """
+    cached = state.cache
+    if cached is not None and cached[0] is params and cached[1] is sigma:
+        return cached[2]  # reduced model: nothing depends on time
+    out = _mechanics_inputs_at(params, state.kin, sigma, t, k)
+    state.cache = (params, sigma, out) if params["reduced_model"] else None
+    return out
+
+
+def _mechanics_inputs_at(p, kin, sigma: np.ndarray, t: float, k: int):
+    h = kin.element_lengths_sigma(sigma, t)
+    if p["reduced_model"]:
+        E = np.full(h.shape, p["youngs_modulus"])
+    else:
+        law = (p["youngs_modulus"], p["youngs_modulus_mature"], p["lignification_time"])
+        sigma_mid = 0.5 * (sigma[k:-1] + sigma[k + 1:])
+        E = np.empty(h.shape)
+        E[k:] = lignification.youngs_modulus(kin.exit_time_sigma(sigma_mid), t, *law)
+        if k:
+            s0 = np.concatenate([[0.0], np.cumsum(h[:k - 1])])
+            s_gauss = s0[:, None] + h[:k, None] * GL_NODES[None, :]
+            E_g = lignification.youngs_modulus(kin.mature_exit_time(s_gauss), t, *law)
+            E[:k] = 1.0 / ((1.0 / E_g) @ GL_WEIGHTS)
+    EI = E * p.second_moment
+    K = np.stack([EI, EI, EI * p.torsion_ratio], axis=1)
+    f = np.asarray(p["perturbation.load"], float) - p.weight_per_length * _Z
+    loads = RodLoads(np.broadcast_to(f, (h.shape[0], 3)),
+                     np.asarray(p["perturbation.tip_force"], float))
+    return h, K, loads
+
+
+def graded(params) -> bool:
+    return params["mesh.grading"] > 1.0 and not params["reduced_model"]
+
+
+def growth_substeps(params, state, dt: float) -> int:
+    """Sub-steps so that no element grows past 2 ``max_element_length`` before refinement."""
+    p, kin = params, state.kin
+    if p["reduced_model"]:
+        return 1
+    t1 = state.t + dt
+    max_len = p["max_element_length"]
+    # only growing elements get longer; merged mature ones are long on purpose (mesh.py)
+    start = state.first_active if graded(p) else 0
+    h1 = kin.element_lengths_sigma(state.sigma[start:], t1)
+    est = start + int(np.sum(np.ceil(h1 / max_len)))
+    if est > MAX_ELEMENTS:
+        raise StepError(f"growth to t = {t1:g} s needs about {est} elements of at most "
+                        f"max_element_length = {max_len:g} m (limit {MAX_ELEMENTS}): shorten "
+                        "the step, raise max_element_length or slow the growth clock")
+    length1 = float(kin.length(t1))
+    near_tip = kin.material_coordinate_sigma(np.array([max(length1 - 0.25 * max_len, 0.0)]), t1)
+    if not near_tip[0] > _SIGMA_MIN:
+        raise StepError(f"the growth clock at t = {t1:g} s (θ = {float(kin.theta(t1)):.4g}"
+                        " growth times) has outgrown float material coordinates: the growth "
+                        "zone's material points are closer than 1e-290 m to the tip in σ")
+    longest = float(np.max(h1))
+    if longest <= 2.0 * max_len:
+        return 1
+    ratio = float(np.max(h1 / state.h[start:]))
+    return max(1, math.ceil(math.log(ratio) / math.log(2.0)))
+
+
+def adapt_mesh(params, state, h, frames, positions) -> None:
+    """After a committed step: refine the zone, drop the biology that left it, coarsen the
+    mature part (mechanics/mesh.py), then cache the geometry (``h``, ``frames``,
+    ``positions``: the step's, reused when the mesh did not change)."""
+    refined = mesh.refine(params, state, graded(params))
+    mesh.drop_mature(params, state)
+    if (graded(params) and mesh.coarsen(params, state)) or refined:
+        refresh_geometry(state, None)
+    else:
+        refresh_geometry(state, h, frames, positions)
+
+
+def subdivided(params, state, levels: int):
+    """A copy of ``state`` whose mature elements are halved ``levels`` times while longer than
+    max_element_length (each piece keeps u*), put at the energy's minimum reached from it
+    (relax.minimize_energy). Raises SolverError."""
+    new = copy.deepcopy(state)
+    for _ in range(int(levels)):
+        k = new.first_active
+        if k < 1:
+            break
+        h = new.kin.element_lengths_sigma(new.sigma[:k + 1], new.t)
+        mesh.bisect_bent(params, new, np.concatenate([[0.0], np.cumsum(h)]), np.full(k, np.inf),
+                         0.0)
+    h, K, loads = mechanics_inputs(params, new, new.sigma, new.t, new.first_active)
+    x, iterations, _ = relax.minimize_energy(new.rod, h, new.u_rest, K, loads)
+    new.rod, new.prev = x, None
+    new.last_solve = SolveInfo(iterations, equilibrium.box_residual(x, h, new.u_rest, K, loads),
+                               True, 0.0, energy_minimum=True)
+    refresh_geometry(new, h)
+    return new
