@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from scipy.linalg import lapack
 
-from morphorod_core import Shoot, ShootParams, SolverError, kernels, rod
-from morphorod_core.rod import RodLoads, RodState, solve_equilibrium, straight_state
-from morphorod_core.rotations import quat_exp, quat_from_two_vectors, quat_mul
+from morphorod_core import Shoot, ShootParams, SolverError, kernels
+from morphorod_core.mechanics import rod
+from morphorod_core.mechanics.rod import RodLoads, RodState, solve_equilibrium, straight_state
+from morphorod_core.mechanics.rotations import quat_exp, quat_from_two_vectors, quat_mul
 
 pytest.importorskip("numba")
 
@@ -130,8 +131,8 @@ def test_compiled_solve_raises_the_numpy_errors(compiled, monkeypatch):
 
 
 def test_statolith_kernel_matches_numpy():
-    from morphorod_core import statoliths
-    from morphorod_core.shoot import _lagrange_weights
+    from morphorod_core.biology import statoliths
+    from morphorod_core.step.sense import lagrange_weights as _lagrange_weights
 
     rng = np.random.default_rng(3)
     n = 11
@@ -175,7 +176,9 @@ def test_shoot_trajectory_same_with_and_without_kernels(preset, monkeypatch):
 
 
 def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
-    from morphorod_core.shoot import Shoot as _Shoot
+    from types import SimpleNamespace
+
+    from morphorod_core.mechanics.equilibrium import guess
 
     x, h, *_ = _problem(13, 8, 0.3)
     phi, Rm = rod.element_frames(x.quaternions)
@@ -196,15 +199,15 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
                         x.moments + k * dm + 0.2 * k * k * dm[::-1])
 
     cur, prev, older = state(0.0), state(-1.0), state(-2.5)
-    shoot = _Shoot.__new__(_Shoot)  # only the fields _guess reads
-    shoot._rod, shoot._t = cur, 100.0
-    shoot._last_solve = rod.SolveInfo(1, 0.0, True, 0.0)
+    warm = SimpleNamespace()  # only the fields the warm start reads
+    warm.rod, warm.t = cur, 100.0
+    warm.last_solve = rod.SolveInfo(1, 0.0, True, 0.0)
     for past in (None, (75.0, older)):
-        shoot._prev = (90.0, prev, past)
+        warm.prev = (90.0, prev, past)
         monkeypatch.setattr(kernels, "ENABLED", False)
-        ref = shoot._guess(110.0)
+        ref = guess(warm, 110.0)
         monkeypatch.setattr(kernels, "ENABLED", True)
-        got = shoot._guess(110.0)
+        got = guess(warm, 110.0)
         assert np.allclose(got.quaternions, ref.quaternions, rtol=0, atol=1e-14)
         assert np.array_equal(got.quaternions[0], cur.quaternions[0])
         assert np.allclose(got.moments, ref.moments, rtol=0, atol=1e-20)
@@ -213,10 +216,10 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     exact = state(1.0).moments
     assert np.allclose(got.moments, exact, rtol=0, atol=1e-18)
     # on the energy's valley floor the guess is linear (the older state is not used)
-    shoot._last_solve = rod.SolveInfo(1, 1e-4, True, 0.0, energy_minimum=True)
-    linear = shoot._guess(110.0)
-    shoot._prev = (90.0, prev, None)
-    assert np.array_equal(linear.quaternions, shoot._guess(110.0).quaternions)
+    warm.last_solve = rod.SolveInfo(1, 1e-4, True, 0.0, energy_minimum=True)
+    linear = guess(warm, 110.0)
+    warm.prev = (90.0, prev, None)
+    assert np.array_equal(linear.quaternions, guess(warm, 110.0).quaternions)
     assert not np.allclose(linear.moments, exact, rtol=0, atol=1e-18)
     # no extrapolation across a jump (a frame turning more than 0.2 rad in the last step)
     jump = RodState(quat_mul(cur.quaternions, quat_exp(np.tile([0.0, 0.3, 0.0], (14, 1)))),
@@ -224,8 +227,8 @@ def test_centerline_and_warm_start_kernels_match_numpy(monkeypatch):
     for enabled in (False, True):
         monkeypatch.setattr(kernels, "ENABLED", enabled)
         for past in (None, (75.0, older)):
-            shoot._prev = (90.0, jump, past)
-            assert np.array_equal(shoot._guess(110.0).quaternions, cur.quaternions)
+            warm.prev = (90.0, jump, past)
+            assert np.array_equal(guess(warm, 110.0).quaternions, cur.quaternions)
     q, m = kernels.extrapolate(prev.quaternions, cur.quaternions, prev.moments, cur.moments, 1.0)
     assert np.array_equal(q[0], cur.quaternions[0])
 
@@ -249,7 +252,7 @@ def test_a_kernel_that_cannot_compile_falls_back_to_numpy(monkeypatch):
 def test_lamp_stimulus_kernel_matches_numpy(half, radius):
     from scipy.spatial.transform import Rotation
 
-    from morphorod_core.phototropism import light_vector, point_phototropic_stimulus
+    from morphorod_core.biology.phototropism import light_vector, point_phototropic_stimulus
 
     rng = np.random.default_rng(4)
     nodes = np.cumsum(rng.normal(scale=0.01, size=(13, 3)), axis=0)
@@ -295,7 +298,7 @@ _SCALES = [0.7, 1e-7, 3e-3, 2.5, np.array([0.0, 1e-9, 5e-5, 5e-3, 0.3, 2.9, 0.0]
 
 @pytest.mark.parametrize("n", [1, 2, 7, 50])
 def test_energy_gradient_kernel_matches_numpy(n, compiled):
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     for k, scales in enumerate(_SCALES):
         scales = np.resize(scales, n)
@@ -313,7 +316,7 @@ def test_banded_hessian_kernel_matches_numpy(n, monkeypatch):
     """Element by element, the same central differences as the 9 global Hessian actions; entry
     (p, q ≥ p) is ∂g_p/∂δ_q as there (off an equilibrium the diagonal blocks are not symmetric:
     their antisymmetric part is ½[g]×, so a symmetrized block would differ by O(|g|))."""
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     for k, scales in enumerate(_SCALES[:4]):
         args = _energy_problem(n, 20 * n + k, np.resize(scales, n))
@@ -326,7 +329,7 @@ def test_banded_hessian_kernel_matches_numpy(n, monkeypatch):
 
 
 def test_minimize_energy_same_minimum_with_and_without_kernels(monkeypatch):
-    from morphorod_core import relax
+    from morphorod_core.mechanics import relax
 
     n = 16
     shoot = Shoot(ShootParams.paper_constant(length=0.15), n_elements=n)  # past buckling

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from morphorod_core import MorphorodError, Shoot, ShootParams, SolverError, StepError
-from morphorod_core import relax
-from morphorod_core import rod as rod_module
-from morphorod_core.rod import RodLoads, centerline, solve_equilibrium, straight_state
+from morphorod_core.mechanics import relax
+from morphorod_core.mechanics import rod as rod_module
+from morphorod_core.mechanics.rod import RodLoads, centerline, solve_equilibrium, straight_state
 
 HOUR = 3600.0
 
@@ -87,19 +87,20 @@ def test_any_exception_in_a_step_restores_the_last_good_state(monkeypatch):
     shoot.advance(HOUR)
     before = _state(shoot)
     calls = {"n": 0}
-    real = Shoot._refine
+    from morphorod_core.mechanics import mesh
+    real = mesh.refine
 
-    def broken(self):
+    def broken(params, state, graded):
         calls["n"] += 1
-        self._u_rest = self._u_rest * np.nan  # half-done work before the failure
+        state.u_rest = state.u_rest * np.nan  # half-done work before the failure
         raise ZeroDivisionError("injected")
 
-    monkeypatch.setattr(Shoot, "_refine", broken)
+    monkeypatch.setattr(mesh, "refine", broken)
     with pytest.raises(StepError, match="ZeroDivisionError: injected") as exc:
         shoot.step(600.0)
     assert isinstance(exc.value, MorphorodError) and calls["n"] == 1
     _assert_same(_state(shoot), before)
-    monkeypatch.setattr(Shoot, "_refine", real)
+    monkeypatch.setattr(mesh, "refine", real)
     shoot.step(600.0)  # it goes on from the kept state
     assert shoot.t == before[0] + 600.0
 
@@ -221,8 +222,8 @@ def _inputs(shoot):
 
 
 def test_energy_gradient_matches_finite_differences():
-    from morphorod_core.rod import energy
-    from morphorod_core.rotations import quat_exp, quat_mul
+    from morphorod_core.mechanics.rod import energy
+    from morphorod_core.mechanics.rotations import quat_exp, quat_mul
     shoot = Shoot(ShootParams.paper_constant(length=0.06), n_elements=10)
     h, _, K, loads = _inputs(shoot)
     rng = np.random.default_rng(3)
@@ -274,7 +275,7 @@ def _curled_up_then_heavy():
 
 def test_a_fold_goes_down_the_energy_from_where_the_shoot_was():
     """Old: Newton converged across the fold to the far, folded-back branch (tip at x < 0)."""
-    from morphorod_core.rod import energy
+    from morphorod_core.mechanics.rod import energy
     shoot = _curled_up_then_heavy()
     tip0 = shoot.tip
     h0, u0, K0, loads0 = _inputs(shoot)
@@ -319,7 +320,7 @@ def test_a_fold_in_a_nearly_free_valley_swings_the_hanging_tip_no_teleport():
     (the box scheme is stationary for the energy only to O(h²)). Old: the load continuation from
     straight put the tip 0.937 m away, almost upright; now the energy's Levenberg–Marquardt
     minimum from where the shoot was, 5 cm away and still hanging."""
-    from morphorod_core.rod import energy
+    from morphorod_core.mechanics.rod import energy
     shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_flat_valley_fold.npz")
     tip0 = shoot.tip
     info = shoot.step(90.0)

@@ -33,7 +33,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
+from ..parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
 
 __all__ = ["write_run", "write_summary", "write_bag", "read_bag", "ros_params_text",
            "run_start", "parse_start_time",
@@ -76,7 +76,7 @@ def write_run(record, out: Path, bag: bool = True) -> dict:
     """Write ``tip.csv``, ``shapes.csv``, ``run.npz`` and (``bag``) the rosbag2 of ``record``
     into ``out``; returns the run summary (see :func:`write_summary`) with its ``files``.
     The bag's receive times start at :func:`run_start`."""
-    from . import analysis
+    from . import metrics as analysis
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
