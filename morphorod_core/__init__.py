@@ -4,10 +4,10 @@ See docs/model.md for the physics; the public API is :class:`ShootParams` and :c
 """
 
 from .parameters import PARAMETERS, ShootParams, Spec
-from .errors import MorphorodError, SolverError, StepError
+from .errors import MorphorodError, SolverError, StateFileError, StepError
 from .rod import SolveInfo
 from .shoot import Shoot
 
 __all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError",
-           "MorphorodError", "StepError"]
+           "MorphorodError", "StateFileError", "StepError"]
 __version__ = "0.1.0"

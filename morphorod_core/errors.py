@@ -23,3 +23,13 @@ class SolverError(MorphorodError):
 class StepError(MorphorodError):
     """A step failed for another reason (refinement, a non-finite state, an internal error);
     the shoot keeps its last good state. ``__cause__`` holds the original exception."""
+
+
+class StateFileError(MorphorodError, ValueError):
+    """A state file cannot be read or written: ``path`` and ``reason`` (in words); the message
+    names the path once. Nothing was written, or the shoot was not changed."""
+
+    def __init__(self, path: str, reason: str):
+        super().__init__(f"{path}: {reason}")
+        self.path = path
+        self.reason = reason

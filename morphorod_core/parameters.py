@@ -32,7 +32,7 @@ MAX_LIST = 4096
 class Spec:
     """One parameter: name (dotted for grouped ones), default, unit, range and one-line meaning.
 
-    ``low``/``high`` bound a float or int (``None`` = unbounded); ``low_open`` excludes ``low``
+    ``low``/``high`` bound a float or int (``None`` = unbounded), ``high`` a vector's norm; ``low_open`` excludes ``low``
     itself (a strictly positive quantity); ``floor`` is the smallest value that is not
     degenerate (products with it stay normal floats; below it a solve or a mesh breaks down).
     ``runtime=False`` marks parameters that fix the
@@ -65,7 +65,9 @@ class Spec:
         if self.kind == STR:
             return "any string"
         if self.kind == VECTOR3:
-            return ("3 finite numbers, norm <= 1e+150" + (", not all zero" if self.nonzero else ""))
+            top = _MAX_NORM if self.high is None else self.high
+            return (f"3 finite numbers, norm <= {_fmt(top)}"
+                    + (", not all zero" if self.nonzero else ""))
         if self.kind == BOOLS:
             return "list of true/false"
         if self.kind == FLOATS:
@@ -116,6 +118,9 @@ class Spec:
             norm = math.hypot(*vec)
             if not math.isfinite(norm) or norm > _MAX_NORM:
                 raise ValueError(f"{where}: its norm {norm:g} overflows (keep |v| <= {_MAX_NORM:g})")
+            if self.high is not None and norm > self.high:
+                raise ValueError(f"{where}: its norm must be <= {_fmt(self.high)} {self.unit}, "
+                                 f"got {norm:g}")
             return vec
         if self.kind in (FLOATS, BOOLS):
             return self._validate_list(value, where)
@@ -235,6 +240,9 @@ PARAMETERS: tuple[Spec, ...] = (
          floor=1e-6),
     Spec("base_direction", (0.0, 0.0, 1.0), "-", "direction of d3 at the clamped base, world "
          "frame (§2)", kind=VECTOR3, nonzero=True, runtime=False),
+    Spec("rest_curvature", (0.0, 0.0, 0.0), "1/m", "initial rest curvature u* = (u*1, u*2, u*3) "
+         "of the whole shoot at t = 0, director frame (bending u*1, u*2; twist u*3): a hooked or "
+         "pre-bent seedling; 0 = straight (§6)", kind=VECTOR3, high=1e3, runtime=False),
     # material (§3, §5)
     Spec("youngs_modulus", 1.0e7, "Pa", "Young's modulus E0 of young tissue (§3)",
          low=0.0, high=1e12, low_open=True, floor=1.0),
