@@ -57,6 +57,10 @@ MAX_TEXT = 1 << 20
 #: Most samples a delay history or breakpoints the growth clock may hold.
 MAX_SAMPLES = 1 << 20
 #: Most zip entries and the largest central directory accepted (the format has 46 members).
+#: A member larger than this that is compressed more than _BOMB_RATIO-fold is refused (float
+#: states barely compress; a zip bomb of zeros does 1000-fold).
+_BOMB_BYTES = 16 << 20
+_BOMB_RATIO = 50
 _MAX_ENTRIES = 64
 _MAX_DIRECTORY = 64 << 10
 
@@ -250,6 +254,13 @@ def _read_zip(path: str, fh) -> tuple[dict[str, np.ndarray], ShootParams]:
     if total > MAX_STATE_BYTES:
         raise StateFileError(path, f"its members hold {total / 2**20:.0f} MiB, more than any "
                                    f"state ({MAX_STATE_BYTES / 2**20:.0f} MiB at most)")
+    for info in infos:
+        if info.file_size > _BOMB_BYTES and info.file_size > _BOMB_RATIO * info.compress_size:
+            raise StateFileError(path, f"member '{info.filename[:-4]}' expands "
+                                       f"{info.file_size // max(info.compress_size, 1)}-fold, "
+                                       f"from {info.compress_size} to {info.file_size} bytes: a "
+                                       "zip bomb, not a state (morphorod stores them "
+                                       "uncompressed)")
     headers = {info.filename[:-4]: (info, *_read_header(path, zf, info)) for info in infos}
     dims: dict[str, int] = {}
     for name, (info, dtype, shape, fortran, header) in headers.items():
