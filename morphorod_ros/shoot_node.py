@@ -22,10 +22,9 @@ solver is doing.
 from __future__ import annotations
 
 import copy
-import glob
+import inspect
 import math
 import os
-import re
 import sys
 import threading
 import time
@@ -35,17 +34,20 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.task import Future
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
-from morphorod_core import SolverError
+from morphorod_core import SolverError, StateFileError
 from morphorod_core.parameters import ShootParams
 from morphorod_core.shoot import Shoot
+from morphorod_core.state_file import save_atomically
 from morphorod_core.phototropism import normalize_light
 
 from . import ros_args
@@ -112,6 +114,7 @@ class ShootNode(Node):
         self._params = shoot.params  # the last accepted parameters (the worker may lag behind)
         self._node_values = {"rate": values["rate"], "time_scale": values["time_scale"]}
         self._adopting = False  # set_parameters from ~/load_state: values already in the shoot
+        self._loading: str | None = None  # the state file ~/load_state is reading
         self._light_rejections = 0
         self._light_messages = 0
         self._leds = leds  # (positions, intensities, on) of the LED array parameters
@@ -139,7 +142,11 @@ class ShootNode(Node):
                                          (Trigger, "step", self._srv_step),
                                          (Trigger, "save_state", self._srv_save),
                                          (Trigger, "load_state", self._srv_load)]:
-            self.create_service(srv_type, f"~/{name}", self._contained(callback, service=True))
+            # ~/load_state awaits its worker: in a group of its own, or it would hold the
+            # default (mutually exclusive) group, and every other callback, while it waits
+            group = ReentrantCallbackGroup() if name == "load_state" else None
+            self.create_service(srv_type, f"~/{name}", self._contained(callback, service=True),
+                                callback_group=group)
 
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -167,18 +174,30 @@ class ShootNode(Node):
         ``success: false`` with it) instead of ending ``spin`` and so the node."""
         name = callback.__name__.lstrip("_")
 
+        def failed(exc, args):
+            text = f"{name} failed: {type(exc).__name__}: {exc}"
+            self.get_logger().error(text, throttle_duration_sec=5.0)
+            if not service:
+                return None
+            response = args[1]
+            response.success = False
+            response.message = text
+            return response
+
+        if inspect.iscoroutinefunction(callback):  # awaits work done off the executor
+            async def contained_async(*args):
+                try:
+                    return await callback(*args)
+                except Exception as exc:
+                    return failed(exc, args)
+
+            return contained_async
+
         def contained(*args):
             try:
                 return callback(*args)
             except Exception as exc:
-                text = f"{name} failed: {type(exc).__name__}: {exc}"
-                self.get_logger().error(text, throttle_duration_sec=5.0)
-                if not service:
-                    return None
-                response = args[1]
-                response.success = False
-                response.message = text
-                return response
+                return failed(exc, args)
 
         return contained
 
@@ -742,21 +761,47 @@ class ShootNode(Node):
         shoot = self._loop.stable  # the last published state: consistent, never mutated
         try:
             save_atomically(shoot, path)
-        except OSError as exc:
-            return self._refuse(response, f"cannot save state to {path}: {exc.strerror or exc}")
+        except StateFileError as exc:  # names the path
+            return self._refuse(response, f"cannot save state: {exc}")
         else:
             response.success = True
             response.message = f"saved t = {shoot.t:g} s to {path}"
             self.get_logger().info(response.message)
         return response
 
-    def _srv_load(self, request, response):
+    def _off_executor(self, work) -> Future:
+        """``work()`` in a daemon thread; the returned future (awaitable in a callback) holds
+        ``(value, None)`` or ``(None, exception)`` and wakes the executor when it is set."""
+        future = Future(executor=self.executor)
+        future.add_done_callback(lambda _: None)  # run as a task on the executor: it wakes up
+
+        def run():
+            try:
+                outcome = (work(), None)
+            except Exception as exc:  # noqa: BLE001 - handed to the callback
+                outcome = (None, exc)
+            if not self._closed:
+                future.set_result(outcome)
+
+        threading.Thread(target=run, name="load_state", daemon=True).start()
+        return future
+
+    async def _srv_load(self, request, response):
+        """Read and check the file in a worker thread (a slow or hostile file never holds the
+        executor: parameters, services and signals keep answering), then adopt it here."""
         path = self._state_path()
+        if self._loading is not None:
+            return self._refuse(response, f"cannot load state from {path}: the load of "
+                                          f"{self._loading} is still in progress")
+        self._loading = path
         try:
-            loaded = Shoot.load(path)
-            check_loaded_state(loaded)
-        except Exception as exc:  # missing, unreadable, not a state file, bad values
-            return self._refuse(response, f"cannot load state from {path}: {exc}")
+            loaded, error = await self._off_executor(lambda: _read_checked(path))
+        finally:
+            self._loading = None
+        if isinstance(error, StateFileError):  # it names the path
+            return self._refuse(response, f"cannot load state: {error}")
+        if error is not None:
+            return self._refuse(response, f"cannot load state from {path}: {error}")
         current = self._params
         fixed = [f"{name}={loaded.params[name]!r} (node: {current[name]!r})"
                  for name, spec in CORE_SPECS.items()
@@ -798,6 +843,14 @@ class ShootNode(Node):
         return response
 
 
+def _read_checked(path: str) -> Shoot:
+    """The shoot of the state file ``path``, checked for what the node needs (any error is the
+    file's: missing, unreadable, not a state file, bad values)."""
+    loaded = Shoot.load(path)
+    check_loaded_state(loaded)
+    return loaded
+
+
 def check_loaded_state(shoot: Shoot) -> None:
     """``ValueError`` naming the first value of a loaded state that the node cannot run from.
 
@@ -826,60 +879,6 @@ def check_loaded_state(shoot: Shoot) -> None:
                              f"{light.tolist()}")
     if not (math.isfinite(shoot.length) and shoot.length > 0.0):
         raise ValueError(f"length {shoot.length!r} m is not a positive length")
-
-
-_STALE = re.compile(r"\.tmp-(\d+)$")
-
-
-def save_atomically(shoot: Shoot, path: str) -> None:
-    """``shoot.save`` to ``path`` through a temporary file, fsync'ed before the rename, so a
-    crash leaves either the old file or the new one; stale temporaries of dead processes (a
-    SIGKILL during an earlier save) are removed first. ``OSError`` names ``path``."""
-    directory = os.path.dirname(path) or "."
-    if not os.path.isdir(directory):
-        raise OSError(2, f"directory {directory} does not exist", path)
-    for stale in glob.glob(glob.escape(path) + ".tmp-*"):
-        match = _STALE.search(stale)
-        if match and not _pid_alive(int(match.group(1))):
-            try:
-                os.remove(stale)
-            except OSError:
-                pass
-    tmp = f"{path}.tmp-{os.getpid()}"
-    try:
-        shoot.save(tmp)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except OSError as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise OSError(exc.errno, exc.strerror or str(exc), path) from None
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)  # the rename itself
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _pid_alive(pid: int) -> bool:
-    if pid == os.getpid():
-        return False  # ours: a leftover of a failed save of this process
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 def main(args: list[str] | None = None) -> int:

@@ -14,10 +14,11 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
+from morphorod_core import StateFileError
 from morphorod_core.shoot import Shoot
 from morphorod_ros import shoot_node
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
-from ros_helpers import set_parameter_like_cli
+from ros_helpers import get_parameters, set_parameter_like_cli
 from test_ros_node import collect, collect_diagnostics, start
 
 #: The node must answer within this (the requirement of issue 7, item 6).
@@ -189,7 +190,7 @@ def test_save_removes_stale_temporaries_and_fsyncs_before_the_rename(tmp_path, m
     assert not stale.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other.npz.tmp-1", "state.npz"]
     assert Shoot.load(path).t == shoot.t
-    with pytest.raises(OSError, match="nonexistent"):
+    with pytest.raises(StateFileError, match="nonexistent"):
         save_atomically(shoot, "/nonexistent_dir/x.npz")
 
 
@@ -406,3 +407,70 @@ def test_a_string_with_a_control_character_is_refused(graph):
         (result,) = node.set_parameters([Parameter("frame_id", value=text)])
         assert not result.successful and "control characters" in result.reason, result.reason
     assert node.get_parameter("frame_id").value == "world"
+
+
+# ---------------------------------------------------------------- issue 17: state files
+def _unblock_fifo_after(fifo, seconds):
+    """A watchdog for the old behaviour: a reader blocked in open(fifo) gets EOF after this."""
+    import threading
+
+    def unblock():
+        time.sleep(seconds)
+        try:
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:  # no reader blocked: nothing to do
+            pass
+
+    threading.Thread(target=unblock, daemon=True).start()
+
+
+def test_a_fifo_as_state_file_is_refused_at_once_and_the_node_keeps_answering(graph, tmp_path):
+    fifo = tmp_path / "x.fifo"
+    os.mkfifo(fifo)
+    node = start(graph, state_file=str(fifo))
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    load = tester.create_client(Trigger, f"{fq}/load_state")
+    graph.spin_until(load.service_is_ready, 20, "load_state")
+    _unblock_fifo_after(fifo, 5.0)
+    response, took = timed_call(graph, load, Trigger.Request())
+    assert not response.success and "is a FIFO" in response.message, response.message
+    assert response.message.count(str(fifo)) == 1, response.message  # the path named once
+    assert took < ANSWER
+    (rate,) = get_parameters(graph, tester, fq, ["rate"])
+    assert rate.double_value == node.loop.rate
+    response = graph.call(tester.create_client(Trigger, f"{fq}/save_state"), Trigger.Request())
+    assert not response.success and "is a FIFO" in response.message, response.message
+    assert response.message.count(str(fifo)) == 1 and os.path.exists(fifo)
+    import stat
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)  # not replaced by a regular file
+    t0 = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t0, 10, "the run to go on")
+
+
+def test_a_slow_load_runs_off_the_executor_and_parameters_keep_answering(graph, tmp_path,
+                                                                         monkeypatch):
+    path = tmp_path / "s.npz"
+    node = start(graph, state_file=str(path))
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    assert graph.call(tester.create_client(Trigger, f"{fq}/save_state"), Trigger.Request()).success
+    real = Shoot.load.__func__
+
+    def slow(cls, p):
+        time.sleep(3.0)  # a slow disk or a large file
+        return real(cls, p)
+
+    monkeypatch.setattr(Shoot, "load", classmethod(slow))
+    load = tester.create_client(Trigger, f"{fq}/load_state")
+    get = tester.create_client(GetParameters, f"{fq}/get_parameters")
+    graph.spin_until(lambda: load.service_is_ready() and get.service_is_ready(), 20, "services")
+    pending = load.call_async(Trigger.Request())
+    graph.spin_until(lambda: node._loading is not None, 10, "the load to start")
+    _, took = timed_call(graph, get, GetParameters.Request(names=["rate", "growth_time"]))
+    assert took < ANSWER and not pending.done()
+    again, took = timed_call(graph, load, Trigger.Request())
+    assert not again.success and "still in progress" in again.message and took < ANSWER
+    graph.spin_until(pending.done, 20, "the slow load's answer")
+    assert pending.result().success, pending.result().message
+    assert f"from {path}" in pending.result().message
