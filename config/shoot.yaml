@@ -39,6 +39,8 @@
     radius: 0.0005
     # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, norm <= 1e+150, not all zero; read-only
     base_direction: [0.0, 0.0, 1.0]
+    # initial rest curvature u* = (u*1, u*2, u*3) of the whole shoot at t = 0, director frame (bending u*1, u*2; twist u*3): a hooked or pre-bent seedling; 0 = straight (§6) [1/m]; 3 finite numbers, norm <= 1000; read-only
+    rest_curvature: [0.0, 0.0, 0.0]
     # Young's modulus E0 of young tissue (§3) [Pa]; [1, 1e+12]
     youngs_modulus: 10000000.0
     # Young's modulus E1 of lignified tissue (§5) [Pa]; [1, 1e+12]

@@ -122,7 +122,7 @@ class Shoot:
         self._sigma = np.linspace(p["length"], 0.0, n + 1)
         base = np.asarray(p["base_direction"], float)
         self._q0 = quat_from_two_vectors(_Z, base / np.linalg.norm(base))
-        self._u_rest = np.tile(np.asarray(p["rest_curvature"], float), (n, 1))  # §6: u*(0)
+        self._u_rest = self._initial_rest_curvature(n)  # §6: u*(0)
         self._w = {name: np.zeros((n, 2)) for name in _TROPISMS}
         h, K, loads = self._mechanics_inputs(self._sigma, 0.0, 0)
         self._rod, self._last_solve = self._continuation_solve(
@@ -141,6 +141,18 @@ class Shoot:
                       for name in _TROPISMS}
         self._hist["vertical"] = DelayHistory(0.0, e0, 3.5 * self._params["time_step"])
         self._drop_mature()
+
+    def _initial_rest_curvature(self, n: int) -> np.ndarray:
+        """``rest_curvature`` on each of the n initial elements (§6); ``ValueError`` if an
+        element would turn by more than 1 rad at rest (the mesh cannot represent the shape)."""
+        p = self._params
+        u = np.asarray(p["rest_curvature"], float)
+        turn = float(np.linalg.norm(u)) * p["length"] / n
+        if turn > 1.0:
+            raise ValueError(f"parameter 'rest_curvature': |u*| = {np.linalg.norm(u):g} 1/m turns "
+                             f"each of the {n} initial elements by {turn:.3g} rad (at most 1): use "
+                             f"n_elements >= {math.ceil(np.linalg.norm(u) * p['length'])}")
+        return np.tile(u, (n, 1))
 
     def _rest_state(self, n: int, h: np.ndarray) -> RodState:
         """The unstressed shape of the initial rest curvature (§3: u = u*), the first guess."""
