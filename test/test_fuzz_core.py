@@ -1,4 +1,5 @@
-"""Property-based fuzzing of the parameter table through the library (issue 7).
+"""Property-based fuzzing of the parameter table and of state files through the library
+(issues 7 and 17).
 
 Requests mix valid, boundary, subnormal, huge, NaN and infinite values, wrong types, read-only
 and unknown names, one to three at a time. Properties: every refusal is a ``ValueError`` that
@@ -6,18 +7,27 @@ names a parameter of the request and says why, and changes nothing; an accepted 
 leads to a non-finite state, and a step either succeeds with a finite state or raises a
 documented :class:`MorphorodError` with the state kept. A new shoot built from fuzzed values
 (read-only ones included) is refused with a named reason, or built finite, or refused by a
-``MorphorodError``. The CI budget is about a minute; ``MORPHOROD_FUZZ_EXAMPLES=1000`` runs 1000
+``MorphorodError``. A state file of any kind (FIFO, directory, symlink loop, text, truncated,
+bit-flipped), with crafted members or crafted ``.npy`` headers, loads into a shoot that steps
+or raises a documented error, or is refused by one ``StateFileError`` naming the path, in
+bounded time and memory. The CI budget is about a minute; ``MORPHOROD_FUZZ_EXAMPLES=1000`` runs 1000
 requests per property.
 """
 
+import io
 import math
 import os
+import tempfile
+import time
+import tracemalloc
+import warnings
+import zipfile
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from morphorod_core import MorphorodError, Shoot, ShootParams
+from morphorod_core import MorphorodError, Shoot, ShootParams, StateFileError
 from morphorod_core.parameters import BOOL, FLOAT, INT, PARAMETERS, STR, VECTOR3
 
 EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "300"))
@@ -127,6 +137,9 @@ def test_a_new_shoot_from_fuzzed_values_is_refused_with_a_reason_or_finite(reque
         shoot.step(min(params["time_step"], 30.0))
     except MorphorodError:
         return
+    except ValueError as exc:  # a value the initial mesh cannot hold (rest_curvature)
+        _check_refusal(exc, request)
+        return
     assert _finite(shoot)
 
 
@@ -148,3 +161,185 @@ def test_light_is_refused_with_a_reason_or_normalized(light):
         assert np.isclose(np.linalg.norm(shoot.light), 1.0)
     shoot.step(30.0)
     assert _finite(shoot)
+
+
+# ---------------------------------------------------------------- state files (issue 17)
+FILES = settings(FUZZ, max_examples=max(EXAMPLES // 2, 20))
+_GOOD: dict = {}
+
+
+def _good_state():
+    """Bytes and members of one valid state file (a growing shoot after 2 h, lit), built once."""
+    if not _GOOD:
+        shoot = Shoot(ShootParams.paper_growing(), n_elements=8)
+        shoot.set_light((0.0, 1.0, 1.0))
+        shoot.advance(7200.0)
+        with tempfile.TemporaryDirectory() as tmp:
+            path = os.path.join(tmp, "good.npz")
+            shoot.save(path)
+            with open(path, "rb") as fh:
+                _GOOD["bytes"] = fh.read()
+            with np.load(path) as data:
+                _GOOD["members"] = {k: data[k] for k in data.files}
+    return _GOOD
+
+
+def _npy(array=None, header=None, data=b""):
+    fh = io.BytesIO()
+    if header is None:
+        np.save(fh, array, allow_pickle=False)
+    else:
+        from numpy.lib import format as npy_format
+        npy_format.write_array_header_1_0(fh, header)
+        fh.write(data)
+    return fh.getvalue()
+
+
+def _write_zip(path, items, compression=zipfile.ZIP_STORED):
+    with warnings.catch_warnings(), zipfile.ZipFile(path, "w", compression=compression) as zf:
+        warnings.simplefilter("ignore")  # duplicate names are part of the fuzz
+        for name, raw in items:
+            zf.writestr(name, raw)
+
+
+def _load_judged(path):
+    """Load ``path``: a shoot that steps (or raises MorphorodError with its state kept), or one
+    StateFileError naming the path once; bounded time and memory either way."""
+    tracemalloc.start()
+    start = time.perf_counter()
+    try:
+        shoot = Shoot.load(path)
+    except StateFileError as exc:
+        text = str(exc)
+        assert text.count(str(path)) == 1 and len(text) > len(str(path)) + 8, text
+        assert "allow_pickle" not in text and "Traceback" not in text, text
+        return None
+    finally:
+        took = time.perf_counter() - start
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        assert took < 2.0 and peak < 64 << 20, (took, peak)
+    try:
+        shoot.step(min(shoot.params["time_step"], 30.0))
+    except MorphorodError:
+        return shoot
+    assert _finite(shoot)
+    return shoot
+
+
+KIND = st.sampled_from(["empty", "text", "npy", "directory", "fifo", "loop", "dangling",
+                        "truncated", "flipped", "appended", "socket"])
+
+
+@FILES
+@given(kind=KIND, cut=st.floats(0.0, 1.0), flips=st.lists(st.integers(0, 10**9), min_size=1,
+                                                           max_size=4))
+def test_a_state_file_of_any_kind_loads_or_is_refused_with_one_named_reason(kind, cut, flips):
+    good = _good_state()["bytes"]
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "state.npz")
+        if kind == "empty":
+            open(path, "wb").close()
+        elif kind == "text":
+            with open(path, "w") as fh:
+                fh.write("t = 3600\n" * int(1 + 100 * cut))
+        elif kind == "npy":
+            np.save(path + ".npy", np.zeros(int(10 * cut) + 1))
+            os.rename(path + ".npy", path)
+        elif kind == "directory":
+            os.mkdir(path)
+        elif kind == "fifo":
+            os.mkfifo(path)
+        elif kind == "loop":
+            os.symlink(path, path)
+        elif kind == "dangling":
+            os.symlink(os.path.join(tmp, "nowhere"), path)
+        elif kind == "socket":
+            import socket
+            sock = socket.socket(socket.AF_UNIX)
+            try:
+                sock.bind(path)
+            except OSError:
+                sock.close()
+                assume(False)
+        else:
+            raw = bytearray(good)
+            if kind == "truncated":
+                raw = raw[:int(cut * (len(raw) - 1))]
+            elif kind == "flipped":
+                for at in flips:
+                    raw[at % len(raw)] ^= 1 + at % 255
+            else:
+                raw += bytes(int(cut * 1000)) + b"PK\x05\x06"
+            with open(path, "wb") as fh:
+                fh.write(raw)
+        loaded = _load_judged(path)
+        assert loaded is None or kind in ("flipped", "appended")  # a harmless byte may load
+        if kind == "socket":
+            sock.close()
+
+
+MEMBER = st.sampled_from(sorted(
+    ["t", "steps", "n_initial", "sigma", "q", "m", "u_rest", "statoliths", "light",
+     "lamps.positions", "lamps.intensities", "lamps.on", "has_prev", "last_solve", "prev_t",
+     "prev_q", "prev_m", "w.gravitropism", "hist.vertical.values", "hist.gravitropism.times",
+     "hist.phototropism.horizon", "kin.length0", "kin.zone_length", "kin.profile",
+     "kin.reduced", "kin.clock.times", "kin.clock.thetas", "kin.clock.growth_times", "format",
+     "params", "evil", "prev2_t"]))
+DTYPE = st.sampled_from(["<f8", "<f4", "<i8", "<i4", "|b1", "<U8", "<c16", ">f8", "|u1"])
+CRAFTED = st.one_of(st.sampled_from(SPECIAL), st.floats(-1e3, 1e3), st.integers(-5, 5))
+
+
+@FILES
+@given(member=MEMBER, dtype=DTYPE, value=CRAFTED, shape=st.one_of(
+    st.none(), st.lists(st.integers(0, 70), max_size=3).map(tuple)), how=st.sampled_from(
+    ["replace", "drop", "duplicate", "deflate", "same_shape"]))
+def test_a_state_file_with_crafted_members_loads_or_is_refused(member, dtype, value, shape, how):
+    members = dict(_good_state()["members"])
+    original = members.get(member)
+    if how == "same_shape" and original is not None:
+        shape = original.shape
+    if shape is None:
+        shape = () if original is None else original.shape
+    try:
+        array = np.full(shape, value).astype(dtype)
+    except (ValueError, OverflowError, TypeError):
+        array = np.zeros(shape, dtype=dtype)
+    items = [(k + ".npy", _npy(v)) for k, v in members.items() if not (how == "drop" and k == member)]
+    if how in ("replace", "same_shape", "deflate"):
+        items = [(n, _npy(array)) if n == member + ".npy" else (n, raw) for n, raw in items]
+        if member + ".npy" not in dict(items):
+            items.append((member + ".npy", _npy(array)))
+    elif how == "duplicate":
+        items.append((member + ".npy", _npy(array)))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "crafted.npz")
+        _write_zip(path, items, zipfile.ZIP_DEFLATED if how == "deflate" else zipfile.ZIP_STORED)
+        _load_judged(path)
+
+
+@FILES
+@given(member=MEMBER, descr=st.sampled_from(["<f8", "|O", "<U100000000", "<f4", "|b1", "V8",
+                                             "<i8", "struct"]),
+       shape=st.lists(st.one_of(st.integers(0, 80), st.sampled_from([2**31, 2**40, 2**62])),
+                      max_size=3).map(tuple), fortran=st.booleans(),
+       data=st.binary(max_size=256), version=st.sampled_from([(1, 0), (2, 0), (3, 0), (9, 9)]))
+def test_a_crafted_npy_header_loads_or_is_refused_before_its_data_are_read(member, descr, shape, fortran,
+                                                                  data, version):
+    from numpy.lib import format as npy_format
+    header = io.BytesIO()
+    try:
+        descr_value = [("a", "<f8"), ("b", "|O")] if descr == "struct" else descr
+        npy_format._write_array_header(header, {"descr": descr_value, "fortran_order": fortran,
+                                                "shape": shape}, version)
+    except (ValueError, KeyError):  # a version numpy cannot write
+        header = io.BytesIO(b"\x93NUMPY" + bytes(version) + b"\x10\x00" + b"{" * 16)
+    members = dict(_good_state()["members"])
+    items = [(k + ".npy", header.getvalue() + data if k == member else _npy(v))
+             for k, v in members.items()]
+    if member not in members:
+        items.append((member + ".npy", header.getvalue() + data))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "header.npz")
+        _write_zip(path, items)
+        _load_judged(path)
