@@ -158,13 +158,17 @@ def _check_directory(path: str, fh, size: int) -> None:
     (a crafted directory of millions of entries would be parsed into as many objects)."""
     if fh.read(6) == b"\x93NUMPY":
         raise StateFileError(path, "is a single .npy array, not an .npz state file")
-    tail = min(size, 22 + 65535)
+    tail = min(size, 22 + 65535 + 20)
     fh.seek(size - tail)
     data = fh.read(tail)
-    at = data.rfind(b"PK\x05\x06")
+    # the end record where zipfile looks for it: at the very end (no comment), else the last one
+    at = len(data) - 22 if data[-22:-18] == b"PK\x05\x06" and data[-2:] == b"\0\0" \
+        else data.rfind(b"PK\x05\x06")
     if at < 0 or len(data) - at < 22:
         raise StateFileError(path, "is not a zip archive (an .npz state file): another kind of "
                                    "file, or truncated")
+    if at >= 20 and data[at - 20:at - 16] == b"PK\x06\x07":  # zipfile would trust its counts
+        raise StateFileError(path, "is a zip64 archive, which no state file is")
     entries, directory_size = struct.unpack("<xxxxxxxxxxHI", data[at:at + 16])
     if entries > _MAX_ENTRIES or directory_size > _MAX_DIRECTORY:
         raise StateFileError(path, f"its zip directory lists {entries} members "

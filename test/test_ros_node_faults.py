@@ -474,3 +474,44 @@ def test_a_slow_load_runs_off_the_executor_and_parameters_keep_answering(graph, 
     graph.spin_until(pending.done, 20, "the slow load's answer")
     assert pending.result().success, pending.result().message
     assert f"from {path}" in pending.result().message
+
+
+#: A node process whose state file takes 60 s to read (a hung network disk, a hostile file).
+_SLOW_LOAD_NODE = """
+import sys, time
+from morphorod_core.shoot import Shoot
+real = Shoot.load.__func__
+Shoot.load = classmethod(lambda cls, path: (open(f"{path}.started", "w").close(),
+                                            time.sleep(60.0), real(cls, path))[2])
+from morphorod_ros.shoot_node import main
+sys.exit(main(["shoot_node", *sys.argv[1:]]))
+"""
+
+
+def test_sigterm_during_a_slow_load_ends_the_node_at_once(tmp_path):
+    import signal
+    import sys
+
+    from ros_helpers import NodeProcess, RosGraph, fresh_domain, fresh_namespace, ros_env
+    domain, ns = fresh_domain(), fresh_namespace("slowload")
+    argv = [sys.executable, "-c", _SLOW_LOAD_NODE, "--ros-args", "-p", "n_elements:=24",
+            "-p", f"state_file:={tmp_path / 's.npz'}", "-r", f"__ns:={ns}"]
+    graph = RosGraph(domain)
+    try:
+        with NodeProcess(argv, ros_env(domain)) as node:
+            tester = graph.node()
+            load = tester.create_client(Trigger, f"{ns}/shoot/load_state")
+            get = tester.create_client(GetParameters, f"{ns}/shoot/get_parameters")
+            graph.spin_until(lambda: load.service_is_ready() and get.service_is_ready(), 40,
+                             "the node's services")
+            pending = load.call_async(Trigger.Request())
+            graph.spin_until(lambda: (tmp_path / "s.npz.started").exists(), 10,
+                             "the load to start")
+            _, took = timed_call(graph, get, GetParameters.Request(names=["rate"]))
+            assert took < ANSWER and not pending.done()
+            start_time = time.monotonic()
+            code = node.stop(signal.SIGTERM, timeout=10.0)
+            assert code == 0 and time.monotonic() - start_time < 5.0, node.output()
+    finally:
+        graph.close()
+

@@ -382,3 +382,11 @@ def test_save_then_load_round_trips_every_member(tmp_path, saved):
     assert again.keys() == saved[1].keys()
     for key, value in saved[1].items():
         assert again[key].dtype == value.dtype and again[key].tobytes() == value.tobytes(), key
+
+
+def test_a_zip64_end_record_cannot_smuggle_a_huge_directory(tmp_path, saved):
+    raw = saved[0].read_bytes()
+    at = raw.rfind(b"PK\x05\x06")
+    locator = b"PK\x06\x07" + bytes(16)  # a zip64 locator before the end record
+    (tmp_path / "z64.npz").write_bytes(raw[:at] + locator + raw[at:])
+    refused(tmp_path / "z64.npz", "zip64")
