@@ -189,8 +189,11 @@ def _read_header(path: str, zf: zipfile.ZipFile, info: zipfile.ZipInfo):
             else:
                 raise ValueError(f"unsupported .npy version {version}")
         except (ValueError, EOFError, SyntaxError, TypeError) as exc:
+            text = str(exc).split("\n")[0]
+            if "max_header_size" in str(exc) or "allow_pickle" in str(exc):
+                text = "its header is longer than any array header (10000 bytes)"
             raise StateFileError(path, f"member '{name}' is not a readable .npy array "
-                                       f"({exc})") from None
+                                       f"({text[:160]})") from None
         header = fh.tell()
     return dtype, tuple(int(x) for x in shape), bool(fortran), header
 

@@ -390,3 +390,11 @@ def test_a_zip64_end_record_cannot_smuggle_a_huge_directory(tmp_path, saved):
     locator = b"PK\x06\x07" + bytes(16)  # a zip64 locator before the end record
     (tmp_path / "z64.npz").write_bytes(raw[:at] + locator + raw[at:])
     refused(tmp_path / "z64.npz", "zip64")
+
+
+def test_a_huge_npy_header_is_refused_without_numpys_unsafe_advice(tmp_path, saved):
+    header = b"{'descr': '<f8', 'fortran_order': False, 'shape': (3,), " + b" " * 20000 + b"}\n"
+    raw = b"\x93NUMPY\x02\x00" + len(header).to_bytes(4, "little") + header + bytes(24)
+    message = refused(write_zip(tmp_path / "long.npz", {**saved[1], "light": raw}),
+                      "header is longer than any array header")
+    assert "allow_pickle" not in message and "trust" not in message
