@@ -16,7 +16,7 @@ import dataclasses
 import functools
 import math
 import time
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -92,7 +92,15 @@ class Shoot:
     (nodes, base to tip) and the director frames as (x, y, z, w) quaternions.
     """
 
-    def __init__(self, params: ShootParams | None = None, n_elements: int = 128):
+    def __init__(self, params: ShootParams | None = None, n_elements: int = 128,
+                 rest_curvature: Callable | None = None):
+        """``rest_curvature``: optionally u*(S) at t = 0 as a function of the material
+        coordinate (docs/model.md §6), replacing the parameter of that name (kept by
+        :meth:`reset`; a state file holds its values, not the function)."""
+        self._rest_curvature_fn = rest_curvature
+        if rest_curvature is not None and not callable(rest_curvature):
+            raise ValueError(f"rest_curvature must be a function of the material coordinate S "
+                             f"(m) giving (n, 3) curvatures in 1/m, got {rest_curvature!r}")
         if params is None:
             params = ShootParams()
         if not isinstance(params, ShootParams):
@@ -112,6 +120,7 @@ class Shoot:
     def _init_state(self) -> None:
         p = self._params
         n = self._n_initial
+        u_rest = self._initial_rest_curvature(n)  # §6: u*(0); it may refuse, nothing changed yet
         self._t = 0.0
         self._steps = 0
         self._kin = GrowthKinematics(p["length"], p["growth_zone_length"], p["growth_time"],
@@ -122,7 +131,7 @@ class Shoot:
         self._sigma = np.linspace(p["length"], 0.0, n + 1)
         base = np.asarray(p["base_direction"], float)
         self._q0 = quat_from_two_vectors(_Z, base / np.linalg.norm(base))
-        self._u_rest = self._initial_rest_curvature(n)  # §6: u*(0)
+        self._u_rest = u_rest
         self._w = {name: np.zeros((n, 2)) for name in _TROPISMS}
         h, K, loads = self._mechanics_inputs(self._sigma, 0.0, 0)
         self._rod, self._last_solve = self._continuation_solve(
@@ -143,31 +152,51 @@ class Shoot:
         self._drop_mature()
 
     def _initial_rest_curvature(self, n: int) -> np.ndarray:
-        """``rest_curvature`` on each of the n initial elements (§6); ``ValueError`` if an
-        element would turn by more than 1 rad at rest (the mesh cannot represent the shape)."""
+        """u*(0) on each of the n initial elements (§6): the parameter ``rest_curvature``, or
+        the constructor's function at the element midpoints S. ``ValueError`` if it is not
+        finite, above 1e3 1/m, or turns an element by more than 1 rad (the mesh cannot hold it)."""
         p = self._params
-        u = np.asarray(p["rest_curvature"], float)
-        turn = float(np.linalg.norm(u)) * p["length"] / n
-        if turn > 1.0:
-            raise ValueError(f"parameter 'rest_curvature': |u*| = {np.linalg.norm(u):g} 1/m turns "
-                             f"each of the {n} initial elements by {turn:.3g} rad (at most 1): use "
-                             f"n_elements >= {math.ceil(np.linalg.norm(u) * p['length'])}")
-        return np.tile(u, (n, 1))
+        fn = getattr(self, "_rest_curvature_fn", None)
+        if fn is None:
+            u = np.tile(np.asarray(p["rest_curvature"], float), (n, 1))
+        else:
+            if any(p["rest_curvature"]):
+                raise ValueError("parameter 'rest_curvature': give the initial rest curvature "
+                                 "either as the parameter or as a function, not both")
+            sigma = np.linspace(p["length"], 0.0, n + 1)  # the initial nodes (below)
+            S = p["length"] - 0.5 * (sigma[:-1] + sigma[1:])
+            try:
+                u = np.array(fn(S), dtype=float)
+            except Exception as exc:  # noqa: BLE001 - the user's function: one clear message
+                raise ValueError(f"rest_curvature function failed: {type(exc).__name__}: "
+                                 f"{exc}") from None
+            if u.shape != (n, 3) or not np.all(np.isfinite(u)):
+                raise ValueError(f"rest_curvature function must give finite (n, 3) = ({n}, 3) "
+                                 f"curvatures (1/m) for the element midpoints, got {u.shape}")
+            if np.max(np.linalg.norm(u, axis=1)) > SPECS["rest_curvature"].high:
+                raise ValueError(f"rest_curvature function: |u*| must be <= "
+                                 f"{SPECS['rest_curvature'].high:g} 1/m")
+        turn = np.linalg.norm(u, axis=1) * p["length"] / n
+        if np.max(turn) > 1.0:
+            worst = float(np.max(np.linalg.norm(u, axis=1)))
+            raise ValueError(f"parameter 'rest_curvature': |u*| = {worst:g} 1/m turns an initial "
+                             f"element by {np.max(turn):.3g} rad (at most 1): use n_elements >= "
+                             f"{math.ceil(worst * p['length'])}")
+        return u
 
     def _rest_state(self, n: int, h: np.ndarray) -> RodState:
         """The unstressed shape of the initial rest curvature (§3: u = u*), the first guess."""
-        u = np.asarray(self._params["rest_curvature"], float)
-        if not np.any(u):
+        if not np.any(self._u_rest):
             return straight_state(n, self._q0)
-        steps = quat_exp(np.concatenate([[0.0], h])[:, None] * u)  # rotation over each element
+        steps = quat_exp(h[:, None] * self._u_rest)  # the rotation over each element
         q = np.empty((n + 1, 4))
         q[0] = self._q0
         for i in range(n):
-            q[i + 1] = quat_mul(q[i], steps[i + 1])
+            q[i + 1] = quat_mul(q[i], steps[i])
         return RodState(q, np.zeros((n + 1, 3)))
 
     def reset(self) -> None:
-        """Back to the initial state of the current parameters (t = 0, straight rest shape)."""
+        """Back to the initial state of the current parameters (t = 0, the initial rest shape)."""
         self._init_state()
 
     # ------------------------------------------------------------------ physics inputs

@@ -67,3 +67,44 @@ def test_the_default_is_the_straight_shoot_of_before():
     straight = Shoot(ShootParams.paper_growing(), n_elements=12)
     assert ShootParams()["rest_curvature"] == (0.0, 0.0, 0.0)
     assert not np.any(straight.rest_curvature)
+
+
+def test_a_rest_curvature_function_of_the_material_coordinate(tmp_path):
+    """u*(S) through the library: a constant function is the parameter bit for bit; a linear
+    one (a clothoid, planar) starts on the rest shape integrated in closed form."""
+    p = ShootParams.paper_constant(**UNLOADED)
+    by_param = Shoot(p.replace(rest_curvature=(0.0, 20.0, 0.0)), n_elements=24)
+    by_function = Shoot(p, n_elements=24,
+                        rest_curvature=lambda S: np.tile([0.0, 20.0, 0.0], (S.size, 1)))
+    assert np.array_equal(by_param.positions, by_function.positions)
+    n, length, k1 = 400, p["length"], 40.0
+    seen = []
+
+    def linear(S):
+        seen.append(S.copy())
+        return np.stack([np.zeros_like(S), k1 * S / length, np.zeros_like(S)], axis=1)
+
+    shoot = Shoot(p, n_elements=n, rest_curvature=linear)
+    assert np.allclose(seen[0], (np.arange(n) + 0.5) * length / n)  # the element midpoints
+    # u = (0, u2, 0): d3 turns toward d1 in the d1-d3 plane by φ(s) = k1 s² / (2ℓ)
+    s = shoot.arclength
+    fine = np.linspace(0.0, length, 200_001)
+    phi = k1 * fine**2 / (2 * length)
+    x = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (np.sin(phi[1:]) + np.sin(phi[:-1])))])
+    z = np.concatenate([[0.0], np.cumsum(np.diff(fine) * 0.5 * (np.cos(phi[1:]) + np.cos(phi[:-1])))])
+    d1 = quat_to_matrix(shoot.quaternions[0])[:, 0]
+    expected = np.interp(s, fine, x)[:, None] * d1 + np.interp(s, fine, z)[:, None] * [0, 0, 1.0]
+    assert np.max(np.linalg.norm(shoot.positions - expected, axis=1)) < 1e-5 * length
+    shoot.reset()  # the function is kept
+    assert np.array_equal(shoot.rest_curvature, linear(seen[0]))
+    for bad, match in [(lambda S: np.zeros((3,)), r"\(n, 3\)"),
+                       (lambda S: np.full((S.size, 3), np.nan), "finite"),
+                       (lambda S: 1 / 0, "function failed: ZeroDivisionError"),
+                       (lambda S: np.full((S.size, 3), 2e3), "<= 1000"), (3.0, "a function")]:
+        with pytest.raises(ValueError, match=match):
+            Shoot(p, n_elements=8, rest_curvature=bad)
+    with pytest.raises(ValueError, match="not both"):
+        Shoot(p.replace(rest_curvature=(1.0, 0.0, 0.0)), n_elements=8, rest_curvature=linear)
+    shoot.save(tmp_path / "clothoid.npz")  # the values are saved, not the function
+    assert np.array_equal(Shoot.load(tmp_path / "clothoid.npz").rest_curvature,
+                          shoot.rest_curvature)
