@@ -82,8 +82,8 @@ def _lagrange_weights(nodes, t: float) -> np.ndarray:
             if i != j:
                 w[i] *= (t - nodes[j]) / (nodes[i] - nodes[j])
     return w
-# 2: nodes stored as σ = ℓ0 − S (key "sigma") instead of S; 3: memories, statoliths and
-# histories only for the elements from the first growing one on (graded mesh). 2 still loads.
+
+
 class Shoot:
     """A growing shoot (docs/model.md §2–§7) advanced in plant time; all quantities SI, world z up.
 

@@ -35,7 +35,6 @@ import struct
 import threading
 import zipfile
 import zlib
-from typing import Any
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -43,8 +42,10 @@ from numpy.lib import format as npy_format
 from .errors import StateFileError
 from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
 
+# 2: nodes stored as σ = ℓ0 − S (key "sigma") instead of S; 3: memories, statoliths and
+# histories only for the elements from the first growing one on (graded mesh). 2 still loads.
 FORMAT = "morphorod-shoot-3"
-#: The formats this version reads (the layout is the same; 3 stores σ = ℓ0 − S).
+#: The formats this version reads.
 READS = ("morphorod-shoot-2", FORMAT)
 
 #: Largest state accepted, the sum of the uncompressed members (a run of MAX_ELEMENTS elements,

@@ -7,7 +7,7 @@ targets that are not regular files; prints what happened and how long it took.
 
 Needs mkfifo and mknod (root or CAP_MKNOD for the device node; skipped otherwise).
 """
-import io, os, shutil, stat, sys, tempfile, time, threading, zipfile
+import io, os, shutil, stat, tempfile, time, threading, zipfile
 import numpy as np
 from numpy.lib import format as npy_format
 import morphorod_core
