@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -39,7 +39,15 @@ class Shoot:
     (nodes, base to tip) and the director frames as (x, y, z, w) quaternions.
     """
 
-    def __init__(self, params: ShootParams | None = None, n_elements: int = 128):
+    def __init__(self, params: ShootParams | None = None, n_elements: int = 128,
+                 rest_curvature: Callable | None = None):
+        """``rest_curvature``: optionally u*(S) at t = 0 as a function of the material
+        coordinate (docs/model.md §6), replacing the parameter of that name (kept by
+        :meth:`reset`; a state file holds its values, not the function)."""
+        if rest_curvature is not None and not callable(rest_curvature):
+            raise ValueError(f"rest_curvature must be a function of the material coordinate S "
+                             f"(m) giving (n, 3) curvatures in 1/m, got {rest_curvature!r}")
+        self._rest_curvature_fn = rest_curvature
         if params is None:
             params = ShootParams()
         if not isinstance(params, ShootParams):
@@ -47,7 +55,7 @@ class Shoot:
         n = _check_elements(n_elements)
         kernels.load()  # once per process: the first step then runs at full speed
         self._params = params
-        self._state = driver.start(params, n)
+        self._state = driver.start(params, n, rest_curvature=rest_curvature)
 
     # -------------------------------------------------- the state's fields as _t, _rod, _sigma, ...
     def __getattr__(self, name: str):
@@ -67,7 +75,7 @@ class Shoot:
 
     # ------------------------------------------------------------------ reset
     def reset(self) -> None:
-        """Back to the initial state of the current parameters (t = 0, straight rest shape).
+        """Back to the initial state of the current parameters (t = 0, the initial rest shape).
         The new state is built whole before it replaces the old one: a failing reset (a
         SolverError of the initial solve) leaves the shoot as it was."""
         self.reset_with(self._params)
@@ -80,7 +88,8 @@ class Shoot:
             raise TypeError("params must be ShootParams")
         old = self._state
         n = old.n_initial if n_elements is None else _check_elements(n_elements)
-        new = driver.start(params, n, light=old.light, lamps=old.lamps)
+        new = driver.start(params, n, light=old.light, lamps=old.lamps,
+                           rest_curvature=getattr(self, "_rest_curvature_fn", None))
         self._params, self._state = params, new
 
     # ------------------------------------------------------------------ the time step
@@ -306,10 +315,12 @@ class Shoot:
         self._state = restore(d, self._params)
 
     def save(self, path) -> None:
-        """Write the complete state (fields, histories, parameters) to an ``.npz`` file."""
-        state_file.save(self, path)
+        """Write the complete state (fields, histories, parameters) to an ``.npz`` file,
+        atomically, only to a regular file or a new name (:mod:`morphorod_core.state_file`)."""
+        state_file.save_atomically(self, path)
 
     @classmethod
     def load(cls, path) -> "Shoot":
-        """A shoot restored from :meth:`save`; it continues bit-for-bit like the original."""
+        """A shoot restored from :meth:`save`; it continues bit-for-bit like the original.
+        ``StateFileError`` naming the path and the reason for anything else."""
         return state_file.load(cls, path)

@@ -14,10 +14,11 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool, Trigger
 
+from morphorod_core import StateFileError
 from morphorod_core.shoot import Shoot
 from morphorod_ros import shoot_node
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
-from ros_helpers import set_parameter_like_cli
+from ros_helpers import get_parameters, set_parameter_like_cli
 from test_ros_node import collect, collect_diagnostics, start
 
 #: The node must answer within this (the requirement of issue 7, item 6).
@@ -189,7 +190,7 @@ def test_save_removes_stale_temporaries_and_fsyncs_before_the_rename(tmp_path, m
     assert not stale.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other.npz.tmp-1", "state.npz"]
     assert Shoot.load(path).t == shoot.t
-    with pytest.raises(OSError, match="nonexistent"):
+    with pytest.raises(StateFileError, match="nonexistent"):
         save_atomically(shoot, "/nonexistent_dir/x.npz")
 
 
@@ -406,3 +407,111 @@ def test_a_string_with_a_control_character_is_refused(graph):
         (result,) = node.set_parameters([Parameter("frame_id", value=text)])
         assert not result.successful and "control characters" in result.reason, result.reason
     assert node.get_parameter("frame_id").value == "world"
+
+
+# ---------------------------------------------------------------- issue 17: state files
+def _unblock_fifo_after(fifo, seconds):
+    """A watchdog for the old behaviour: a reader blocked in open(fifo) gets EOF after this."""
+    import threading
+
+    def unblock():
+        time.sleep(seconds)
+        try:
+            os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+        except OSError:  # no reader blocked: nothing to do
+            pass
+
+    threading.Thread(target=unblock, daemon=True).start()
+
+
+def test_a_fifo_as_state_file_is_refused_at_once_and_the_node_keeps_answering(graph, tmp_path):
+    fifo = tmp_path / "x.fifo"
+    os.mkfifo(fifo)
+    node = start(graph, state_file=str(fifo))
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    load = tester.create_client(Trigger, f"{fq}/load_state")
+    graph.spin_until(load.service_is_ready, 20, "load_state")
+    _unblock_fifo_after(fifo, 5.0)
+    response, took = timed_call(graph, load, Trigger.Request())
+    assert not response.success and "is a FIFO" in response.message, response.message
+    assert response.message.count(str(fifo)) == 1, response.message  # the path named once
+    assert took < ANSWER
+    (rate,) = get_parameters(graph, tester, fq, ["rate"])
+    assert rate.double_value == node.loop.rate
+    response = graph.call(tester.create_client(Trigger, f"{fq}/save_state"), Trigger.Request())
+    assert not response.success and "is a FIFO" in response.message, response.message
+    assert response.message.count(str(fifo)) == 1 and os.path.exists(fifo)
+    import stat
+    assert stat.S_ISFIFO(os.lstat(fifo).st_mode)  # not replaced by a regular file
+    t0 = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t0, 10, "the run to go on")
+
+
+def test_a_slow_load_runs_off_the_executor_and_parameters_keep_answering(graph, tmp_path,
+                                                                         monkeypatch):
+    path = tmp_path / "s.npz"
+    node = start(graph, state_file=str(path))
+    tester = graph.node()
+    fq = node.get_fully_qualified_name()
+    assert graph.call(tester.create_client(Trigger, f"{fq}/save_state"), Trigger.Request()).success
+    real = Shoot.load.__func__
+
+    def slow(cls, p):
+        time.sleep(3.0)  # a slow disk or a large file
+        return real(cls, p)
+
+    monkeypatch.setattr(Shoot, "load", classmethod(slow))
+    load = tester.create_client(Trigger, f"{fq}/load_state")
+    get = tester.create_client(GetParameters, f"{fq}/get_parameters")
+    graph.spin_until(lambda: load.service_is_ready() and get.service_is_ready(), 20, "services")
+    pending = load.call_async(Trigger.Request())
+    graph.spin_until(lambda: node._loading is not None, 10, "the load to start")
+    _, took = timed_call(graph, get, GetParameters.Request(names=["rate", "growth_time"]))
+    assert took < ANSWER and not pending.done()
+    again, took = timed_call(graph, load, Trigger.Request())
+    assert not again.success and "still in progress" in again.message and took < ANSWER
+    graph.spin_until(pending.done, 20, "the slow load's answer")
+    assert pending.result().success, pending.result().message
+    assert f"from {path}" in pending.result().message
+
+
+#: A node process whose state file takes 60 s to read (a hung network disk, a hostile file).
+_SLOW_LOAD_NODE = """
+import sys, time
+from morphorod_core.shoot import Shoot
+real = Shoot.load.__func__
+Shoot.load = classmethod(lambda cls, path: (open(f"{path}.started", "w").close(),
+                                            time.sleep(60.0), real(cls, path))[2])
+from morphorod_ros.shoot_node import main
+sys.exit(main(["shoot_node", *sys.argv[1:]]))
+"""
+
+
+def test_sigterm_during_a_slow_load_ends_the_node_at_once(tmp_path):
+    import signal
+    import sys
+
+    from ros_helpers import NodeProcess, RosGraph, fresh_domain, fresh_namespace, ros_env
+    domain, ns = fresh_domain(), fresh_namespace("slowload")
+    argv = [sys.executable, "-c", _SLOW_LOAD_NODE, "--ros-args", "-p", "n_elements:=24",
+            "-p", f"state_file:={tmp_path / 's.npz'}", "-r", f"__ns:={ns}"]
+    graph = RosGraph(domain)
+    try:
+        with NodeProcess(argv, ros_env(domain)) as node:
+            tester = graph.node()
+            load = tester.create_client(Trigger, f"{ns}/shoot/load_state")
+            get = tester.create_client(GetParameters, f"{ns}/shoot/get_parameters")
+            graph.spin_until(lambda: load.service_is_ready() and get.service_is_ready(), 40,
+                             "the node's services")
+            pending = load.call_async(Trigger.Request())
+            graph.spin_until(lambda: (tmp_path / "s.npz.started").exists(), 10,
+                             "the load to start")
+            _, took = timed_call(graph, get, GetParameters.Request(names=["rate"]))
+            assert took < ANSWER and not pending.done()
+            start_time = time.monotonic()
+            code = node.stop(signal.SIGTERM, timeout=10.0)
+            assert code == 0 and time.monotonic() - start_time < 5.0, node.output()
+    finally:
+        graph.close()
+

@@ -27,7 +27,8 @@ from ..biology.growth import GrowthKinematics
 from ..biology.history import DelayHistory
 from ..errors import MorphorodError, SolverError, StepError
 from ..mechanics import equilibrium, mesh
-from ..mechanics.rod import element_frames, straight_state
+from ..mechanics.rod import RodState, element_frames, straight_state
+from ..mechanics.rotations import quat_exp, quat_mul
 from ..state import HISTORIES, TROPISMS, ShootState, base_frame, checkpoint, refresh_geometry
 from ..state import rollback
 from . import grow, remodel, sense
@@ -35,10 +36,12 @@ from . import grow, remodel, sense
 _Z = np.array([0.0, 0.0, 1.0])
 
 
-def start(params, n: int, light=None, lamps=None) -> ShootState:
-    """The initial state: t = 0, straight rest shape, the initial equilibrium (checked for
-    stability), statoliths and constant stimulus histories. Builds a new state, touching none."""
+def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootState:
+    """The initial state: t = 0, the initial rest shape (parameter ``rest_curvature`` or the
+    function ``rest_curvature(S)``, §6), the initial equilibrium (checked for stability),
+    statoliths and constant stimulus histories. Builds a new state, touching none."""
     p = params
+    u_rest = remodel.initial_rest_curvature(p, n, rest_curvature)  # may refuse: nothing built
     kin = GrowthKinematics(p["length"], p["growth_zone_length"], p["growth_time"],
                            profile=p["growth_profile"], reduced=p["reduced_model"])
     # material points are indexed by σ = ℓ0 − S, the material distance from the tip (full
@@ -46,14 +49,14 @@ def start(params, n: int, light=None, lamps=None) -> ShootState:
     # decreasing from ℓ0 to 0
     state = ShootState(t=0.0, steps=0, n_initial=n, kin=kin,
                        sigma=np.linspace(p["length"], 0.0, n + 1), q0=base_frame(p), rod=None,
-                       prev=None, last_solve=None, u_rest=np.zeros((n, 3)),
+                       prev=None, last_solve=None, u_rest=u_rest,
                        w={name: np.zeros((n, 2)) for name in TROPISMS},
                        statoliths=np.zeros((n, 3)), hist={}, light=light)
     if lamps is not None:
         state.lamps = lamps
     h, K, loads = grow.mechanics_inputs(p, state, state.sigma, 0.0, 0)
     rod, state.last_solve = equilibrium.continuation_solve(
-        p, straight_state(n, state.q0), h, np.zeros((n, 3)), K, loads)
+        p, rest_state(state.q0, h, u_rest), h, u_rest.copy(), K, loads)
     state.rod = equilibrium.stable_start(p, rod, h, K, loads)
     refresh_geometry(state, h)
     e0 = statoliths.vertical_in_directors(state.frames[1])
@@ -68,6 +71,19 @@ def start(params, n: int, light=None, lamps=None) -> ShootState:
     state.hist["vertical"] = DelayHistory(0.0, e0, 3.5 * p["time_step"])
     mesh.drop_mature(p, state)
     return state
+
+
+def rest_state(q0: np.ndarray, h: np.ndarray, u_rest: np.ndarray) -> RodState:
+    """The unstressed shape of the rest curvature (§3: u = u*), the initial guess."""
+    n = h.shape[0]
+    if not np.any(u_rest):
+        return straight_state(n, q0)
+    steps = quat_exp(h[:, None] * u_rest)  # the rotation over each element
+    q = np.empty((n + 1, 4))
+    q[0] = q0
+    for i in range(n):  # a running product: sequential by nature, once per start
+        q[i + 1] = quat_mul(q[i], steps[i])
+    return RodState(q, np.zeros((n + 1, 3)))
 
 
 def advance_once(params, state: ShootState, dt: float, snap: bool = False) -> dict:

@@ -8,10 +8,13 @@ term here, with its memory from the sense stage.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..biology import oscillator
 from ..biology.differential_growth import rest_curvature_increment
+from ..parameters import SPECS
 
 
 def rest_curvature(params, state, mean: dict, dt: float) -> np.ndarray:
@@ -34,3 +37,36 @@ def rest_curvature(params, state, mean: dict, dt: float) -> np.ndarray:
         v1 = oscillator.oscillator(t1, p["oscillator.period"], p["oscillator.sense"])
         u_rest[k:, :2] += (p["oscillator.sensitivity"] * G_int / p["radius"])[:, None] * v1
     return u_rest
+
+
+def initial_rest_curvature(params, n: int, fn=None) -> np.ndarray:
+    """u*(0) on each of the n initial elements (§6): the parameter ``rest_curvature``, or
+    ``fn(S)`` at the element midpoints S. ``ValueError`` if it is not finite, above 1e3 1/m, or
+    turns an element by more than 1 rad (the mesh cannot hold it)."""
+    p = params
+    if fn is None:
+        u = np.tile(np.asarray(p["rest_curvature"], float), (n, 1))
+    else:
+        if any(p["rest_curvature"]):
+            raise ValueError("parameter 'rest_curvature': give the initial rest curvature "
+                             "either as the parameter or as a function, not both")
+        sigma = np.linspace(p["length"], 0.0, n + 1)  # the initial nodes (driver.start)
+        S = p["length"] - 0.5 * (sigma[:-1] + sigma[1:])
+        try:
+            u = np.array(fn(S), dtype=float)
+        except Exception as exc:  # noqa: BLE001 - the user's function: one clear message
+            raise ValueError(f"rest_curvature function failed: {type(exc).__name__}: "
+                             f"{exc}") from None
+        if u.shape != (n, 3) or not np.all(np.isfinite(u)):
+            raise ValueError(f"rest_curvature function must give finite (n, 3) = ({n}, 3) "
+                             f"curvatures (1/m) for the element midpoints, got {u.shape}")
+        if np.max(np.linalg.norm(u, axis=1)) > SPECS["rest_curvature"].high:
+            raise ValueError(f"rest_curvature function: |u*| must be <= "
+                             f"{SPECS['rest_curvature'].high:g} 1/m")
+    turn = np.linalg.norm(u, axis=1) * p["length"] / n
+    if np.max(turn) > 1.0:
+        worst = float(np.max(np.linalg.norm(u, axis=1)))
+        raise ValueError(f"parameter 'rest_curvature': |u*| = {worst:g} 1/m turns an initial "
+                         f"element by {np.max(turn):.3g} rad (at most 1): use n_elements >= "
+                         f"{math.ceil(worst * p['length'])}")
+    return u
