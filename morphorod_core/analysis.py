@@ -10,9 +10,13 @@ used) or already-projected ``(n, 2)`` arrays. Nothing here runs a simulation.
   principal component), :func:`periodogram`, :func:`spectral_peaks` (Hann window, zero padding,
   parabolic refinement of the log power), :func:`dominant_frequency`, :func:`frequency_track`;
 * shape: :func:`axis_ratio` (minor/major axis from the principal components), :func:`winding_sense`
-  (sign of the enclosed signed area, +1 counter-clockwise seen from above),
-  :func:`classify_trochoid` (epi- or hypo-trochoid from the signs of the two leading components of
-  the complex spectrum of ``x + iy``).
+  (the sense in which the tip goes round the orbit's centre: +1 counter-clockwise seen from above,
+  z up; -1 clockwise; 0 a line), :func:`classify_trochoid` (epi- or hypo-trochoid from the signs of
+  the two leading components of the complex spectrum of ``x + iy``);
+* whole periods: :func:`orbit` measures amplitude, axis ratio and sense over the last whole
+  periods of a window (so that they do not depend on where the window starts and ends) and says
+  which window it used; :func:`orbit_summary` does so for the last cycles of a run, and
+  :func:`period_amplitudes` gives the amplitude of each period (for growth rates).
 
 Conventions: frequencies in Hz (1/s). For a complex spectrum (``x + iy``) a positive frequency is
 a counter-clockwise rotation seen from above (+z), a negative one clockwise; a planar (pendular)
@@ -32,6 +36,7 @@ __all__ = [
     "growth_rate", "zero_crossings", "period", "periodogram", "spectral_peaks",
     "dominant_frequency", "component_amplitude", "frequency_track", "axis_ratio",
     "winding_sense", "classify_trochoid", "orbit_summary", "damped_modes", "oscillation_rate",
+    "Orbit", "orbit", "window_period", "period_amplitudes", "amplitude_rate",
 ]
 
 
@@ -290,17 +295,26 @@ def axis_ratio(tips) -> float:
 
 
 def winding_sense(tips, tol: float = 1e-3) -> int:
-    """+1 if the orbit turns counter-clockwise seen from above, -1 clockwise, 0 if it does not
-    turn (pendular): sign of the swept signed area about the centroid, relative to ``tol`` times
-    the area of the bounding circle swept as many times as it turns."""
+    """The sense in which the tip goes round the centre (mean) of its horizontal orbit, seen from
+    above with z up: +1 counter-clockwise, -1 clockwise, 0 if it does not go round.
+
+    Definition: the sign of the net angle swept about the centre (the winding number), counted
+    only if it is at least half a turn; 0 for a line (minor/major axis below ``tol``: a pendular
+    orbit passes through its centre and has no sense). For two rotating components (a trochoid)
+    the sense is that of the larger one (the one with the larger spectral peak), whose circle the
+    smaller one's loops ride on.
+    """
     xy = horizontal(tips)
-    c = xy - xy.mean(axis=0)
-    cross = c[:-1, 0] * c[1:, 1] - c[:-1, 1] * c[1:, 0]
-    swept = 0.5 * cross.sum()
-    scale = 0.5 * np.sum(np.hypot(*c[:-1].T) * np.hypot(*c[1:].T))
-    if scale == 0 or abs(swept) <= tol * scale:
+    if len(xy) < 3:
         return 0
-    return int(np.sign(swept))
+    ratio = axis_ratio(xy)
+    if not math.isfinite(ratio) or ratio < tol:
+        return 0
+    c = xy - xy.mean(axis=0)
+    z = c[:, 0] + 1j * c[:, 1]
+    z = z[np.abs(z) > 0]
+    turns = float(np.angle(z[1:] / z[:-1]).sum()) / (2.0 * math.pi)
+    return 0 if abs(turns) < 0.5 else int(np.sign(turns))
 
 
 @dataclass(frozen=True)
@@ -341,25 +355,201 @@ def classify_trochoid(t, tips, threshold: float = 1e-3, separation: float = 0.15
 
 
 def orbit_summary(t, tips, cycles: float = 4.0) -> dict:
-    """Metrics of the last ``cycles`` periods of the record (for the CLI and the docs)."""
+    """Metrics of the last ``cycles`` whole periods of the record (for the CLI and the docs).
+
+    The period is that of the second half of the run (:func:`period`; ``nan``: no oscillation
+    there, and then the other metrics are over that second half and ``pattern`` is ``'none'``);
+    ``window_h`` and ``periods`` say over which samples the metrics were taken (:func:`orbit`).
+    """
     xy = horizontal(tips)
     t = _times(t, xy.shape[0])
     out: dict = {"duration_h": float((t[-1] - t[0]) / 3600.0)}
     t2, w2 = select(t, xy, t[0] + 0.5 * (t[-1] - t[0]))
     T = period(t2, w2) if t2.size > 8 else math.nan
-    if math.isfinite(T):
-        tw, w = select(t, xy, t[-1] - cycles * T)
+    if math.isfinite(T) and T > 0:
+        n = max(1, int(math.floor(cycles + 1e-9)))
+        o = orbit(t, xy, t[-1] - n * T * (1.0 + 1e-6), None, T, n)
     else:
-        tw, w = t, xy
-    out["period_h"] = T / 3600.0 if math.isfinite(T) else math.nan
-    out["amplitude_m"] = float(np.max(np.hypot(*(w - w.mean(axis=0)).T))) if len(w) else math.nan
-    out["axis_ratio"] = axis_ratio(w) if len(w) > 2 else math.nan
-    out["winding_sense"] = winding_sense(w) if len(w) > 2 else 0
-    if len(w) >= 16:
+        o = orbit(t2, w2, period=math.inf) if t2.size >= 3 else orbit(t, xy, period=math.inf)
+    out["period_h"] = o.period / 3600.0 if o.periods else math.nan
+    out["window_h"] = [o.start / 3600.0, o.stop / 3600.0]
+    out["periods"] = o.periods
+    out["amplitude_m"] = o.amplitude
+    out["axis_ratio"] = o.axis_ratio
+    out["winding_sense"] = o.sense
+    out["pattern"] = "none"
+    tw, w = select(t, xy, o.start, o.stop)
+    if o.periods and len(w) >= 16:
         tro = classify_trochoid(tw, w)
         out["pattern"] = tro.kind
         out["frequencies_per_h"] = [p.frequency * 3600.0 for p in tro.peaks]
     return out
+
+
+# ------------------------------------------------------------------------------------------------
+# whole periods
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Orbit:
+    """The horizontal tip orbit measured over whole periods (see :func:`orbit`).
+
+    ``start``/``stop`` (s): the window actually used; ``periods``: whole periods in it (0: no
+    period was found, and the metrics are over the whole given window); ``period`` (s, ``nan``
+    if none); ``centre`` (m): mean position over the window; ``amplitude`` (m): largest distance
+    from the centre (a circle's radius, a pendular swing's half-amplitude); ``axis_ratio``:
+    minor/major; ``sense``: :func:`winding_sense`.
+    """
+
+    start: float
+    stop: float
+    periods: int
+    period: float
+    centre: tuple
+    amplitude: float
+    axis_ratio: float
+    sense: int
+
+
+def window_period(t, tips) -> float:
+    """The period (s) of the horizontal motion in a window of at least one period, ``nan`` if
+    there is none (the motion does not come back within the window).
+
+    Two upward zero crossings of the major principal component or more: their mean spacing
+    (:func:`period`). Between one and two periods there is only one: then the least-squares
+    closed curve ``c + Σ A_k e^{ikωt}`` (0 < |k| <= 3: an ellipse and its first overtones, as
+    a large pendular swing has) is fitted over ω, starting from the spacing of the upward and
+    downward crossings.
+    """
+    xy = horizontal(tips)
+    t = _times(t, xy.shape[0])
+    if t.size < 8:
+        return math.nan
+    p = _principal(xy)
+    if not np.any(p):
+        return math.nan
+    up = zero_crossings(t, p)
+    if up.size >= 2:
+        return float((up[-1] - up[0]) / (up.size - 1))
+    down = zero_crossings(t, -p)
+    both = np.sort(np.concatenate([up, down]))
+    if both.size < 2:
+        return math.nan
+    w0 = math.pi / float(np.mean(np.diff(both)))
+    z = (xy[:, 0] - xy[:, 0].mean()) + 1j * (xy[:, 1] - xy[:, 1].mean())
+    s = t - t.mean()
+
+    def misfit(w):
+        basis = np.stack([np.exp(1j * k * w * s) for k in (-3, -2, -1, 0, 1, 2, 3)], axis=1)
+        coef = np.linalg.lstsq(basis, z, rcond=None)[0]
+        return float(np.sum(np.abs(basis @ coef - z) ** 2))
+
+    from scipy.optimize import minimize_scalar
+
+    grid = w0 * np.linspace(0.7, 1.4, 36)  # not down to w0/2, whose overtones fit as well
+    k = int(np.argmin([misfit(w) for w in grid]))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    w = float(minimize_scalar(misfit, bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-10 * w0}).x)
+    if misfit(w) > 0.1 * float(np.sum(np.abs(z) ** 2)):
+        return math.nan  # not an oscillation: a closed curve explains < 90 % of the motion
+    T = 2.0 * math.pi / w
+    return T if T <= (t[-1] - t[0]) * 1.01 else math.nan
+
+
+#: Points per period on which :func:`orbit` resamples the whole periods (cubic spline).
+RESAMPLE = 512
+
+
+def orbit(t, tips, start: float | None = None, stop: float | None = None,
+          period: float | None = None, max_periods: int | None = None) -> Orbit:
+    """Amplitude, axis ratio and sense of the horizontal orbit over the last whole periods of
+    ``[start, stop]`` (s), so that they do not depend on where the window cuts a cycle.
+
+    ``period`` (s) defaults to :func:`window_period` of the window; ``math.inf`` means "do not
+    look for one". The window is shortened at its start to the largest whole number of periods
+    it holds (at most ``max_periods``), the track resampled on a uniform grid of
+    :data:`RESAMPLE` points per period (cubic spline), and the centre, the largest distance
+    from it and the principal axes taken over that grid: exact for a circle, an ellipse or a
+    pendular swing of constant amplitude, whatever the window. Without a period (or a window
+    shorter than one) the metrics are those of all the window's samples, with ``periods = 0``.
+    The samples of a window of exactly one period span one sample interval less than a period:
+    the spline is extended over that last interval (``start`` may precede the first sample by
+    less than one interval).
+    """
+    xy = horizontal(tips)
+    t = _times(t, xy.shape[0])
+    t, xy = select(t, xy, start, stop)
+    if t.size < 3:
+        raise ValueError(f"the window holds {t.size} samples; at least 3 are needed")
+    T = window_period(t, xy) if period is None else float(period)
+    # the samples cover one interval more than t[-1] - t[0]: a window of one period sampled
+    # every dt holds samples over T - dt at worst, and the spline reaches the rest
+    cover = (t[-1] - t[0]) * t.size / (t.size - 1)
+    n = int(math.floor(cover / T * (1.0 + 1e-6))) if math.isfinite(T) and T > 0 else 0
+    if max_periods is not None:
+        n = min(n, int(max_periods))
+    if n >= 1:
+        from scipy.interpolate import CubicSpline
+
+        a = t[-1] - n * T
+        m = n * RESAMPLE
+        grid = a + (np.arange(m) + 0.5) * ((t[-1] - a) / m)
+        pts = CubicSpline(t, xy, axis=0)(grid)
+        used = (float(a), float(t[-1]))
+    else:
+        pts, T = xy, math.nan
+        used = (float(t[0]), float(t[-1]))
+    centre = pts.mean(axis=0)
+    r = np.hypot(pts[:, 0] - centre[0], pts[:, 1] - centre[1])
+    return Orbit(used[0], used[1], n, T if n else math.nan, (float(centre[0]), float(centre[1])),
+                 float(r.max()), axis_ratio(pts), winding_sense(pts))
+
+
+def period_amplitudes(t, tips, period: float):
+    """The amplitude (m) of each whole period of the record: ``(t_mid, a, explained)`` for
+    consecutive windows of ``period`` s from the first sample, each fitted with the ellipse
+    ``c + v s + q s² + A e^{iωs} + B e^{-iωs}`` (``s = t - t_mid``; the drift terms take a slowly
+    moving centre: a static deflection still settling, a much slower mode); ``a = |A| + |B|`` is
+    its semi-major axis (the same fraction of the true amplitude in every period, since the
+    drift terms take the same share of each: rates from ``log a`` are unbiased) and
+    ``explained`` the fraction of the window's motion (about the drifting centre) the ellipse
+    accounts for: near 1 for an oscillation at ``period``, small where it has decayed below
+    other, slower motion."""
+    xy = horizontal(tips)
+    t = _times(t, xy.shape[0])
+    if not (math.isfinite(period) and period > 0):
+        raise ValueError(f"the period must be a positive number of seconds, got {period!r}")
+    z = xy[:, 0] + 1j * xy[:, 1]
+    w = 2.0 * math.pi / period
+    mids, amps, explained = [], [], []
+    edge = t[0]
+    while edge + period <= t[-1] + 1e-9 * period:
+        keep = (t >= edge) & (t <= edge + period)
+        if keep.sum() >= 8:
+            tm = edge + 0.5 * period
+            s = t[keep] - tm
+            drift = np.stack([np.ones_like(s), s, s * s - period ** 2 / 12.0], 1)
+            basis = np.concatenate([np.stack([np.exp(1j * w * s), np.exp(-1j * w * s)], 1),
+                                    drift], 1)
+            coef = np.linalg.lstsq(basis, z[keep], rcond=None)[0]
+            rest = z[keep] - drift @ np.linalg.lstsq(drift, z[keep], rcond=None)[0]
+            total = float(np.sum(np.abs(rest) ** 2))
+            misfit = float(np.sum(np.abs(basis @ coef - z[keep]) ** 2))
+            mids.append(tm)
+            amps.append(abs(coef[0]) + abs(coef[1]))
+            explained.append(1.0 - misfit / total if total > 0 else 0.0)
+        edge += period
+    return np.array(mids), np.array(amps), np.array(explained)
+
+
+def amplitude_rate(t_mid, amps, start: float | None = None, stop: float | None = None) -> float:
+    """Exponential rate (1/s) of per-period amplitudes: least-squares slope of ``log(a)`` over the
+    periods with midpoints in ``[start, stop]`` (``nan`` with fewer than three)."""
+    t_mid, amps = select(t_mid, amps, start, stop)
+    ok = amps > 0
+    if ok.sum() < 3:
+        return math.nan
+    return float(np.polyfit(t_mid[ok], np.log(amps[ok]), 1)[0])
 
 
 # ------------------------------------------------------------------------------------------------

@@ -430,12 +430,21 @@ def _cmd_simulate(args) -> int:
     print(f"{sc.name}: {summary['simulated_hours']:g} h simulated in {record.wall_time:.1f} s; "
           f"wrote {', '.join(summary['files'].values())} to {out}")
     if orbit:
-        freqs = ", ".join(f"{f:+.4f}" for f in orbit.get("frequencies_per_h", []))
-        print(f"last cycles: period {orbit['period_h']:.4g} h, amplitude "
-              f"{orbit['amplitude_m'] * 100:.3g} cm, minor/major {orbit['axis_ratio']:.3f}, "
-              f"sense {orbit['winding_sense']:+d}, {orbit.get('pattern', '?')} "
-              f"(spectral peaks {freqs} 1/h)")
+        print(_orbit_line(orbit))
     return 0 if record.stopped is None else 1
+
+
+def _orbit_line(orbit: dict) -> str:
+    """simulate's one line about the last cycles (analysis.orbit_summary); "no period" where the
+    tip does not oscillate, and then no trochoid pattern either."""
+    a, b = orbit["window_h"]
+    shape = (f"amplitude {orbit['amplitude_m'] * 100:.3g} cm, minor/major "
+             f"{orbit['axis_ratio']:.3f}, sense {orbit['winding_sense']:+d}")
+    if not orbit.get("periods"):
+        return f"no period over the second half of the run; t = {a:.4g} .. {b:.4g} h: {shape}"
+    freqs = ", ".join(f"{f:+.4f}" for f in orbit.get("frequencies_per_h", []))
+    return (f"last {orbit['periods']} periods (t = {a:.4g} .. {b:.4g} h): period "
+            f"{orbit['period_h']:.4g} h, {shape}, {orbit['pattern']} (spectral peaks {freqs} 1/h)")
 
 
 # ------------------------------------------------------------------------------------------------
@@ -458,11 +467,15 @@ def _cmd_analyze(args) -> int:
     L = an.select(times, lengths, start, stop)[1]
     print(f"{name}: t = {t[0] / HOUR:g} .. {t[-1] / HOUR:g} h ({t.size} samples), "
           f"ℓ = {L[0] * 100:.4g} .. {L[-1] * 100:.4g} cm")
-    c = w[:, :2] - w[:, :2].mean(axis=0)
-    print(f"  amplitude (max distance from the orbit centre): {np.hypot(*c.T).max() * 100:.4g} cm")
-    print(f"  period (zero crossings): {an.period(t, w) / HOUR:.5g} h")
-    print(f"  minor/major axis ratio: {an.axis_ratio(w):.4f}; winding sense "
-          f"{an.winding_sense(w):+d} (+1 counter-clockwise from above)")
+    o = an.orbit(t, w)
+    if o.periods:
+        print(f"  period {o.period / HOUR:.5g} h; over the last {o.periods} whole period"
+              f"{'s' if o.periods > 1 else ''} (t = {o.start / HOUR:.4g} .. {o.stop / HOUR:.4g} h):")
+    else:
+        print("  no period (the orbit does not close within the window); over all of it:")
+    print(f"  amplitude (max distance from the orbit centre): {o.amplitude * 100:.4g} cm")
+    print(f"  minor/major axis ratio: {o.axis_ratio:.4f}; winding sense "
+          f"{o.sense:+d} (+1 counter-clockwise seen from above, z up; 0 pendular)")
     peaks = an.spectral_peaks(t, w, args.peaks)
     print("  spectral peaks of x + iy (1/h, > 0 counter-clockwise): " + ", ".join(
         f"{p.frequency * HOUR:+.5f} (period {p.period / HOUR:.4g} h, rel. power {p.relative:.2g})"

@@ -12,7 +12,8 @@ may be shared: the load average is printed with each section):
      (Python glue);
   3. the 40-hour run: tip error against a converged run (N = 256, dt = τr/128) for candidate
      (N, dt), each candidate's wall time, and the cheapest within 1 % of the horizontal tip
-     excursion, allowing for the reference's own error (its distance to N = 128, dt = τr/64) (target ≤ 0.8 s, 1000× the authors' FEniCS code at ~790 s; milestone 1.6 s).
+     excursion, allowing for the reference's own error (its distance to N = 128, dt = τr/64) (target ≤ 0.8 s, 1000× the authors' FEniCS code at ~790 s; milestone 1.6 s). The
+     "790 s/wall" column divides that fixed, once-measured 790 s by the time measured now.
 
     ./dev bench            # everything (a few minutes)
     ./dev bench --quick    # step times and breakdown only
@@ -35,7 +36,15 @@ from morphorod_core import history, rod, shoot as shoot_mod, statoliths  # noqa:
 from morphorod_core.growth import GrowthKinematics  # noqa: E402
 
 HOUR = 3600.0
-FENICS_40H = 790.0  # s: the authors' code for the 40 hours (issue 8, measured on this machine)
+#: s: the authors' FEniCS code for the 40-hour reduced paper run, measured once on this 2-core
+#: development machine (issue 8, 2026-12); a fixed figure, not measured by this script.
+FENICS_40H = 790.0
+#: The header of the ratio column and what it means (printed under the table, so that nobody
+#: reads the column as a ratio of two times measured in the same run).
+FENICS_COLUMN = "790 s/wall"
+FENICS_NOTE = (f"{FENICS_COLUMN}: a fixed {FENICS_40H:g} s (the authors' FEniCS code for the 40 "
+               "hours, measured once on this machine, issue 8; not re-measured here, under "
+               "whatever load it had then) divided by this run's wall time, scaled to 40 hours")
 COMPILED = kernels.ENABLED  # numba importable and not disabled by MORPHOROD_KERNELS=numpy
 
 
@@ -270,7 +279,7 @@ def long_run(hours: float, repeats: int) -> int:
     print(f"error = max over the run (every 600 s) of |tip - ref| / excursion; wall and CPU: best "
           f"of {repeats}, compiled and numpy alternating")
     print(f"{'N':>5} {'dt [s]':>7} {'error':>9} {'wall [s]':>9} {'CPU [s]':>8} {'numpy [s]':>10} "
-          f"{'speed-up':>9} {'vs FEniCS':>10}")
+          f"{'speed-up':>9} {FENICS_COLUMN:>11}")
     best = None
     for n, dt in CANDIDATES:
         runs, base = [], []
@@ -283,10 +292,11 @@ def long_run(hours: float, repeats: int) -> int:
         err = float(np.max(np.linalg.norm(tips - ref, axis=1))) / scale
         ok = err + ref_err < 0.01  # within 1 % of the exact solution, not just of the reference
         print(f"{n:>5} {dt:>7.1f} {err:>9.4%} {wall:>9.3f} {cpu:>8.3f} {min(base):>10.3f} "
-              f"{min(base) / wall:>8.1f}x {FENICS_40H / wall * 40.0 / hours:>9.0f}x"
+              f"{min(base) / wall:>8.1f}x {FENICS_40H / wall * 40.0 / hours:>10.0f}x"
               f"{'  within 1 %' if ok else ''}", flush=True)
         if ok and (best is None or wall < best[2]):
             best = (n, dt, wall, err, cpu)
+    print(FENICS_NOTE)
     if best is None:
         print("no candidate within 1 %")
         return 1
