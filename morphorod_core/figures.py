@@ -84,11 +84,11 @@ def run_figures(record, out: Path, prefix: str = "", xy_last: float | None = Non
     return files
 
 
-def _save(plt, fig, out, name: str, tight: bool = True) -> str:
-    """Lay out, write ``out/name`` at :data:`DPI`, close the figure; returns the name."""
+def _save(plt, fig, out, name: str, tight: bool = True, dpi: int = DPI) -> str:
+    """Lay out, write ``out/name`` at ``dpi``, close the figure; returns the name."""
     if tight:
         fig.tight_layout()
-    fig.savefig(Path(out) / name, dpi=DPI, bbox_inches="tight", pad_inches=0.05)
+    fig.savefig(Path(out) / name, dpi=dpi, bbox_inches="tight", pad_inches=0.05)
     plt.close(fig)
     return name
 
@@ -154,6 +154,11 @@ def _tip_xy_figure(plt, record, out, prefix, xy_last, t_h, xy) -> str:
     return _save(plt, fig, out, f"{prefix}tip_xy.png")
 
 
+def _legend_outside(ax) -> None:
+    """The legend to the right of the axes, where it cannot cover a curve."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, frameon=False)
+
+
 def _tip_t_figure(plt, record, out, prefix, t_h) -> str:
     """Tip height (and length) on top, the horizontal components on their own axis below: the
     millimetre oscillations would vanish next to z on one axis."""
@@ -164,14 +169,14 @@ def _tip_t_figure(plt, record, out, prefix, t_h) -> str:
     if np.ptp(record.lengths) > 0:
         top.plot(t_h, record.lengths * cm, "k--", lw=0.8, label="length ℓ")
     top.set_ylabel("[cm]")
-    top.legend(loc="best")
+    _legend_outside(top)
     scale, unit = _length_unit(record.tips[:, :2])
     for k, lab in enumerate("xy"):
         bottom.plot(t_h, record.tips[:, k] * scale, color=f"C{k}", label=f"tip {lab}")
     bottom.axhline(0.0, color="0.7", lw=0.5)
     bottom.set_ylabel(f"[{unit}]")
     bottom.set_xlabel("t [h]")
-    bottom.legend(loc="best", ncol=2)
+    _legend_outside(bottom)
     for ax in (top, bottom):
         for e in record.events:
             ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
@@ -193,17 +198,25 @@ def _shapes_figure(plt, record, out, prefix, xy) -> str:
     norm = Normalize(times.min(), times.max() if times.max() > times.min() else times.min() + 1)
     for t, p in zip(times, record.shapes):
         ax.plot(p[:, 0] * cm, p[:, 1] * cm, p[:, 2] * cm, color=cmaps.viridis(norm(t)), lw=1.3)
-    ax.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="0.75", lw=0.3)
+    (ground,) = ax.plot(xy[:, 0], xy[:, 1], np.zeros(len(xy)), color="0.75", lw=0.3)
     allp = np.concatenate(record.shapes) * cm
-    half = 0.5 * max(np.ptp(allp[:, 0]), np.ptp(allp[:, 1]), allp[:, 2].max(), 1e-6)
-    cx, cy = allp[:, 0].mean(), allp[:, 1].mean()
-    ax.set_xlim(cx - half, cx + half)
-    ax.set_ylim(cy - half, cy + half)
-    ax.set_zlim(0, 2 * half)
-    ax.set_box_aspect((1, 1, 1), zoom=0.82)
-    ax.set_xlabel("x [cm]", labelpad=2)
-    ax.set_ylabel("y [cm]", labelpad=2)
-    ax.set_zlabel("z [cm]", labelpad=2)
+    lo = np.minimum(allp.min(axis=0), 0.0)  # the base (origin) is always in the box
+    hi = np.maximum(allp.max(axis=0), 0.0)
+    half = 0.5 * max(float(np.max(hi - lo)), 1e-6)
+    mid = 0.5 * (lo + hi)
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+    ax.set_zlim(mid[2] - half, mid[2] + half)  # a hanging shoot goes below the base
+    # the tip's path as a shadow on the floor of the box
+    ground.set_data_3d(xy[:, 0], xy[:, 1], np.full(len(xy), mid[2] - half))
+    ax.set_box_aspect((1, 1, 1), zoom=0.8)
+    from matplotlib.ticker import MaxNLocator
+
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(5))
+    ax.set_xlabel("x [cm]", labelpad=4)
+    ax.set_ylabel("y [cm]", labelpad=4)
+    ax.set_zlabel("z [cm]", labelpad=4)
     ax.tick_params(pad=1)
     ax.set_title(f"{record.scenario or 'run'}: shapes every "
                  f"{np.diff(record.shape_times).mean() / HOUR:.3g} h"
@@ -229,15 +242,15 @@ def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
         tw, w = an.select(t, tips, a, a + width)
         if tw.size < 16:
             continue
-        c = w[:, :2] - w[:, :2].mean(axis=0)
+        o = an.orbit(tw, w)  # over the window's whole periods: no wiggle from cut cycles
         peaks = an.spectral_peaks(tw, w, 1)
-        rows.append((a + width / 2, np.hypot(*c.T).max(), an.axis_ratio(w),
+        rows.append((a + width / 2, o.amplitude, o.axis_ratio,
                      peaks[0].frequency if peaks else np.nan))
     if not rows:
         return None
     rows = np.array(rows)
     th = rows[:, 0] / HOUR
-    fig, axs = plt.subplots(4, 1, figsize=(6.0, 7.6))
+    fig, axs = plt.subplots(4, 1, figsize=(6.0, 8.4))
     amp = np.maximum(rows[:, 1], 1e-12) * 100
     axs[0].plot(th, amp, lw=1)
     if amp.max() > 20 * amp.min():
@@ -249,15 +262,10 @@ def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
     axs[2].plot(th, rows[:, 3] * HOUR, ".", ms=3)
     axs[2].axhline(0, color="0.7", lw=0.5)
     axs[2].set_ylabel("dominant f [1/h]")
-    axs[2].set_xlabel(f"t [h] (windows of {width / HOUR:.3g} h; f > 0 counter-clockwise)")
-    if np.ptp(record.lengths) > 0:
-        ax2 = axs[0].twinx()
-        ax2.plot(t / HOUR, record.lengths * 100, "k--", lw=0.6)
-        ax2.set_ylabel("ℓ [cm]")
-    for ax in axs[:3]:
-        for e in record.events:
-            ax.axvline(e.time / HOUR, color="0.5", lw=0.6, ls=":")
-        ax.set_xlim(t[0] / HOUR, t[-1] / HOUR)
+    windows = f"windows of {width / HOUR:.3g} h"
+    axs[0].set_xlabel(f"t [h] ({windows}; amplitude from the orbit's centre, over whole periods)")
+    axs[1].set_xlabel(f"t [h] ({windows}, whole periods)")
+    axs[2].set_xlabel(f"t [h] ({windows}; f > 0 counter-clockwise)")
     tl, wl = an.select(t, tips, t[-1] - (t[-1] - t[0]) / 3)
     f, P = an.periodogram(tl, wl)
     keep = np.abs(f) * HOUR < 6
@@ -276,12 +284,10 @@ def stability_map_figure(m, path: Path, params: ShootParams) -> None:
     from matplotlib.ticker import MaxNLocator
 
     plt = _pyplot()
-    scale = {"length": (100.0, "ℓ [cm]"), "growth_rate": (HOUR, "1/τg [1/h]"),
-             "growth_time": (1.0 / HOUR, "τg [h]")}
-    fx, lx = scale.get(m.x_name, (1.0, m.x_name))
-    fy, ly = scale.get(m.y_name, (1.0, m.y_name))
+    fx, lx = _axis(m.x_name, short=True)
+    fy, ly = _axis(m.y_name, short=True)
     x, y = m.x_values * fx, m.y_values * fy
-    rate = m.growth_rate * HOUR
+    rate = m.growth_rate  # 1/s, as `morphorod stability` prints the eigenvalues
     fig, ax = plt.subplots(figsize=(5.4, 4.2))
     finite = rate[np.isfinite(rate)]
     low = min(float(finite.min()) if finite.size else -1.0, 0.0) - 1.0
@@ -302,28 +308,50 @@ def stability_map_figure(m, path: Path, params: ShootParams) -> None:
                           label="these parameters")
         handles.append(star)
     ax.legend(handles=handles, loc="upper left", framealpha=0.9)
-    fig.colorbar(cs, ax=ax, label="Re λ [1/h], unstable region")
+    bar = fig.colorbar(cs, ax=ax, label="Re λ [1/s], unstable region")
+    bar.formatter.set_powerlimits((-2, 3))
+    bar.formatter.set_useMathText(True)
     ax.set_xlabel(lx)
     ax.set_ylabel(ly)
+    for axis in (ax.xaxis, ax.yaxis):
+        formatter = axis.get_major_formatter()
+        if hasattr(formatter, "set_powerlimits"):  # 1/τg ~ 1e-5 1/s: a ×10⁻⁵ above the axis
+            formatter.set_powerlimits((-2, 4))
+            formatter.set_useMathText(True)
     ax.set_title(f"straight shoot: β = {params['gravitropism.sensitivity']:g}, "
                  f"η = {params['proprioception.sensitivity']:g}, g = {params['gravity']:g} m/s²; "
                  f"{len(m.x_values)}×{len(m.y_values)} grid")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(plt, fig, path.parent, path.name)
 
 
-def _label(name: str) -> str:
+#: Display units of the figures: lengths in cm, times in h (as the tip figures), rates in 1/s
+#: (as the command line prints them).
+_DISPLAY = {"m": (100.0, "cm"), "s": (1.0 / HOUR, "h")}
+#: Short symbols for the stability maps' axes.
+_SYMBOLS = {"length": "ℓ", "growth_rate": "1/τg", "growth_time": "τg"}
+
+
+def _axis(name: str, short: bool = False) -> tuple[float, str]:
+    """``(scale, label)`` of a parameter axis: the table's description (without its section
+    reference) and its unit, lengths in cm and times in h; ``short``: a symbol where one is
+    known (the stability maps)."""
+    import re
+
     from .stability import PSEUDO_PARAMETERS
 
     if name in PSEUDO_PARAMETERS:
-        return f"{name} [1/s]"
+        return 1.0, ("1/τg [1/s]" if short else "relative growth rate 1/τg [1/s]")
     from .parameters import spec
 
-    unit = spec(name).unit
-    return name if unit in ("", "-") else f"{name} [{unit}]"
+    sp = spec(name)
+    scale, unit = _DISPLAY.get(sp.unit, (1.0, sp.unit))
+    text = re.sub(r"\s*\(§[^)]*\)", "", sp.description).split(":")[0].split(";")[0]
+    text = text.split(", ")[0].strip() or name
+    if short and name in _SYMBOLS:
+        text = _SYMBOLS[name]
+    return scale, text if unit in ("", "-") else f"{text} [{unit}]"
 
 
 def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
@@ -337,62 +365,102 @@ def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
     per = table["period_h"].to_numpy(float)
     lin = table["sigma_linear"].to_numpy(float)
     bad = ~table["status"].isin(["ok"]).to_numpy()
-    fig, axs = plt.subplots(1, 2, figsize=(8.4, 3.5), sharex=len(names) == 1)
-    panels = ((axs[0], amp, "amplitude [cm]"), (axs[1], per, "period [h]"))
+    with plt.rc_context({"font.size": 12, "axes.labelsize": 12, "axes.titlesize": 12,
+                         "xtick.labelsize": 11, "ytick.labelsize": 11, "legend.fontsize": 11}):
+        fig = _phase_diagram(plt, table, grid, names, amp, per, lin, bad, log_axes)
+        _save(plt, fig, Path(path).parent, Path(path).name, dpi=PHASE_DPI)
+
+
+#: The phase diagram's size (inches) and resolution: 1650 x 690 px.
+PHASE_SIZE, PHASE_DPI = (11.0, 4.6), 150
+
+
+def _colour_scale(values: np.ndarray, log_ok: bool):
+    """A colour norm that one outlier cannot set: logarithmic when the positive values span more
+    than two decades (a µm sub-threshold point beside cm limit cycles), else linear between the
+    2nd and 98th percentiles."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return Normalize(0.0, 1.0), "neither"
+    pos = v[v > 0]
+    if log_ok and pos.size == v.size and pos.max() > 100 * pos.min():
+        return LogNorm(pos.min(), pos.max()), "neither"
+    lo, hi = np.percentile(v, [2, 98])
+    if hi <= lo:
+        lo, hi = v.min() - 0.5, v.max() + 0.5
+    extend = {(False, False): "neither", (True, False): "min", (False, True): "max",
+              (True, True): "both"}[(bool(v.min() < lo), bool(v.max() > hi))]
+    return Normalize(lo, hi), extend
+
+
+def _is_log(norm) -> bool:
+    from matplotlib.colors import LogNorm
+
+    return isinstance(norm, LogNorm)
+
+
+def _phase_diagram(plt, table, grid, names, amp, per, lin, bad, log_axes):
+    fig, axs = plt.subplots(1, 2, figsize=PHASE_SIZE, sharex=len(names) == 1, dpi=PHASE_DPI)
+    panels = ((axs[0], amp, "amplitude [cm]", True), (axs[1], per, "period [h]", False))
     neutral = False
     coords = {k: _axis_coordinates(grid[k]) for k in names}
+    scales = {k: (_axis(k)[0] if coords[k][1] is None else 1.0) for k in names}
     if len(names) == 1:
-        x = coords[names[0]][0]
+        x = coords[names[0]][0] * scales[names[0]]
         onsets = _zero_crossings_1d(x, lin) if coords[names[0]][1] is None else []
         neutral = bool(onsets)
-        for ax, y, lab in panels:
-            ax.plot(x, y, "o-", ms=3, lw=1)
+        for ax, y, lab, log in panels:
+            ax.plot(x, y, "o-", ms=4, lw=1.2)
+            if log and _is_log(_colour_scale(y, True)[0]):
+                ax.set_yscale("log")
             if bad.any():
-                ax.plot(x[bad], np.zeros(bad.sum()), "rx", ms=5, label="failed")
+                ax.plot(x[bad], np.zeros(bad.sum()), "rx", ms=6, label="failed")
             for x0 in onsets:
                 ax.axvline(x0, color="k", lw=1, ls="--")
-            ax.set_xlabel(_label(names[0]))
+            ax.set_xlabel(_axis(names[0])[1])
             ax.set_ylabel(lab)
-            _ticks(ax.xaxis, coords[names[0]])
+            _ticks(ax.xaxis, (x, coords[names[0]][1]))
             if names[0] in log_axes:
                 ax.set_xscale("log")
     else:
-        x = coords[names[1]][0]
-        y = coords[names[0]][0]
+        x = coords[names[1]][0] * scales[names[1]]
+        y = coords[names[0]][0] * scales[names[0]]
         shape = (len(y), len(x))
         L = lin.reshape(shape)
         neutral = bool(min(shape) >= 2 and np.isfinite(L).all() and L.min() < 0 < L.max())
-        for ax, z, lab in panels:
+        for ax, z, lab, log in panels:
             cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
+            norm, extend = _colour_scale(z, log)
             pc = ax.pcolormesh(x, y, np.ma.masked_invalid(z.reshape(shape)), shading="auto",
-                               cmap=cmap)
-            fig.colorbar(pc, ax=ax, label=lab)
+                               cmap=cmap, norm=norm)
+            fig.colorbar(pc, ax=ax, label=lab + (" (log scale)" if _is_log(norm) else ""),
+                         extend=extend)
             if neutral:
-                ax.contour(x, y, L, levels=[0.0], colors="w", linewidths=1.5)
+                ax.contour(x, y, L, levels=[0.0], colors="w", linewidths=2)
             if bad.any():
                 yy, xx = np.meshgrid(y, x, indexing="ij")
                 b = bad.reshape(shape)
-                ax.plot(xx[b], yy[b], "rx", ms=5)
-            ax.set_xlabel(_label(names[1]))
-            ax.set_ylabel(_label(names[0]))
-            _ticks(ax.xaxis, coords[names[1]])
-            _ticks(ax.yaxis, coords[names[0]])
+                ax.plot(xx[b], yy[b], "rx", ms=6)
+            ax.set_xlabel(_axis(names[1])[1])
+            ax.set_ylabel(_axis(names[0])[1])
+            _ticks(ax.xaxis, (x, coords[names[1]][1]))
+            _ticks(ax.yaxis, (y, coords[names[0]][1]))
             if names[1] in log_axes:
                 ax.set_xscale("log")
             if names[0] in log_axes:
                 ax.set_yscale("log")
     text = f"{table.attrs['base']}, {table.attrs['hours']:g} h per point"
     if len(names) == 2 and not np.isfinite(per).all():
-        text += "; grey: no oscillation"
+        text += "; grey: no period"
     if bad.any():
         text += "; x: failed points"
     if neutral:
         text += ("; dashed: linear onset" if len(names) == 1 else "; white: linear neutral curve")
         text += " Re λ = 0 (docs/model.md §10)"
-    fig.suptitle(text, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    fig.suptitle(text)
+    return fig
 
 
 def _axis_coordinates(values) -> tuple[np.ndarray, list | None]:
