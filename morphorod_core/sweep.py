@@ -180,10 +180,10 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
     ``sigma`` over the linear regime (amplitudes up to :data:`LINEAR_FRACTION` of the largest or
     :data:`LINEAR_AMPLITUDE` of the length, above :data:`AMPLITUDE_FLOOR`), from the second
     period on (the first holds the start's transient; it is used only if fewer than three
-    periods remain); ``sigma_end`` over the last ``cycles`` periods of ``end_period`` s (default:
-    the oscillation's period). The oscillation's period ``period_s`` is that of the leading
-    oscillatory mode of the early run (matrix pencil), else of the dominant spectral peak.
-    ``nan`` where fewer than three periods qualify.
+    periods remain); ``sigma_end`` over the last ``cycles`` periods of ``end_period`` s if that
+    is within 25 % of the oscillation's period ``period_s``, else of ``period_s``. That period
+    is the most energetic oscillatory mode's of the early run (matrix pencil, the linear part),
+    else the dominant spectral peak's. ``nan`` where fewer than three periods qualify.
     """
     from . import analysis as an
 
@@ -219,7 +219,10 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
     later[0] = False
     out["sigma"] = an.amplitude_rate(tm[later if later.sum() >= 3 else use],
                                      amp[later if later.sum() >= 3 else use])
-    Te = end_period if math.isfinite(end_period) and end_period > 0 else T
+    # the end's own period if it is the same oscillation's (a saturated cycle's period differs
+    # a little from the linear one), else the oscillation's: what is left of a decayed flutter
+    # has no period of its own (zero crossings of slower motion)
+    Te = end_period if math.isfinite(end_period) and abs(end_period / T - 1) < 0.25 else T
     tm, amp, _ = an.period_amplitudes(t[t >= t[-1] - (math.floor(cycles) + 1) * Te],
                                       tips[t >= t[-1] - (math.floor(cycles) + 1) * Te], Te)
     keep = amp >= floor

@@ -102,3 +102,27 @@ def test_per_period_amplitudes_give_the_decay_rate_despite_a_settling_offset():
     assert an.amplitude_rate(tm, amp) == pytest.approx(sigma, rel=0.01)
     # the old estimate: slope of the log running maximum of the offset (the drift dominates)
     assert not an.growth_rate(t, tips, 2 * np.pi / w) < 0
+
+
+def test_led_steering_has_no_period_and_says_so():
+    """The tip steps after a lamp a quarter turn every 6 h: no oscillation, so no period and no
+    trochoid pattern in simulate's line (it printed "period nan h ... hypotrochoid")."""
+    from morphorod_core import cli
+    from morphorod_core.scenarios import run_scenario
+
+    r = run_scenario("led_steering", n_elements=16, time_step=300.0)
+    s = an.orbit_summary(r.times, r.tips)
+    assert math.isnan(s["period_h"]) and s["periods"] == 0 and s["pattern"] == "none"
+    assert s["window_h"] == [pytest.approx(12.0), pytest.approx(24.0)]  # the second half
+    line = cli._orbit_line(s)
+    assert line.startswith("no period over the second half of the run; t = 12 .. 24 h:")
+    assert "nan" not in line and "trochoid" not in line
+    periodic = an.orbit_summary(*_circle_record())
+    line = cli._orbit_line(periodic)
+    assert line.startswith("last 4 periods (t = ") and "period 1.61 h" in line
+    assert "sense +1" in line and "amplitude 5.22 cm" in line
+
+
+def _circle_record():
+    t = np.arange(0.0, 20 * HOUR, DT)
+    return t, _circle(t)

@@ -256,10 +256,12 @@ def test_endogenous_above_critical_length_traces_epitrochoids_with_both_frequenc
     assert f[1] == pytest.approx(1 / TAU_E, rel=0.01)  # the oscillator's, same sense
     assert min(p.relative for p in tro.peaks) > 0.05  # both present
     assert tro.kind == "epitrochoid"
+    assert an.winding_sense(tips) == 1  # both turn counter-clockwise seen from above
     # mirror image with the oscillator turning the other way from the start
     m = run("endogenous", 24, **{"oscillator.sense": -1})
     tro_m = an.classify_trochoid(*window(m, 12))
     assert tro_m.kind == "epitrochoid"
+    assert an.winding_sense(window(m, 12)[1]) == -1
     assert sorted(tro_m.frequencies, key=abs) == pytest.approx([-x for x in f], rel=0.01)
 
 
@@ -273,6 +275,11 @@ def test_reversing_the_oscillator_under_an_established_flutter_gives_hypotrochoi
     assert f[0] == pytest.approx(_flutter_frequency(), rel=0.03)  # flutter keeps its sense
     assert f[1] == pytest.approx(-1 / TAU_E, rel=0.01)  # oscillator now clockwise
     assert min(p.relative for p in after.peaks) > 0.05
+    # the sense is that of the dominant (larger) component, the counter-clockwise flutter:
+    # +1, as simulate and analyze print it (the signed swept area, the oscillator's, said -1)
+    t, tips = window(r, 28)
+    assert after.peaks[0].frequency > 0 and an.winding_sense(tips) == 1
+    assert an.orbit_summary(t, tips)["winding_sense"] == 1
 
 
 # ------------------------------------------------------------------------------------------------

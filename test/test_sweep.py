@@ -356,3 +356,88 @@ def test_the_fitted_growth_rate_of_a_run_is_the_linear_eigenvalue():
     assert row["status"] == "ok" and row["sigma_linear"] > 1e-4
     assert row["sigma"] == pytest.approx(row["sigma_linear"], rel=0.02)
     assert row["classification"] == "growing" and math.isfinite(row["period_h"])
+    assert row["sigma_linear_mode"] == pytest.approx(row["sigma_linear"], rel=1e-9)
+
+
+# ------------------------------------------------------------------------------------------------
+# the classification follows from the row's own figures (docs/sweeps.md)
+# ------------------------------------------------------------------------------------------------
+def _row(period_h=1.61, sigma=1e-4, sigma_end=0.0, axis_ratio=0.99, pattern="single"):
+    return {"period_h": period_h, "sigma": sigma, "sigma_end": sigma_end,
+            "axis_ratio": axis_ratio, "pattern": pattern}
+
+
+NAN = math.nan
+ROWS = [  # (row, class, why)
+    (_row(NAN, NAN, NAN, NAN, "none"), "static", "no oscillation at all"),
+    (_row(NAN, -8.3e-5, NAN, 2e-4, "none"), "decaying",
+     "ℓ = 6.8 cm, η = 0: decayed below the floor by the end, sigma < 0 (was 'growing')"),
+    (_row(3.3, -8.2e-5, -8.8e-5, 1e-4, "pendular"), "decaying", "still measurable at the end"),
+    (_row(1.65, -2.2e-5, -2.2e-5, 1e-4, "pendular"), "decaying",
+     "20 µm near the threshold, shrinking 12 %/cycle at its linear rate"),
+    (_row(1.61, -2e-6, -2e-6, 1e-4, "pendular"), "decaying",
+     "1 %/cycle, but at its linear rate: not saturated (was 'pendular')"),
+    (_row(1.61, 5.35e-7, 5.35e-7, 3e-6, "pendular"), "growing",
+     "0.1 mm, 0.3 %/cycle at the linear rate: still growing (was 'pendular')"),
+    (_row(1.5, 1.1e-4, 1.09e-4, 1e-6, "pendular"), "growing", "fast growth"),
+    (_row(1.61, 1.1e-4, -1.3e-7, 5e-7, "pendular"), "pendular", "saturated line"),
+    (_row(1.61, 1.1e-4, 2e-6, 0.5, "single"), "elliptic", "saturated ellipse"),
+    (_row(1.61, 1.1e-4, 1e-7, 0.997, "single"), "circular", "saturated circle"),
+    (_row(0.4, 3e-5, 1e-7, 0.95, "epitrochoid"), "epitrochoid", "two co-rotating components"),
+    (_row(0.76, 3e-5, 1e-7, 0.94, "hypotrochoid"), "hypotrochoid", "counter-rotating"),
+    (_row(0.4, NAN, 0.0, 0.9995, "single"), "circular", "a forced circle, no linear regime"),
+]
+
+
+@pytest.mark.parametrize("row,label,why", ROWS, ids=[r[1] + ":" + r[2][:30] for r in ROWS])
+def test_the_classification_follows_from_the_rows_figures(row, label, why):
+    assert sw.classify(row) == label, why
+
+
+def _tips(t, x, y):
+    return np.stack([x, y, 0.07 + 0 * t], axis=1)
+
+
+def test_orbit_metrics_label_synthetic_runs_of_every_kind():
+    """End to end through the metrics: each row's label, its pattern, and its rates."""
+    t = np.arange(0.0, 36 * HOUR, 90.0)
+    w = 2 * np.pi / (1.61 * HOUR)
+    settle = 2e-4 * (1 - np.exp(-t / (55 * HOUR)))  # the static deflection, below ℓ*
+    cases = {
+        "static": _tips(t, 0.01 + 0 * t, 0 * t),
+        "decaying": _tips(t, 6e-5 * np.exp(-8.3e-5 * t) * np.cos(w * t) + settle, 1e-3 * settle),
+        "growing": _tips(t, 1e-5 * np.exp(6e-5 * t) * np.cos(w * t), 0 * t),
+        "pendular": _tips(t, 0.054 * np.tanh(t / (6 * HOUR)) * np.cos(w * t), 0 * t),
+        "circular": _tips(t, 0.052 * np.tanh(t / (6 * HOUR)) * np.cos(w * t),
+                          0.052 * np.tanh(t / (6 * HOUR)) * np.sin(w * t)),
+    }
+    for label, tips in cases.items():
+        m = sw.orbit_metrics(t, tips)
+        assert m["classification"] == label, (label, m)
+        if label == "static":
+            assert m["pattern"] == "none" and math.isnan(m["period_h"])
+    d = sw.orbit_metrics(t, cases["decaying"])
+    assert d["sigma"] == pytest.approx(-8.3e-5, rel=0.01)
+    g = sw.orbit_metrics(t, cases["growing"])
+    assert g["sigma"] == pytest.approx(6e-5, rel=0.01) and g["sigma_end"] == pytest.approx(6e-5, rel=0.01)
+    c = sw.orbit_metrics(t, cases["circular"])
+    assert c["amplitude_m"] == pytest.approx(0.052, rel=1e-4) and c["sense"] == 1
+    assert c["pattern"] == "single" and c["axis_ratio"] > 0.999
+
+
+@pytest.mark.parametrize("length,hours", [(0.062, 12.0), (0.068, 24.0)])
+def test_below_the_threshold_the_fitted_rate_is_the_linear_flutter_pair(length, hours):
+    """Below ℓ* the tip's oscillation decays at Re λ of §10's flutter pair (`sigma_linear_mode`,
+    the oscillatory eigenvalue at the run's period); the leading eigenvalue (`sigma_linear`) is
+    a slow real mode there, the static deflection settling, 16-50 times slower. Tolerance 3 %:
+    these 16-element, 300 s runs differ from the reduced linear model by 1-2 % (the unstable
+    side's test above allows 2 %), the per-period fit adds < 1 % (test_analysis)."""
+    p = scenario_params("graviceptive", length=length, time_step=300.0)
+    task = {"params": p.to_dict(), "hours": hours, "n_elements": 16, "sample_interval": None,
+            "cycles": 4.0, "events": []}
+    row = sw.run_point(task)
+    assert row["status"] == "ok" and row["classification"] == "decaying"
+    assert row["sigma_linear_mode"] < 10 * row["sigma_linear"] < 0
+    assert row["sigma"] == pytest.approx(row["sigma_linear_mode"], rel=0.03)
+    eig = stability.leading_eigenvalues(p, k=12)
+    assert row["sigma_linear_mode"] in eig.real[eig.imag > 5e-4]  # the flutter: period < 3.5 h
