@@ -434,12 +434,16 @@ def _cmd_simulate(args) -> int:
     return 0 if record.stopped is None else 1
 
 
+def _sense(sense: int) -> str:
+    return f"{sense:+d}" if sense else "0"
+
+
 def _orbit_line(orbit: dict) -> str:
     """simulate's one line about the last cycles (analysis.orbit_summary); "no period" where the
     tip does not oscillate, and then no trochoid pattern either."""
     a, b = orbit["window_h"]
     shape = (f"amplitude {orbit['amplitude_m'] * 100:.3g} cm, minor/major "
-             f"{orbit['axis_ratio']:.3f}, sense {orbit['winding_sense']:+d}")
+             f"{orbit['axis_ratio']:.3f}, sense {_sense(orbit['winding_sense'])}")
     if not orbit.get("periods"):
         return f"no period over the second half of the run; t = {a:.4g} .. {b:.4g} h: {shape}"
     freqs = ", ".join(f"{f:+.4f}" for f in orbit.get("frequencies_per_h", []))
@@ -469,18 +473,19 @@ def _cmd_analyze(args) -> int:
           f"ℓ = {L[0] * 100:.4g} .. {L[-1] * 100:.4g} cm")
     o = an.orbit(t, w)
     if o.periods:
-        print(f"  period {o.period / HOUR:.5g} h; over the last {o.periods} whole period"
-              f"{'s' if o.periods > 1 else ''} (t = {o.start / HOUR:.4g} .. {o.stop / HOUR:.4g} h):")
+        print(f"  period (zero crossings) {o.period / HOUR:.5g} h; over the last {o.periods} "
+              f"whole period{'s' if o.periods > 1 else ''} (t = {o.start / HOUR:.4g} .. "
+              f"{o.stop / HOUR:.4g} h):")
     else:
         print("  no period (the orbit does not close within the window); over all of it:")
     print(f"  amplitude (max distance from the orbit centre): {o.amplitude * 100:.4g} cm")
     print(f"  minor/major axis ratio: {o.axis_ratio:.4f}; winding sense "
-          f"{o.sense:+d} (+1 counter-clockwise seen from above, z up; 0 pendular)")
+          f"{_sense(o.sense)} (+1 counter-clockwise seen from above, z up; 0 pendular)")
     peaks = an.spectral_peaks(t, w, args.peaks)
     print("  spectral peaks of x + iy (1/h, > 0 counter-clockwise): " + ", ".join(
         f"{p.frequency * HOUR:+.5f} (period {p.period / HOUR:.4g} h, rel. power {p.relative:.2g})"
         for p in peaks))
-    print(f"  pattern: {an.classify_trochoid(t, w).kind}")
+    print(f"  pattern: {an.classify_trochoid(t, w).kind if o.periods else 'none (no period)'}")
     lam = an.oscillation_rate(t, w, 5)
     print(f"  damped-exponential fit (linear regime): σ = {lam.real:+.5e} 1/s, ω = "
           f"{lam.imag:.5e} rad/s")
