@@ -150,6 +150,28 @@ def test_graviceptive_pendular_start_turns_circular_and_stays_circular():
     assert off.std() < 0.1 * off.mean()  # constant radius: a circle, not an ellipse
 
 
+def test_the_orbit_metrics_of_the_model_run_do_not_depend_on_the_window():
+    """Amplitude and axis ratio over whole periods: windows that cut the pendular and the
+    circular cycles at different phases give the same figures (the maximum distance from a
+    window's mean varied by 10 %, the PCA ratio of a circle read 0.95)."""
+    r = run("graviceptive", 48)
+    T = an.period(*window(r, 20, 24)) / HOUR
+    swing = [an.orbit(r.times, r.tips, a * HOUR, (a + k * T + f) * HOUR)
+             for a, k, f in ((8.0, 2, 0.0), (8.7, 3, 0.4), (9.9, 5, 0.9), (10.3, 1, 0.1))]
+    assert all(o.periods >= 1 for o in swing)
+    amps = [o.amplitude for o in swing]
+    assert max(amps) - min(amps) < 5e-3 * min(amps) and min(amps) > 0.03
+    assert all(o.axis_ratio < 0.02 and o.sense == 0 for o in swing)
+    circle = [an.orbit(r.times, r.tips, a * HOUR, 48 * HOUR) for a in (44.0, 44.7, 45.5, 46.2)]
+    amps = [o.amplitude for o in circle]
+    assert max(amps) - min(amps) < 5e-3 * min(amps)
+    assert all(o.axis_ratio > 0.95 for o in circle)
+    assert len({o.sense for o in circle}) == 1 and circle[0].sense != 0
+    old = [np.hypot(*(w[:, :2] - w[:, :2].mean(axis=0)).T).max()
+           for w in (window(r, a, b)[1] for a, b in ((8.0, 8 + 2.5 * T), (8.0, 8 + 3 * T)))]
+    assert abs(old[0] - old[1]) > 0.02 * old[1]  # what the window did to the old figure
+
+
 # ------------------------------------------------------------------------------------------------
 # microgravity: threshold in the growth rate, independent of the length
 # ------------------------------------------------------------------------------------------------
