@@ -180,7 +180,8 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
     ``sigma`` over the linear regime (amplitudes up to :data:`LINEAR_FRACTION` of the largest or
     :data:`LINEAR_AMPLITUDE` of the length, above :data:`AMPLITUDE_FLOOR`), from the second
     period on (the first holds the start's transient; it is used only if fewer than three
-    periods remain); ``sigma_end`` over the last ``cycles`` periods of ``end_period`` s if that
+    periods remain; with fewer than three in all, a fast growth, the matrix pencil's rate of the
+    oscillation over the linear part); ``sigma_end`` over the last ``cycles`` periods of ``end_period`` s if that
     is within 25 % of the oscillation's period ``period_s``, else of ``period_s``. That period
     is the most energetic oscillatory mode's of the early run (matrix pencil, the linear part),
     else the dominant spectral peak's. ``nan`` where fewer than three periods qualify.
@@ -198,7 +199,7 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
     def fits(T):
         return math.isfinite(T) and 4 * dt <= T <= (t[-1] - t[0]) / 3
 
-    T = _leading_oscillation(t[:stop], tips[:stop], fits)
+    T, pencil_rate = _leading_oscillation(t[:stop], tips[:stop], fits)
     if not fits(T):
         f = an.dominant_frequency(t, tips)
         T = 1.0 / f if f > 0 else math.nan
@@ -217,8 +218,11 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
     use = linear & (amp >= floor)
     later = use.copy()
     later[0] = False
-    out["sigma"] = an.amplitude_rate(tm[later if later.sum() >= 3 else use],
-                                     amp[later if later.sum() >= 3 else use])
+    if use.sum() >= 3:
+        out["sigma"] = an.amplitude_rate(tm[later if later.sum() >= 3 else use],
+                                         amp[later if later.sum() >= 3 else use])
+    else:  # a fast growth leaves the linear regime within three periods: the pencil's rate
+        out["sigma"] = pencil_rate
     # the end's own period if it is the same oscillation's (a saturated cycle's period differs
     # a little from the linear one), else the oscillation's: what is left of a decayed flutter
     # has no period of its own (zero crossings of slower motion)
@@ -236,16 +240,16 @@ def oscillation_rates(t, tips, end_period: float = math.nan, cycles: float = 4.0
 PENCIL_MODES = 7
 
 
-def _leading_oscillation(t, tips, fits) -> float:
-    """Period (s) of the oscillatory damped mode with the most energy over the record
-    (``|a|² ∫ e^{2σt} dt``) among those whose period ``fits``; ``nan`` if none."""
+def _leading_oscillation(t, tips, fits) -> tuple[float, float]:
+    """Period (s) and rate (1/s) of the oscillatory damped mode with the most energy over the
+    record (``|a|² ∫ e^{2σt} dt``) among those whose period ``fits``; ``nan`` if none."""
     from . import analysis as an
 
     try:
         lam, amp = an.damped_modes(t, an._principal(an.horizontal(tips)), PENCIL_MODES)
     except (ValueError, np.linalg.LinAlgError):
-        return math.nan
-    best, period = 0.0, math.nan
+        return math.nan, math.nan
+    best, period, rate = 0.0, math.nan, math.nan
     t0, t1 = t[0], t[-1]
     for la, a in zip(lam, amp):
         if not la.imag > 0 or not fits(2.0 * math.pi / la.imag):
@@ -255,8 +259,8 @@ def _leading_oscillation(t, tips, fits) -> float:
             else t1 - t0
         energy = abs(a) ** 2 * weight
         if energy > best:
-            best, period = energy, 2.0 * math.pi / la.imag
-    return period
+            best, period, rate = energy, 2.0 * math.pi / la.imag, float(la.real)
+    return period, rate
 
 
 def classify(row: Mapping[str, Any]) -> str:
