@@ -355,14 +355,17 @@ def _axis(name: str, short: bool = False) -> tuple[float, str]:
 
 
 def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
-    """Phase diagram of a sweep (:func:`morphorod_core.sweep.sweep`): amplitude and period over a
-    1-D or 2-D grid, failed points marked, and the neutral curve
+    """Phase diagram of a sweep (:func:`morphorod_core.sweep.sweep`): amplitude and period (of the
+    points that still oscillate: not ``decaying`` or ``static``) over a 1-D or 2-D grid, failed
+    points marked, and the neutral curve
     of the linear stability (Re λ = 0, docs/model.md §10) where ``sigma_linear`` changes sign."""
     plt = _pyplot()
     grid = table.attrs["grid"]
     names = list(grid)
     amp = table["amplitude_m"].to_numpy(float) * 100.0
     per = table["period_h"].to_numpy(float)
+    if "classification" in table:  # the zero crossings of what is left of a decayed flutter
+        per = np.where(table["classification"].isin(["decaying", "static"]), np.nan, per)
     lin = table["sigma_linear"].to_numpy(float)
     bad = ~table["status"].isin(["ok"]).to_numpy()
     with plt.rc_context({"font.size": 12, "axes.labelsize": 12, "axes.titlesize": 12,
@@ -453,7 +456,7 @@ def _phase_diagram(plt, table, grid, names, amp, per, lin, bad, log_axes):
                 ax.set_yscale("log")
     text = f"{table.attrs['base']}, {table.attrs['hours']:g} h per point"
     if len(names) == 2 and not np.isfinite(per).all():
-        text += "; grey: no period"
+        text += "; grey: no period, or decaying"
     if bad.any():
         text += "; x: failed points"
     if neutral:

@@ -270,8 +270,9 @@ def classify(row: Mapping[str, Any]) -> str:
     ``growing`` / ``decaying``: the amplitude still changes at the end (``sigma_end``) by more
     than :data:`SATURATED_PER_CYCLE` per cycle or by more than
     :data:`SATURATED_RATE_FRACTION` of the linear rate ``|sigma|``, the sign of ``sigma_end``
-    saying which; an oscillation too small to measure at the end is ``decaying`` if ``sigma``
-    < 0; otherwise the cycle is saturated and named by its shape: ``epitrochoid`` /
+    saying which, except ``settling`` for one that grew (``sigma`` > 0) and now shrinks (an
+    overshoot or a change of shape on the way to its cycle); an oscillation too small to
+    measure at the end is ``decaying`` if ``sigma`` < 0; otherwise the cycle is saturated and named by its shape: ``epitrochoid`` /
     ``hypotrochoid`` (``pattern``), else ``pendular`` (``axis_ratio`` < 0.2), ``circular``
     (> 0.8) or ``elliptic``.
     """
@@ -288,6 +289,8 @@ def classify(row: Mapping[str, Any]) -> str:
         per_cycle = abs(math.expm1(end * T)) if math.isfinite(T) else math.inf
         slow = not math.isfinite(sigma) or abs(end) <= SATURATED_RATE_FRACTION * abs(sigma)
         if not (per_cycle <= SATURATED_PER_CYCLE and slow):
+            if math.isfinite(sigma) and sigma > 0 > end:
+                return "settling"  # grown out of the linear regime, not yet on its cycle
             return "growing" if end > 0 else "decaying"
     pattern, ratio = row["pattern"], float(row["axis_ratio"])
     if pattern in ("epitrochoid", "hypotrochoid"):

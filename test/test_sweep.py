@@ -380,6 +380,8 @@ ROWS = [  # (row, class, why)
     (_row(1.61, 5.35e-7, 5.35e-7, 3e-6, "pendular"), "growing",
      "0.1 mm, 0.3 %/cycle at the linear rate: still growing (was 'pendular')"),
     (_row(1.5, 1.1e-4, 1.09e-4, 1e-6, "pendular"), "growing", "fast growth"),
+    (_row(1.61, 5.1e-4, -1.7e-5, 0.905, "hypotrochoid"), "settling",
+     "5.6 cm, turning from pendular to circular: shrinks 9 %/cycle after growing"),
     (_row(1.61, 1.1e-4, -1.3e-7, 5e-7, "pendular"), "pendular", "saturated line"),
     (_row(1.61, 1.1e-4, 2e-6, 0.5, "single"), "elliptic", "saturated ellipse"),
     (_row(1.61, 1.1e-4, 1e-7, 0.997, "single"), "circular", "saturated circle"),
@@ -429,7 +431,7 @@ def test_orbit_metrics_label_synthetic_runs_of_every_kind():
 def test_below_the_threshold_the_fitted_rate_is_the_linear_flutter_pair(length, hours):
     """Below ℓ* the tip's oscillation decays at Re λ of §10's flutter pair (`sigma_linear_mode`,
     the oscillatory eigenvalue at the run's period); the leading eigenvalue (`sigma_linear`) is
-    a slow real mode there, the static deflection settling, 16-50 times slower. Tolerance 3 %:
+    a slow real mode there, the static deflection settling, 16-55 times slower. Tolerance 3 %:
     these 16-element, 300 s runs differ from the reduced linear model by 1-2 % (the unstable
     side's test above allows 2 %), the per-period fit adds < 1 % (test_analysis)."""
     p = scenario_params("graviceptive", length=length, time_step=300.0)
