@@ -577,7 +577,8 @@ def damped_modes(t, signal, n_modes: int = 3, pencil: float = 1.0 / 3.0):
     lam = np.log(z.astype(complex)) / dt
     vander = np.exp(np.outer(t - t[0], lam))
     amp = np.linalg.lstsq(vander, np.asarray(y, dtype=complex), rcond=None)[0]
-    amp = amp * np.exp(-lam * t[0])  # amplitudes referred to t = 0
+    with np.errstate(over="ignore", invalid="ignore"):  # spurious fast modes overflow: inf
+        amp = amp * np.exp(-lam * t[0])  # amplitudes referred to t = 0
     order = np.argsort(-np.abs(amp * np.exp(lam * t[-1])))  # strongest at the end of the record
     return lam[order], amp[order]
 

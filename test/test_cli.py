@@ -319,3 +319,29 @@ def test_stability_map_shows_a_progress_bar(tmp_path, capsys):
                      "--y-range", "1e-5:1e-4:2", "--progress"]) == 0
     err = capsys.readouterr().err
     assert "6/6 points" in err and err.endswith("\n")
+
+
+def test_analyze_measures_over_whole_periods_and_names_the_window(tmp_path, capsys):
+    """A 5.22 cm circle of period 1.61 h: the same amplitude and axis ratio whatever window is
+    asked for (5.90 cm and 0.952 before), the whole periods used printed; no period in a
+    window shorter than one."""
+    t = np.arange(0.0, 48 * 3600.0 + 1, 30.0)
+    w = 2 * np.pi / (1.61 * 3600.0)
+    tips = np.stack([0.0522 * np.cos(w * t) + 0.003, -0.0522 * np.sin(w * t), 0.07 + 0 * t], 1)
+    np.savez(tmp_path / "run.npz", times=t, tips=tips, lengths=np.full(t.size, 0.075),
+             scenario=np.array("circle"))
+    lines = {}
+    for a, b in (("40", "44"), ("42", "48"), ("44.3", "46")):
+        assert cli.main(["analyze", str(tmp_path), "--from", a, "--to", b]) == 0
+        lines[a] = capsys.readouterr().out.splitlines()
+    assert lines["40"][1].startswith("  period (zero crossings) 1.61 h; over the last 2 whole "
+                                     "periods (t = 40.78 .. 44 h):")
+    assert "over the last 3 whole periods (t = 43.17 .. 48 h)" in lines["42"][1]
+    assert "over the last 1 whole period (t = 44.39 .. 46 h)" in lines["44.3"][1]
+    for out in lines.values():
+        assert out[2] == "  amplitude (max distance from the orbit centre): 5.22 cm"
+        assert out[3].startswith("  minor/major axis ratio: 1.0000; winding sense -1 ")
+    assert cli.main(["analyze", str(tmp_path), "--from", "10", "--to", "10.9"]) == 0
+    out = capsys.readouterr().out
+    assert "no period (the orbit does not close within the window)" in out
+    assert "pattern: none (no period)" in out
