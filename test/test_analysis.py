@@ -83,7 +83,7 @@ def test_winding_sense_follows_the_larger_rotating_component():
         z = a1 * np.exp(2j * np.pi * f1 * t) + a2 * np.exp(2j * np.pi * f2 * t)
         tips = np.stack([z.real, z.imag, 0 * t], axis=1)
         area = 0.5 * np.sum(z.real[:-1] * z.imag[1:] - z.imag[:-1] * z.real[1:])
-        assert np.sign(area) == (-1 if sense == 1 else -1)  # the oscillator's sense, both times
+        assert np.sign(area) == -1  # the oscillator's sense, in both cases
         assert an.winding_sense(tips) == sense
         top = an.spectral_peaks(t, tips, 1)[0]
         assert np.sign(top.frequency) == sense  # the dominant peak's sense
