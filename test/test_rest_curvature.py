@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from morphorod_core import Shoot, ShootParams
-from morphorod_core.rotations import quat_to_matrix, skew
+from morphorod_core.mechanics.rotations import quat_to_matrix, skew
 
 UNLOADED = {"gravity": 0.0, "perturbation.load": (0.0, 0.0, 0.0),
             "perturbation.tip_force": (0.0, 0.0, 0.0)}
