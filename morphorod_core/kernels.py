@@ -9,26 +9,38 @@ over the elements. Each function mirrors a readable numpy one in ``rod.py``/``ro
 
 numba is optional: without it (or with ``MORPHOROD_KERNELS=numpy`` in the environment)
 :data:`ENABLED` is False and the numpy path runs. Compiled code is cached on disk
-(``cache=True``), so only the first use on a machine pays the compilation (a few seconds).
+(``cache=True``); the first start after an install or an edit of this file finds the cache cold
+and compiling takes 15–30 s of CPU, so :func:`load` then starts on the numpy code and compiles
+in a background process instead (see there).
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import logging
 import math
 import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
 import warnings
 
 import numpy as np
 
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     import numba
+    from numba.core import event as _numba_event
 except ImportError:  # pragma: no cover
     numba = None
 
 _BAND = 8  # sub- and super-diagonals of the rod Jacobian (rod._BAND)
 _KV = 2 * _BAND  # row of the diagonal in LAPACK band storage (kl rows on top for the fill-in)
 
-#: the compiled kernels are used (numba importable and not disabled by MORPHOROD_KERNELS=numpy)
+#: the compiled kernels are used (numba importable and not disabled by MORPHOROD_KERNELS=numpy);
+#: during a first start's background compile a :class:`_Background`, false until it is done
 ENABLED = numba is not None and os.environ.get("MORPHOROD_KERNELS", "").lower() != "numpy"
 
 # status codes of newton()
@@ -907,22 +919,155 @@ def banded_hessian(q, h, u_rest, K, n_mid, eps):
     return band
 
 _loaded = False
+_background: "_Background | None" = None
+_log = logging.getLogger(__name__)
 
 
-def load() -> None:
-    """Compile or load from the disk cache every kernel now (once per process), with the types
-    the shoot calls them with: the cost (~0.1–0.5 s from the cache, seconds to compile) falls
-    on building the first shoot, not on its first step (a node's first tick)."""
-    global _loaded, ENABLED
-    if _loaded or not ENABLED:
+def load(wait: bool = False) -> None:
+    """Make the compiled kernels ready, once per process, with the types the shoot calls them
+    with, so that the first step runs at full speed: from the disk cache in ~0.1–0.5 s.
+
+    On a cold cache this process compiles nothing: it says so in one log line, runs the numpy
+    code at once, and a background *process* (no GIL shared with the simulation) compiles and
+    fills the cache; :data:`ENABLED` turns true, between two kernel calls, once this process has
+    loaded the kernels from it (the two paths agree to round-off: test/test_kernels.py).
+    ``wait``: block until then (benchmarks, ``./dev``'s warm-up)."""
+    global _loaded, ENABLED, _background
+    if not _loaded and ENABLED:
+        try:
+            if not _from_cache():
+                ENABLED = _background = _Background()
+        except Exception as exc:  # a broken numba/llvmlite install: run the numpy code instead
+            ENABLED = False
+            warnings.warn(f"morphorod: compiled kernels unavailable ({type(exc).__name__}: "
+                          f"{exc}); running the numpy code", RuntimeWarning, stacklevel=2)
+    _loaded = True
+    if wait and _background is not None:
+        _background.done.wait()
+
+
+def wait_for_background(timeout: float | None = None) -> bool:
+    """Wait up to ``timeout`` s for a first start's background compile; True once the compiled
+    kernels are loaded in this process (False if it is still running or failed)."""
+    if _background is not None:
+        _background.done.wait(timeout)
+        return _background.ready.is_set()
+    return bool(ENABLED)
+
+
+class _CacheMiss(Exception):
+    """A kernel is not in the disk cache (raised where numba would start compiling it)."""
+
+
+def _from_cache() -> bool:
+    """Load every kernel of :func:`_call_each` from the disk cache, compiling none; False at the
+    first that is not there (numba's ``numba:compile`` event starts only on a cache miss)."""
+    me = threading.get_ident()
+
+    class NoCompile(_numba_event.Listener):
+        def on_start(self, event):
+            if threading.get_ident() == me:  # another thread may compile (a test's kernel call)
+                raise _CacheMiss
+
+        def on_end(self, event):
+            pass
+
+    try:
+        with _numba_event.install_listener("numba:compile", NoCompile()):
+            _call_each()
+    except _CacheMiss:
+        return False
+    return True
+
+
+class _Background:
+    """:data:`ENABLED` during a first start: false (the numpy code runs) until a background
+    process has compiled the kernels into the cache and this one has loaded them from it.
+
+    An exclusive ``flock`` on a lock file, passed on to the compiling process, makes concurrent
+    first starts (a sweep's workers, a node and a CLI run) compile once: the others wait for it
+    and then load from the cache. The compiler outlives a short run (its own session, so a
+    Ctrl-C does not cut it off): the next start is warm."""
+
+    def __init__(self):
+        self.ready = threading.Event()  # the compiled kernels are loaded in this process
+        self.done = threading.Event()  # ready, or failed (the numpy code stays)
+        self.process: subprocess.Popen | None = None  # the compiler, if this process started it
+        self.started = time.monotonic()
+        _log.warning("morphorod: compiling the numba kernels in the background (first start "
+                     "only, 15-30 s of CPU); the numpy code runs meanwhile")
+        threading.Thread(target=self._run, name="morphorod-kernels", daemon=True).start()
+
+    def __bool__(self) -> bool:
+        return self.ready.is_set()
+
+    def _run(self) -> None:
+        global ENABLED
+        try:
+            with _compile_lock() as lock:  # blocks while another process compiles
+                if not _from_cache():
+                    self._compile(lock)
+                    if not _from_cache():
+                        raise RuntimeError("the kernels are not in the cache after compiling")
+            self.ready.set()
+            if ENABLED is self:
+                ENABLED = True
+            _log.info(f"morphorod: compiled kernels in use after "
+                      f"{time.monotonic() - self.started:.1f} s")
+        except Exception as exc:  # the numpy code stays: slower, same results
+            if ENABLED is self:
+                ENABLED = False
+            _log.warning(f"morphorod: compiled kernels unavailable ({type(exc).__name__}: "
+                         f"{exc}); running the numpy code")
+        finally:
+            self.done.set()
+
+    def _compile(self, lock: int | None) -> None:
+        root = os.path.abspath(__file__)
+        for _ in range(__name__.count(".") + 1):
+            root = os.path.dirname(root)  # the directory this module is imported from
+        code = (f"import sys; sys.path.insert(0, {root!r}); import {__name__} as k; "
+                f"assert k.__file__ == {__file__!r}, k.__file__; k._call_each()")
+        self.process = subprocess.Popen(
+            [sys.executable, "-c", code], env=dict(os.environ), stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            start_new_session=True, pass_fds=() if lock is None else (lock,))
+        _, err = self.process.communicate()
+        if self.process.returncode != 0:
+            last = (err.strip().splitlines() or ["no output"])[-1]
+            raise RuntimeError(f"the compiling process exited {self.process.returncode}: {last}")
+
+
+@contextlib.contextmanager
+def _compile_lock():
+    """An exclusive ``flock`` on a lock file named after the cache; yields its descriptor
+    (None where there is no flock or no writable temp dir: then compile unlocked)."""
+    try:
+        import fcntl
+        key = hashlib.sha1(f"{newton.stats.cache_path}|{__file__}".encode()).hexdigest()[:16]
+        fd = os.open(os.path.join(tempfile.gettempdir(), f"morphorod-kernels-{key}.lock"),
+                     os.O_RDONLY | os.O_CREAT, 0o666)
+    except (ImportError, OSError):
+        yield None
         return
     try:
-        _call_each()
-    except Exception as exc:  # a broken numba/llvmlite install: run the numpy code instead
-        ENABLED = False
-        warnings.warn(f"morphorod: compiled kernels unavailable ({type(exc).__name__}: {exc}); "
-                      "running the numpy code", RuntimeWarning, stacklevel=2)
-    _loaded = True
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield fd
+    finally:
+        os.close(fd)  # the compiler's inherited copy keeps the lock while it runs
+
+
+def _after_fork() -> None:
+    """A forked child has no background thread: it loads (or starts compiling) afresh."""
+    global _loaded, ENABLED, _background
+    if _background is not None and not _background.done.is_set():
+        _loaded, _background = False, None
+        if isinstance(ENABLED, _Background):
+            ENABLED = True
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork)
 
 
 def _call_each() -> None:
