@@ -1028,23 +1028,26 @@ class _Background:
             root = os.path.dirname(root)  # the directory this module is imported from
         code = (f"import sys; sys.path.insert(0, {root!r}); import {__name__} as k; "
                 f"assert k.__file__ == {__file__!r}, k.__file__; k._call_each()")
-        self.process = subprocess.Popen(
-            [sys.executable, "-c", code], env=dict(os.environ), stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-            start_new_session=True, pass_fds=() if lock is None else (lock,))
-        _, err = self.process.communicate()
-        if self.process.returncode != 0:
-            last = (err.strip().splitlines() or ["no output"])[-1]
-            raise RuntimeError(f"the compiling process exited {self.process.returncode}: {last}")
+        with tempfile.TemporaryFile("w+") as err:  # not a pipe: it may outlive this process
+            self.process = subprocess.Popen(
+                [sys.executable, "-c", code], env=dict(os.environ), stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL, stderr=err, start_new_session=True,
+                pass_fds=() if lock is None else (lock,))
+            if self.process.wait() != 0:
+                err.seek(0)
+                last = (err.read().strip().splitlines() or ["no output"])[-1]
+                raise RuntimeError(f"the compiling process exited {self.process.returncode}: "
+                                   f"{last}")
 
 
 @contextlib.contextmanager
 def _compile_lock():
-    """An exclusive ``flock`` on a lock file named after the cache; yields its descriptor
+    """An exclusive ``flock`` on a lock file named after the cache, yielding its descriptor
     (None where there is no flock or no writable temp dir: then compile unlocked)."""
     try:
         import fcntl
-        key = hashlib.sha1(f"{newton.stats.cache_path}|{__file__}".encode()).hexdigest()[:16]
+        cache = os.environ.get("NUMBA_CACHE_DIR", "")  # numba's cache: this file's or there
+        key = hashlib.sha1(f"{cache}|{__file__}".encode()).hexdigest()[:16]
         fd = os.open(os.path.join(tempfile.gettempdir(), f"morphorod-kernels-{key}.lock"),
                      os.O_RDONLY | os.O_CREAT, 0o666)
     except (ImportError, OSError):

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import glob
+import logging
 import math
 import os
 import re
@@ -72,6 +73,27 @@ class ConfigError(ValueError):
     """The start-up parameters are invalid; the message lists every problem."""
 
 
+class _CoreLog(logging.Handler):
+    """morphorod_core's log records (the kernels' first-start compile) on the node's logger."""
+
+    def __init__(self, logger: Any):
+        super().__init__(logging.INFO)
+        self._logger = logger
+        core = logging.getLogger("morphorod_core")
+        if core.level == logging.NOTSET:
+            core.setLevel(logging.INFO)
+        core.addHandler(self)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        level = "error" if record.levelno >= logging.ERROR else \
+            "warning" if record.levelno >= logging.WARNING else "info"
+        getattr(self._logger, level)(record.getMessage())
+
+    def close(self) -> None:
+        logging.getLogger("morphorod_core").removeHandler(self)
+        super().close()
+
+
 #: How long a service or parameter callback waits for the physics worker before it answers
 #: that the request will be applied after the step in progress (s).
 REPLY_WAIT = 0.5
@@ -90,6 +112,7 @@ class ShootNode(Node):
         node_kwargs["automatically_declare_parameters_from_overrides"] = True
         super().__init__(node_name, start_parameter_services=False, **node_kwargs)
         self._closed = False
+        self._core_log = _CoreLog(self.get_logger())
         use_global = node_kwargs.get("use_global_arguments", True)
         try:
             values = self._declare_parameters(
@@ -195,6 +218,8 @@ class ShootNode(Node):
         sink = getattr(self, "_foxglove", None)
         if sink is not None:  # nothing publishes to it any more: _closed is set
             sink.close()
+        if getattr(self, "_core_log", None) is not None:
+            self._core_log.close()
         super().destroy_node()
 
     def _start_foxglove(self, values: dict[str, Any]) -> FoxgloveSink | None:

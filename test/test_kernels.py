@@ -1,5 +1,10 @@
 """The compiled kernels (morphorod_core/kernels.py) against the numpy code they mirror."""
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from scipy.linalg import lapack
@@ -347,3 +352,65 @@ def test_minimize_energy_same_minimum_with_and_without_kernels(monkeypatch):
     assert np.allclose(a.quaternions, b.quaternions, rtol=0, atol=1e-10)
     assert np.allclose(a.moments, b.moments, rtol=0, atol=1e-10 * np.abs(b.moments).max())
     assert rod.energy(q, h, u_rest, K, loads) > e_b + 1e-5  # it did go down
+
+
+COLD_START = """
+import json, time
+from morphorod_core import Shoot, ShootParams, kernels
+shoot = Shoot(ShootParams.paper_constant(), n_elements=8)
+shoot.advance(600.0)
+print(json.dumps({"enabled": bool(kernels.ENABLED),
+                  "compiling": not kernels._background.done.is_set()}), flush=True)
+deadline = time.monotonic() + 300.0
+while kernels._background.process is None and time.monotonic() < deadline:
+    time.sleep(0.05)  # the compiler starts once the lock is taken
+kernels._background.process.kill()  # a compiler that dies: the numpy code goes on
+assert not kernels.wait_for_background(300.0)
+shoot.advance(600.0)
+print(json.dumps({"enabled": kernels.ENABLED, "t": shoot.t}))
+"""
+
+
+def test_a_cold_start_runs_numpy_at_once_while_a_background_process_compiles(tmp_path):
+    """An empty numba cache: the first advance returns on the numpy code while a background
+    process compiles, one log line says so; if the compiler dies the numpy code goes on."""
+    env = {k: v for k, v in os.environ.items() if k != "MORPHOROD_KERNELS"}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba")
+    run = subprocess.run([sys.executable, "-c", COLD_START], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    first, after = map(json.loads, run.stdout.splitlines())
+    assert first == {"enabled": False, "compiling": True}
+    lines = [line for line in run.stderr.splitlines() if "kernels" in line]
+    assert lines[0] == ("morphorod: compiling the numba kernels in the background (first start "
+                        "only, 15-30 s of CPU); the numpy code runs meanwhile"), run.stderr
+    assert len(lines) == 2 and "unavailable" in lines[1] and "exited -9" in lines[1], lines
+    assert after == {"enabled": False, "t": 1200.0}
+
+
+def test_the_shoot_switches_to_the_compiled_kernels_when_the_background_compile_ends(
+        monkeypatch):
+    """A first start's ENABLED is false (numpy) while another process compiles (holds the
+    lock), then true once this one loaded the kernels: the same trajectory to round-off."""
+    kernels.load(wait=True)  # the cache is filled (at once where ./dev warmed it)
+    if not kernels.ENABLED:
+        pytest.skip("the compiled kernels are unavailable here")
+    calls = []
+    real = kernels.newton
+    monkeypatch.setattr(kernels, "newton", lambda *args: calls.append(1) or real(*args))
+    reference = Shoot(ShootParams.paper_constant(), n_elements=8)
+    for dt in (600.0, 60.0, 540.0):  # the same steps, compiled throughout
+        reference.advance(dt)
+    shoot = Shoot(ShootParams.paper_constant(), n_elements=8)
+    with kernels._compile_lock():  # as if another process were compiling
+        background = kernels._Background()
+        monkeypatch.setattr(kernels, "ENABLED", background)
+        shoot.advance(600.0)
+        calls.clear()
+        shoot.advance(60.0)
+        assert not kernels.ENABLED and not calls  # the numpy code
+    assert background.done.wait(300.0) and background.ready.is_set()
+    assert kernels.ENABLED is True and background.process is None  # loaded, not compiled
+    shoot.advance(540.0)
+    assert calls  # the compiled Newton solve
+    assert np.allclose(shoot.tip, reference.tip, rtol=0, atol=1e-12)
