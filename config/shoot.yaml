@@ -23,6 +23,8 @@
     state_file: "shoot_state.npz"
     # TCP port of the Foxglove WebSocket server (the live 3D view without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server; [0, 65535]; read-only
     foxglove_port: 0
+    # if foxglove_port is taken, serve on the next free port (a warning names it) instead of refusing to start; ./dev run sets it unless its command line gives foxglove_port; true/false; read-only
+    foxglove_next_free_port: false
     # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string; read-only
     foxglove_host: "127.0.0.1"
     # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only

@@ -936,7 +936,7 @@ def load(wait: bool = False) -> None:
     if not _loaded and ENABLED:
         try:
             if not _from_cache():
-                ENABLED = _background = _Background()
+                ENABLED = _background = _Background(wait)
         except Exception as exc:  # a broken numba/llvmlite install: run the numpy code instead
             ENABLED = False
             warnings.warn(f"morphorod: compiled kernels unavailable ({type(exc).__name__}: "
@@ -989,13 +989,14 @@ class _Background:
     and then load from the cache. The compiler outlives a short run (its own session, so a
     Ctrl-C does not cut it off): the next start is warm."""
 
-    def __init__(self):
+    def __init__(self, waited: bool = False):
         self.ready = threading.Event()  # the compiled kernels are loaded in this process
         self.done = threading.Event()  # ready, or failed (the numpy code stays)
         self.process: subprocess.Popen | None = None  # the compiler, if this process started it
         self.started = time.monotonic()
-        _log.warning("morphorod: compiling the numba kernels in the background (first start "
-                     "only, 15-30 s of CPU); the numpy code runs meanwhile")
+        _log.warning("morphorod: compiling the numba kernels (first start only, 15-30 s of CPU)"
+                     if waited else "morphorod: compiling the numba kernels in the background "
+                     "(first start only, 15-30 s of CPU); the numpy code runs meanwhile")
         threading.Thread(target=self._run, name="morphorod-kernels", daemon=True).start()
 
     def __bool__(self) -> bool:

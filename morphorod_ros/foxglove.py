@@ -1,6 +1,7 @@
 """The node's optional Foxglove WebSocket server: the shoot live in Foxglove without a ROS install.
 
-Started by the node when ``foxglove_port`` is not 0 (``./dev run`` uses 8765); connect Foxglove
+Started by the node when ``foxglove_port`` is not 0 (``./dev run`` uses 8765, or the next free
+port if it is taken: ``foxglove_next_free_port``); connect Foxglove
 (app or desktop: *Open connection* → *Foxglove WebSocket*) to ``ws://HOST:PORT`` and import
 ``config/foxglove_layout.json``. Channels, named relative to the node's namespace:
 
@@ -20,6 +21,10 @@ from __future__ import annotations
 from typing import Any, Mapping, Sequence
 
 
+#: Ports after a taken ``foxglove_port`` tried with ``next_free`` before an ephemeral one.
+NEXT_FREE_PORTS = 16
+
+
 class FoxgloveError(RuntimeError):
     """The Foxglove server cannot start (package missing, port taken, bad host)."""
 
@@ -28,7 +33,9 @@ class FoxgloveSink:
     """A Foxglove WebSocket server with the shoot's channels; the node feeds it every tick."""
 
     def __init__(self, port: int, host: str = "127.0.0.1", namespace: str = "/",
-                 name: str = "morphorod shoot", logger: Any = None):
+                 name: str = "morphorod shoot", logger: Any = None, next_free: bool = False):
+        """``next_free``: if ``port`` is taken, serve on the next free one of the following
+        :data:`NEXT_FREE_PORTS` or else an ephemeral one (read back :attr:`port`)."""
         try:
             import foxglove
             from foxglove.channels import Point3InFrameChannel, SceneUpdateChannel
@@ -51,13 +58,26 @@ class FoxgloveSink:
         self._diagnostics = foxglove.Channel(fc.channel_topic(namespace, fc.DIAGNOSTICS),
                                              schema=fc.diagnostics_schema(),
                                              context=self._context)
-        try:
-            self._server = foxglove.start_server(name=name, host=host, port=port,
-                                                 context=self._context,
-                                                 capabilities=[Capability.Time])
-        except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
-            raise FoxgloveError(f"cannot serve Foxglove on {host}:{port}: "
-                                f"{str(exc).removeprefix('FoxgloveError: ')}") from None
+        ports = [port]
+        if next_free:
+            ports += [*range(port + 1, min(port + NEXT_FREE_PORTS, 65535) + 1), 0]
+        self._server, reason = None, ""
+        for candidate in ports:
+            try:
+                self._server = foxglove.start_server(name=name, host=host, port=candidate,
+                                                     context=self._context,
+                                                     capabilities=[Capability.Time])
+                break
+            except Exception as exc:  # the SDK raises its own error types (e.g. address in use)
+                reason = reason or str(exc).removeprefix("FoxgloveError: ")
+                if "in use" not in str(exc):
+                    break  # a bad host: no other port helps
+        if self._server is None:
+            raise FoxgloveError(
+                f"cannot serve Foxglove on {host}:{port}: {reason}"
+                + (" (and on every port tried after it)" if next_free else "")
+                + ("; choose another port with -p foxglove_port:=N, or turn the server off "
+                   "with -p foxglove_port:=0" if "in use" in reason else ""))
         self.host = host
         self.port = self._server.port
         self._last_t: float | None = None

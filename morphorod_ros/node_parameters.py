@@ -47,6 +47,9 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("foxglove_port", 0, "-", "TCP port of the Foxglove WebSocket server (the live 3D view "
          "without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server",
          kind=INT, low=0, high=65535, runtime=False),
+    Spec("foxglove_next_free_port", False, "-", "if foxglove_port is taken, serve on the next "
+         "free port (a warning names it) instead of refusing to start; ./dev run sets it unless "
+         "its command line gives foxglove_port", kind=BOOL, runtime=False),
     Spec("leds.positions", tuple(c for led in LED_RING for c in led), "m", "fixed LED array "
          "(docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; "
          "default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit",

@@ -229,10 +229,15 @@ class ShootNode(Node):
         try:
             sink = FoxgloveSink(values["foxglove_port"], values["foxglove_host"],
                                 self.get_namespace(), name=self.get_fully_qualified_name(),
-                                logger=self.get_logger())
+                                logger=self.get_logger(),
+                                next_free=values["foxglove_next_free_port"])
         except FoxgloveError as exc:
             self.destroy_node()
             raise ConfigError(str(exc)) from None
+        if sink.port != values["foxglove_port"]:
+            self.get_logger().warning(
+                f"Foxglove: port {values['foxglove_port']} is taken (another node or user); "
+                f"serving on port {sink.port} instead (-p foxglove_port:=N to choose one)")
         self.get_logger().info(
             f"Foxglove: connect to {sink.url} (Open connection > Foxglove WebSocket), layout "
             f"config/foxglove_layout.json; channels {', '.join(sink.topics)}")

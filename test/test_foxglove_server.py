@@ -3,6 +3,7 @@
 import asyncio
 import json
 import socket
+import subprocess
 import threading
 import time
 
@@ -205,8 +206,45 @@ def test_node_refuses_a_taken_foxglove_port(sink):
 
     graph = RosGraph()
     try:
-        with pytest.raises(ConfigError, match=f"cannot serve Foxglove on 127.0.0.1:{sink.port}"):
+        with pytest.raises(ConfigError, match=f"cannot serve Foxglove on 127.0.0.1:{sink.port}") \
+                as refused:
             ShootNode(context=graph.context, parameter_overrides=[
                 Parameter("n_elements", value=8), Parameter("foxglove_port", value=sink.port)])
     finally:
         graph.close()
+    # an explicit port is refused, with the way out
+    assert "-p foxglove_port:=N" in str(refused.value)
+    assert "-p foxglove_port:=0" in str(refused.value)
+
+
+def test_node_serves_the_next_free_port_when_allowed_and_says_which(sink, capfd):
+    from rclpy.parameter import Parameter
+
+    from morphorod_ros.shoot_node import ShootNode
+    from ros_helpers import RosGraph
+
+    graph = RosGraph()
+    try:
+        node = graph.add(ShootNode(context=graph.context, parameter_overrides=[
+            Parameter("n_elements", value=8), Parameter("foxglove_port", value=sink.port),
+            Parameter("foxglove_next_free_port", value=True)]))
+        served = node._foxglove.port
+        assert served not in (0, sink.port)
+        assert node._foxglove.url == f"ws://localhost:{served}"
+    finally:
+        graph.close()
+    err = capfd.readouterr().err
+    assert f"port {sink.port} is taken" in err and f"serving on port {served} instead" in err, err
+
+
+def test_dev_run_refuses_a_taken_port_given_on_its_command_line(sink):
+    """`./dev run` falls back to a free port only for its own default (see
+    test_ros_blackbox.test_dev_run_with_watcher_and_sigint); a port the user gives is explicit."""
+    from ros_helpers import ROOT, fresh_domain, ros_env
+
+    run = subprocess.run([str(ROOT / "dev"), "run", "-p", "n_elements:=8",
+                          "-p", f"foxglove_port:={sink.port}"], env=ros_env(fresh_domain()),
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2, run.stdout + run.stderr
+    assert f"cannot serve Foxglove on 127.0.0.1:{sink.port}" in run.stderr
+    assert "-p foxglove_port:=0" in run.stderr

@@ -3,6 +3,7 @@
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -82,10 +83,13 @@ def test_node_process_parameters_light_and_sigterm():
 
 
 def test_dev_run_with_watcher_and_sigint():
-    """`./dev run` (the README's run command) starts the node; shoot_watch prints its lines."""
+    """`./dev run` (the README's run command) starts the node; shoot_watch prints its lines.
+    Its default Foxglove port being taken (here an ephemeral one held by the test), it serves
+    another and says which."""
     domain, ns = fresh_domain(), fresh_namespace("dev")
-    env = ros_env(domain)
-    with NodeProcess([str(ROOT / "dev"), "run", *FAST, "-r", f"__ns:={ns}"], env) as node:
+    taken = socket.create_server(("127.0.0.1", 0))
+    env = ros_env(domain, MORPHOROD_FOXGLOVE_PORT=str(taken.getsockname()[1]))
+    with taken, NodeProcess([str(ROOT / "dev"), "run", *FAST, "-r", f"__ns:={ns}"], env) as node:
         watch = subprocess.run(
             [str(BIN / "shoot_watch"), "--count", "2", "--period", "0.5", "--timeout", "40",
              "--ros-args", "-r", f"__ns:={ns}"],
@@ -99,6 +103,7 @@ def test_dev_run_with_watcher_and_sigint():
         code = node.stop(signal.SIGINT)
         assert code == 0, node.output()
         assert "Traceback" not in node.output()
+        assert f"port {taken.getsockname()[1]} is taken" in node.output(), node.output()
 
 
 def test_bad_start_up_parameter_exits_with_a_reason():

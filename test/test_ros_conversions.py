@@ -273,7 +273,7 @@ def test_node_and_core_tables():
     names = [s.name for s in all_specs()]
     assert len(names) == len(set(names)) == len(NODE_PARAMETERS) + len(PARAMETERS)
     assert {"rate", "time_scale", "frame_id", "publish_clock", "n_elements", "preset",
-            "state_file", "foxglove_port", "foxglove_host", "leds.positions", "leds.intensities",
+            "state_file", "foxglove_port", "foxglove_next_free_port", "foxglove_host", "leds.positions", "leds.intensities",
             "leds.lit", "lamp.intensity"} == set(NODE_SPECS)
     for s in all_specs():
         assert validate_value(s, s.default) == s.default
