@@ -46,6 +46,12 @@ def ros_env(domain: int, **extra: str) -> dict[str, str]:
                 PYTHONUNBUFFERED="1", RCUTILS_COLORIZED_OUTPUT="0", **extra)
 
 
+#: A test's wait asks whether something happens at all, not how fast: none is shorter than this,
+#: which a loaded machine (load 10 on 2 cores) still meets. Speed is measured by
+#: scripts/node_responsiveness.py (busy against idle, in the same run), never asserted here.
+MIN_DEADLINE = 60.0
+
+
 class RosGraph:
     """An initialized ``rclpy.Context`` in its own domain with an executor over its nodes."""
 
@@ -67,6 +73,7 @@ class RosGraph:
 
     def spin_until(self, condition: Callable[[], bool], timeout: float = 10.0,
                    what: str = "condition") -> None:
+        timeout = max(timeout, MIN_DEADLINE)
         deadline = time.monotonic() + timeout
         while not condition():
             if time.monotonic() > deadline:

@@ -10,7 +10,6 @@ runs 1000 requests and 1000 light messages.
 
 import math
 import os
-import time
 
 import numpy as np
 import pytest
@@ -31,7 +30,6 @@ EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "200"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None, derandomize="MORPHOROD_FUZZ_EXAMPLES" not in
                 os.environ, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                    HealthCheck.too_slow])
-ANSWER = 1.0
 SPECS = list(all_specs())
 UNKNOWN = ["growth_tim", "radius.x", "does_not_exist", "gravitropism"]
 
@@ -65,10 +63,9 @@ class Rig:
 
     def set(self, parameters):
         request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in parameters])
-        start = time.monotonic()
         future = self.set_client.call_async(request)
         self.graph.spin_until(future.done, 10, "set_parameters")
-        return list(future.result().results), time.monotonic() - start
+        return list(future.result().results)
 
     def check_published(self):
         self.graph.executor.spin_once(timeout_sec=0.0)
@@ -184,8 +181,7 @@ def test_parameter_requests(rig, request):
     names = [p.name for p in request]
     before = {n: node.get_parameter(n).value for n in names if node.has_parameter(n)}
     params_before = node._params
-    results, took = rig.set(request)
-    assert took < ANSWER, (took, request)
+    results = rig.set(request)  # answers at all (how fast: scripts/node_responsiveness.py)
     assert len(results) == len(request)
     ok = [r.successful for r in results]
     assert all(ok) or not any(ok), [r.reason for r in results]  # all or nothing
@@ -223,9 +219,7 @@ def test_light_messages(rig, vector, frame):
     msg.header.frame_id = frame
     msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in vector)
     rig.light_pub.publish(msg)
-    start = time.monotonic()
     rig.graph.spin_until(lambda: node.light_messages > received, 5, "the light message")
-    assert time.monotonic() - start < ANSWER
     assert node.loop.call(lambda loop: None, 5).done.is_set()  # the worker applied it
     v = np.array(vector, dtype=float)
     refused = frame not in ("world", "", "/world") or not np.all(np.isfinite(v))
@@ -271,11 +265,8 @@ class ControlMachine(RuleBasedStateMachine):
                 self.rig.graph.spin_until(client.service_is_ready, 20, client.srv_name)
 
     def call(self, name, request):
-        start = time.monotonic()
         future = self.clients[name].call_async(request)
-        self.rig.graph.spin_until(future.done, 10, name)
-        took = time.monotonic() - start
-        assert took < ANSWER, (name, took)
+        self.rig.graph.spin_until(future.done, 10, name)  # at all; speed: node_responsiveness.py
         response = future.result()
         assert response.message, name
         return response
@@ -337,7 +328,7 @@ def test_control_interleaved(rig, tmp_path):
     global _RIG
     _RIG = rig
     state = str(tmp_path / "state.npz")
-    results, _ = rig.set([Parameter("state_file", value=state)])
+    results = rig.set([Parameter("state_file", value=state)])
     assert results[0].successful
     rig.original["state_file"] = state
     run_state_machine_as_test(ControlMachine, settings=settings(

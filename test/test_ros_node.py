@@ -71,9 +71,18 @@ def test_topics_carry_well_formed_messages(graph):
     diags = collect_diagnostics(graph, tester, node)
     graph.spin_until(lambda: len(tips) >= 6 and len(lines) >= 6 and diags, 20, "messages")
 
+    # a tick (180 s: 2 sub-steps of time_step 90 s) is published when it ends, and also half-way
+    # when its sub-steps overran the slice budget of 1/rate s (sim_loop._slice: a busy machine
+    # keeps the publish rate and loses real-time factor), so the stamps step by one or two
+    # sub-steps and every tick's end is among them
     tick = FAST["time_scale"] / FAST["rate"]
-    times = [stamp_seconds(m) for m in tips]
-    assert np.allclose(np.diff(times), tick, rtol=1e-9, atol=1e-6), times
+    sub = tick / 2
+    times = np.array([stamp_seconds(m) for m in tips])
+    steps = np.diff(times) / sub
+    assert np.allclose(steps, np.round(steps), rtol=0, atol=1e-6), times
+    assert set(np.round(steps).astype(int)) <= {1, 2}, times
+    ends = np.arange(math.ceil(times[0] / tick - 1e-9), math.floor(times[-1] / tick + 1e-9) + 1)
+    assert all(np.any(np.isclose(times, k * tick, rtol=0, atol=1e-6)) for k in ends), times
     by_stamp = {stamp_seconds(m): m for m in lines}
     matched = 0
     for tip in tips:

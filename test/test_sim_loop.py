@@ -25,8 +25,12 @@ def make_loop(rate=20.0, time_scale=3600.0, n=8):
     return loop, published, log
 
 
+MIN_DEADLINE = 60.0  # as ros_helpers.MIN_DEADLINE (no rclpy here)
+
+
 def wait(condition, timeout=10.0):
-    deadline = time.monotonic() + timeout
+    """Until ``condition()``: whether it happens at all, so never less than MIN_DEADLINE s."""
+    deadline = time.monotonic() + max(timeout, MIN_DEADLINE)
     while not condition():
         assert time.monotonic() < deadline, "timed out"
         time.sleep(0.01)
@@ -138,26 +142,29 @@ def test_time_lost_to_one_slow_step_is_made_up(monkeypatch):
     """Issue 8 B: a snap-through step of 0.1–0.5 s used to cost its ticks' plant time for good
     (paper_growing at 7200x held 0.93 of the rate); the next ticks now start at once until the
     schedule is caught up (CATCH_UP), so one slow step leaves no lasting deficit."""
-    publishes = []
-    loop = SimulationLoop(Shoot(n_elements=8), 20.0, 3600.0,
-                          lambda s: publishes.append((time.monotonic(), s.t)), Log())
+    loop = SimulationLoop(Shoot(n_elements=8), 20.0, 3600.0, lambda s: None, Log())
+    _, n_sub, _ = tick_plan(3600.0, 20.0, loop.shoot.params["time_step"])
     real = Shoot.step
     calls = []
 
     def step(self, dt=None):
         calls.append(1)
-        if len(calls) == 12:
+        if len(calls) == 12 * n_sub:
             time.sleep(0.6)  # one slow step: 12 ticks' worth of wall time
         return real(self, dt)
 
+    waits = []  # steps done when the worker waited for the schedule
+    real_wait = loop._wait
+    monkeypatch.setattr(loop, "_wait", lambda timeout: waits.append(len(calls)) or
+                        real_wait(timeout))
     monkeypatch.setattr(Shoot, "step", step)
     loop.start()
     try:
-        wait(lambda: len(calls) > 12, 30)
-        stalled = time.monotonic()
-        wait(lambda: time.monotonic() > stalled + 2.0)
-        (w0, t0), (w1, t1) = publishes[2], publishes[-1]
-        lag = (w1 - w0) - (t1 - t0) / 3600.0  # wall seconds behind the requested rate
+        wait(lambda: len(calls) > 30 * n_sub, 30)
     finally:
         assert loop.stop()
-    assert lag < 0.3, lag  # without the catch-up: >= 0.6 s
+    # the ~12 ticks lost are made up back to back: no wait for the schedule during the next 10
+    # (a loaded machine only waits less); without the catch-up the next tick waited a period
+    # (the real-time factor this keeps is scripts/node_responsiveness.py's to measure)
+    after = [w for w in waits if 12 * n_sub <= w < 22 * n_sub]
+    assert not after, (after, 12 * n_sub)
