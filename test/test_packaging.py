@@ -65,6 +65,21 @@ def test_launch_file_names_the_installed_executable():
     assert '"shoot.yaml"' in source and '"shoot.rviz"' in source
 
 
+def _stop_compilers_of(root: Path) -> None:
+    """End the background kernel compilers (kernels.load) of the copy installed under ``root``:
+    they outlive the node that started them, to fill the cache for its next start."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if str(root) in cmdline and "_call_each" in cmdline:
+            try:
+                os.kill(int(pid), signal.SIGKILL)
+            except OSError:
+                pass
+
+
 def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
     src = tmp_path / "src" / PACKAGE
     src.mkdir(parents=True)
@@ -109,9 +124,48 @@ def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
     graph = RosGraph(domain)
     try:
         with NodeProcess(["bash", "-c", command], ros_env(domain), cwd=tmp_path) as node:
-            # the installed copy compiles its numba kernels (~10 s of CPU) before the first tick
+            # the installed copy's numba cache is cold: it publishes at once on the numpy code,
+            # says so in one line, and compiles in the background (kernels.load)
             tips = wait_for_tip(graph, graph.node(), ns, timeout=120.0)
             assert tips[0].header.frame_id == "world"
             assert node.stop(signal.SIGTERM) == 0, node.output()
+            assert node.output().count("compiling the numba kernels in the background") == 1, \
+                node.output()
     finally:
         graph.close()
+        _stop_compilers_of(tmp_path)  # a throwaway install's cache: not worth the CPU
+
+
+FAKE_PYTHON = """#!/usr/bin/env bash
+# stands in for python3 and the venv's python: records each call, makes the venv on -m venv
+echo "$*" >> "$DEV_CALLS"
+if [ "$1 $2" = "-m venv" ]; then mkdir -p "$3/bin" && cp "$0" "$3/bin/python"; fi
+"""
+
+
+def test_dev_first_install_shows_each_stage_and_pips_progress_then_is_quiet(tmp_path):
+    """`./dev`'s first run prints a line per stage and lets pip show its progress (no -q),
+    warms the kernel cache, and says nothing once the venv is up to date."""
+    for name in ("dev", "requirements.txt", "setup.py", "setup.cfg"):
+        shutil.copy2(ROOT / name, tmp_path / name)
+    fake = tmp_path / "python3"
+    fake.write_text(FAKE_PYTHON)
+    fake.chmod(0o755)
+    calls = tmp_path / "calls"
+    env = dict(os.environ, PYTHON=str(fake), DEV_CALLS=str(calls))
+    first = subprocess.run([str(tmp_path / "dev"), "py", "-c", "pass"], env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert first.returncode == 0, first.stderr
+    stages = [line for line in first.stderr.splitlines() if line.startswith("[dev] ")]
+    assert [s.split()[1] for s in stages[:4]] == ["1/4", "2/4", "3/4", "4/4"], first.stderr
+    assert stages[-1].startswith("[dev] ready after "), first.stderr
+    logged = calls.read_text().splitlines()
+    pips = [c for c in logged if c.startswith("-m pip install")]
+    assert len(pips) == 3 and not any(" -q" in c for c in pips), pips
+    assert any("kernels.load(wait=True)" in c for c in logged), logged
+    assert first.stdout == ""  # pip's lines go to stderr: ./dev py's stdout stays the command's
+    calls.unlink()
+    warm = subprocess.run([str(tmp_path / "dev"), "py", "-c", "pass"], env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert warm.returncode == 0 and warm.stderr == "" and warm.stdout == ""
+    assert calls.read_text().splitlines() == ["-c pass"]
