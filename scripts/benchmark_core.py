@@ -58,6 +58,7 @@ class use_kernels:
 
 def warm_up() -> None:
     """Compile (or load from the on-disk cache) every kernel before anything is timed."""
+    kernels.load(wait=True)  # a cold cache: wait for the compile, never time the numpy code
     with use_kernels(True):
         Shoot(ShootParams.paper_constant(), n_elements=8).advance(HOUR)
 
