@@ -14,7 +14,9 @@ Each figure is a fresh process, as a user meets it:
 install or an edit of ``kernels.py`` finds); *warm* reuses one that a first run filled. Cold, the
 process starts on the numpy code and compiles in the background (``kernels.load``); the time
 until the compiled kernels are in use is printed too. The ratio cold / warm is measured in the
-same run; the absolute figures depend on the machine's load (printed).
+same run; the absolute figures depend on the machine's load (printed). To time another tree
+(e.g. a commit before the background compile), copy this script into it and run it there with
+``PYTHONPATH=<tree>``.
 """
 
 from __future__ import annotations
@@ -38,7 +40,9 @@ shoot.advance(600.0)
 first = time.time()
 print("first", first, "compiled", bool(kernels.ENABLED), flush=True)
 if "--switch" in sys.argv:
-    kernels.wait_for_background(600.0)
+    wait = getattr(kernels, "wait_for_background", None)  # older code compiled in Shoot()
+    if wait is not None:
+        wait(600.0)
     print("switched", time.time(), bool(kernels.ENABLED), flush=True)
 """
 

@@ -77,7 +77,7 @@ class Rig:
         runtime = [n for n in names if n == "use_sim_time"
                    or find_spec(n) is not None and find_spec(n).runtime]
         if runtime:
-            results, _ = self.set([Parameter(n, value=self.original[n]) for n in runtime])
+            results = self.set([Parameter(n, value=self.original[n]) for n in runtime])
             assert all(r.successful for r in results), [r.reason for r in results]
         if self.node.paused:
             future = self.pause_client.call_async(SetBool.Request(data=False))
