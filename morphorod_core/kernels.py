@@ -993,6 +993,7 @@ class _Background:
         self.ready = threading.Event()  # the compiled kernels are loaded in this process
         self.done = threading.Event()  # ready, or failed (the numpy code stays)
         self.process: subprocess.Popen | None = None  # the compiler, if this process started it
+        self.lock: int | None = None  # the lock file's descriptor while this process holds it
         self.started = time.monotonic()
         _log.warning("morphorod: compiling the numba kernels (first start only, 15-30 s of CPU)"
                      if waited else "morphorod: compiling the numba kernels in the background "
@@ -1005,9 +1006,9 @@ class _Background:
     def _run(self) -> None:
         global ENABLED
         try:
-            with _compile_lock() as lock:  # blocks while another process compiles
+            with _compile_lock() as self.lock:  # blocks while another process compiles
                 if not _from_cache():
-                    self._compile(lock)
+                    self._compile(self.lock)
                     if not _from_cache():
                         raise RuntimeError("the kernels are not in the cache after compiling")
             self.ready.set()
@@ -1065,6 +1066,8 @@ def _after_fork() -> None:
     """A forked child has no background thread: it loads (or starts compiling) afresh."""
     global _loaded, ENABLED, _background
     if _background is not None and not _background.done.is_set():
+        if _background.lock is not None:  # the parent's lock: holding a copy would block all
+            os.close(_background.lock)
         _loaded, _background = False, None
         if isinstance(ENABLED, _Background):
             ENABLED = True

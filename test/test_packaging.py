@@ -129,8 +129,9 @@ def test_colcon_build_install_tree_runs_shoot_node(tmp_path):
             tips = wait_for_tip(graph, graph.node(), ns, timeout=120.0)
             assert tips[0].header.frame_id == "world"
             assert node.stop(signal.SIGTERM) == 0, node.output()
-            assert node.output().count("compiling the numba kernels in the background") == 1, \
-                node.output()
+            compiling = [line for line in node.output().splitlines()
+                         if "compiling the numba kernels in the background" in line]
+            assert len(compiling) == 1 and "shoot]: " in compiling[0], node.output()  # its log
     finally:
         graph.close()
         _stop_compilers_of(tmp_path)  # a throwaway install's cache: not worth the CPU
