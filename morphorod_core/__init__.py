@@ -5,9 +5,10 @@ See docs/model.md for the physics; the public API is :class:`ShootParams` and :c
 
 from .parameters import PARAMETERS, ShootParams, Spec
 from .errors import MorphorodError, SolverError, StepError
+from .recording import load_run
 from .rod import SolveInfo
 from .shoot import Shoot
 
 __all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError",
-           "MorphorodError", "StepError"]
+           "MorphorodError", "StepError", "load_run"]
 __version__ = "0.1.0"

@@ -22,10 +22,15 @@ them. Nothing here imports ``morphorod_ros`` (test/test_layering.py).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
 import math
 import os
+import shutil
+import signal
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any, Sequence
@@ -56,13 +61,26 @@ _TRUE = {"true", "yes", "on", "1"}
 _FALSE = {"false", "no", "off", "0"}
 
 
+#: Names a user finds in the README's tables that are command-line options, not table entries.
+_OPTIONS = {"n_elements": "n_elements is not a --set parameter: the initial element count is the "
+                          "option --n-elements (of simulate and sweep; the ROS node's n_elements "
+                          "parameter)"}
+
+
+def _spec(name: str):
+    """:func:`spec`, with a pointer to the option for a name that is one (``n_elements``)."""
+    if name in _OPTIONS:
+        raise ValueError(_OPTIONS[name])
+    return spec(name)  # ValueError: unknown parameter 'x' (did you mean ...)
+
+
 def parse_value(name: str, text: str) -> Any:
     """Convert the command-line ``text`` for parameter ``name`` to the table's type.
 
     ``ValueError`` naming the parameter for an unknown name or an unreadable value (range checks
     happen when the :class:`ShootParams` is built).
     """
-    s = spec(name)  # ValueError: unknown parameter 'x' (did you mean ...)
+    s = _spec(name)
     raw = text.strip()
     where = f"parameter '{name}'"
     if s.kind == BOOL:
@@ -121,18 +139,91 @@ def _checked(fn, *args, **kwargs):
         raise UsageError(_one_line(exc)) from None
 
 
-def _writable_dir(flag: str, path: Path) -> None:
+def _writable_dir(flag: str, path: Path) -> list[Path]:
     """Create ``path`` (a directory) and check that a file can be written in it, or raise a
-    :class:`UsageError` naming ``flag``: an output problem is found before the computation."""
+    :class:`UsageError` naming ``flag``: an output problem is found before the computation.
+    Returns the directories it created, deepest last (:func:`_remove_created` undoes them)."""
     if path.exists() and not path.is_dir():
         raise UsageError(f"{flag} {path}: exists and is not a directory")
+    created = [d for d in (path, *path.parents) if not d.exists()][::-1]
     try:
         path.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=path):
             pass
     except OSError as exc:
+        _remove_created(created)
         reason = exc.strerror or _one_line(exc)
         raise UsageError(f"{flag} {path}: not a writable directory ({reason})") from None
+    return created
+
+
+def _remove_created(created: Sequence[Path]) -> None:
+    """Remove the (still empty) directories that :func:`_writable_dir` created."""
+    for d in reversed(created):
+        with contextlib.suppress(OSError):
+            d.rmdir()
+
+
+#: What ``morphorod simulate`` and ``morphorod sweep`` write into ``--out``.
+_SIMULATE_FILES = {"run.json", "tip.csv", "shapes.csv", "run.npz", "bag"}
+_SWEEP_FILES = {"points", "sweep.csv", "sweep.nc", "phase_diagram.png"}
+
+
+def _previous_run(path: Path, command: str) -> tuple[set[str], str] | None:
+    """``(names, description)`` of the previous ``command`` run that ``path`` holds (the names
+    in ``path`` it wrote), or ``None`` if ``path`` holds no such run. A simulate run is known by
+    its ``run.json``, a sweep by its ``points`` store."""
+    if command == "simulate":
+        try:
+            summary = json.loads((path / "run.json").read_text())
+        except (OSError, ValueError):
+            return None
+        if not (isinstance(summary, dict) and summary.get("command", command) == command
+                and isinstance(summary.get("files"), dict) and "params" in summary):
+            return None
+        names = set(_SIMULATE_FILES)
+        for v in summary["files"].values():  # figures, perhaps in --figures-dir
+            f = Path(str(v))
+            if f.parent == Path(".") or f.parent.resolve() == path.resolve():
+                names.add(f.name)
+        hours = summary.get("simulated_hours")
+        hours = f", {hours:g} h" if isinstance(hours, (int, float)) else ""
+        return names, f"a previous simulate run ({summary.get('scenario') or 'run'}{hours})"
+    if (path / "points").is_dir():
+        return set(_SWEEP_FILES), "a previous sweep"
+    return None
+
+
+def _check_out(path: Path, command: str, overwrite: bool, resume: bool = False) -> list[Path]:
+    """Check ``--out`` before any work: new or empty, or a previous ``command`` run (resumed if
+    ``resume``, else only with ``overwrite``); never a directory of other files. Returns the
+    files of a previous run to remove before writing (``overwrite``)."""
+    if not path.is_dir():
+        return []
+    present = sorted(p.name for p in path.iterdir())
+    if not present:
+        return []
+    previous = _previous_run(path, command)
+    foreign = present if previous is None else [n for n in present if n not in previous[0]]
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "")
+        what = "not empty" if previous is None else f"holds {previous[1]} and other files"
+        raise UsageError(f"--out {path}: {what} ({shown}); give a new or empty directory "
+                         f"(morphorod never deletes files it did not write)")
+    if overwrite:
+        return [path / n for n in present]
+    if resume:
+        return []
+    raise UsageError(f"--out {path}: holds {previous[1]}; add --overwrite to replace it")
+
+
+def _remove(paths: Sequence[Path]) -> None:
+    """Delete the files of a previous run (``--overwrite``)."""
+    for p in paths:
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        elif p.exists() or p.is_symlink():
+            p.unlink()
 
 
 def _writable_file(flag: str, path: Path, formats: Sequence[str]) -> None:
@@ -157,14 +248,15 @@ def _figure_formats() -> tuple[str, ...]:
 
 
 def _positive(kind):
+    what = "a positive integer" if kind is int else "a positive number"
+
     def convert(text: str):
         try:
             value = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") \
-                from None
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
         if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
         return value
 
     convert.__name__ = kind.__name__
@@ -191,8 +283,12 @@ def _scenario_epilog() -> str:
 
 
 def _build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    from .sweep import MAX_POINTS
+
     p = _Parser(prog=PROG, description="Scenarios of a growing plant shoot as a 3D "
                 "morphoelastic rod (docs/model.md §9): run, analyse, check linear stability.")
+    p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     listed = dict(epilog=_scenario_epilog(), formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -209,7 +305,10 @@ def _build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--hours", type=_positive(float), help="plant hours (default: the "
                      "scenario's suggested duration)")
     sim.add_argument("--set", action="append", metavar="NAME=VALUE", help=SET_HELP)
-    sim.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    sim.add_argument("--out", required=True, metavar="DIR", help="output directory: new or "
+                     "empty, or a previous simulate run with --overwrite")
+    sim.add_argument("--overwrite", action="store_true", help="replace the previous simulate "
+                     "run in --out (its files are removed first; other files are never touched)")
     sim.add_argument("--n-elements", type=_positive(int), help="initial rod elements "
                      "(default: the scenario's)")
     sim.add_argument("--sample", type=_positive(float), metavar="SECONDS",
@@ -265,8 +364,13 @@ def _build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--hours", type=_positive(float), required=True, help="plant hours per point")
     sw.add_argument("--n-elements", type=_positive(int), help="rod elements (default: the "
                     "scenario's)")
-    sw.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun "
-                    "resumes from the points stored there)")
+    sw.add_argument("--out", required=True, metavar="DIR", help="output directory: new or "
+                    "empty, or a previous sweep (a rerun resumes from the points stored there)")
+    sw.add_argument("--overwrite", action="store_true", help="remove the previous sweep's "
+                    "files in --out and compute every point afresh")
+    sw.add_argument("--max-points", type=_positive(int), default=MAX_POINTS, metavar="N",
+                    help=f"refuse a grid of more than N points (default {MAX_POINTS}), saying "
+                    "what it would cost")
     sw.add_argument("--no-figure", action="store_true", help="do not write phase_diagram.png")
     _engine_arguments(sw)
     return p
@@ -374,7 +478,7 @@ def _write_outputs(record, out: Path, bag: bool, figures: bool, prefix: str,
     ``figures_dir`` if given), then ``run.json`` listing them all."""
     from . import recording
 
-    summary = recording.write_run(record, out, bag=bag)
+    summary = {"command": "simulate", **recording.write_run(record, out, bag=bag)}
     if figures and record.times.size >= 2:
         from .figures import run_figures
 
@@ -396,8 +500,23 @@ def default_sample_interval(params: ShootParams) -> float:
     return dt
 
 
+#: The optional packages of the commands, with the extra of setup.py that installs each.
+EXTRAS = {"rosbags": "bag", "matplotlib": "figures", "dask": "sweep", "distributed": "sweep",
+          "pandas": "sweep", "xarray": "sweep"}
+
+
+def _need(module: str, what: str, instead: str | None = None) -> None:
+    """A :class:`UsageError` saying which extra installs ``module`` if it is missing."""
+    import importlib.util
+
+    if importlib.util.find_spec(module) is None:
+        alt = f" (or add {instead})" if instead else ""
+        raise UsageError(f"{what} needs {module}: pip install '.[{EXTRAS[module]}]'{alt}")
+
+
 def _cmd_simulate(args) -> int:
     from . import scenarios as S
+    from .errors import RunInterrupted
 
     sc = _checked(S.scenario, args.scenario)
     params = _checked(sc.params, **_overrides(args.set))  # validates before any work
@@ -411,21 +530,40 @@ def _cmd_simulate(args) -> int:
     if unknown or not plots:
         raise UsageError(f"--plots: unknown figure(s) {', '.join(unknown) or '(none given)'}; "
                          f"choose from {', '.join(PLOTS)}")
-    _writable_dir("--out", out)  # every output checked before hours of work
-    if args.figures_dir is not None and not args.no_figures:
-        _writable_dir("--figures-dir", Path(args.figures_dir))
+    if not args.no_bag:
+        _need("rosbags", "writing the rosbag2", "--no-bag")
+    if not args.no_figures:
+        _need("matplotlib", "drawing the figures", "--no-figures")
+    stale = _check_out(out, "simulate", args.overwrite)
+    created = _writable_dir("--out", out)  # every output checked before hours of work
+    try:
+        if args.figures_dir is not None and not args.no_figures:
+            _writable_dir("--figures-dir", Path(args.figures_dir))
+    except UsageError:
+        _remove_created(created)
+        raise
     enabled = args.progress or sys.stderr.isatty()
     bar = _Progress(hours, enabled)
     events = tuple(e for e in sc.events if e.time < hours * HOUR)
     sample = args.sample if args.sample is not None else default_sample_interval(params)
-    record = S.simulate(params, hours * HOUR, n, sample, hours * HOUR / args.shapes,
-                        events, bar, scenario_name=sc.name)
+    try:
+        record = S.simulate(params, hours * HOUR, n, sample, hours * HOUR / args.shapes,
+                            events, bar, scenario_name=sc.name)
+        interrupted = False
+    except RunInterrupted as exc:  # Ctrl-C or SIGTERM: keep what was computed
+        record, interrupted = exc.record, True
     if record.stopped:
         bar.close()
-        print(f"{PROG}: warning: {record.stopped}", file=sys.stderr)
+        if not interrupted:
+            print(f"{PROG}: warning: {record.stopped}", file=sys.stderr)
+    _remove(stale)  # --overwrite: the previous run's files go, never mixed with this run's
     summary = _write_outputs(record, out, bag=not args.no_bag, figures=not args.no_figures,
                              prefix=args.figure_prefix, figures_dir=args.figures_dir,
                              xy_last=args.xy_last, plots=plots)
+    if interrupted:
+        print(f"{PROG}: {record.stopped}: kept {summary['simulated_hours']:g} h, wrote "
+              f"{', '.join(summary['files'].values())} to {out}", file=sys.stderr)
+        return 130
     orbit = summary.get("orbit_last_cycles", {})
     print(f"{sc.name}: {summary['simulated_hours']:g} h simulated in {record.wall_time:.1f} s; "
           f"wrote {', '.join(summary['files'].values())} to {out}")
@@ -444,12 +582,17 @@ def _cmd_simulate(args) -> int:
 def _cmd_analyze(args) -> int:
     from . import analysis as an
 
-    path = Path(args.run) / "run.npz"
-    if not path.is_file():
-        raise UsageError(f"{args.run}: no run.npz (not an output directory of simulate)")
-    with np.load(path, allow_pickle=False) as d:
-        times, tips, lengths = d["times"], d["tips"], d["lengths"]
-        name = str(d["scenario"]) or "run"
+    from .recording import load_run
+
+    for flag, value in (("--from", args.start), ("--to", args.stop)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"{flag}: expected a plant time >= 0 h, got {value:g}")
+    if args.start is not None and args.stop is not None and not args.start < args.stop:
+        raise UsageError(f"--from must be before --to, got --from {args.start:g} --to "
+                         f"{args.stop:g}")
+    record = _checked(load_run, args.run)
+    times, tips, lengths = record.times, record.tips, record.lengths
+    name = record.scenario or "run"
     start = None if args.start is None else args.start * HOUR
     stop = None if args.stop is None else args.stop * HOUR
     t, w = an.select(times, tips, start, stop)
@@ -500,7 +643,7 @@ def _cmd_stability(args) -> int:
         ys = _range(args.y_range, "--y-range")
         for axis in (args.x, args.y):
             if axis not in stab.PSEUDO_PARAMETERS:
-                _checked(spec, axis)
+                _checked(_spec, axis)
         if args.x == args.y:
             raise UsageError(f"--x and --y must differ, got {args.x!r} twice")
         _checked(stability_map_axes_check, params, args.x, xs, args.y, ys)
@@ -570,7 +713,7 @@ def _grid_axis(text: str, log: bool) -> tuple[str, list]:
     name = name.strip()
     if not sep or not name or not values.strip():
         raise UsageError(f"--grid expects NAME=A:B:N or NAME=v1,v2,..., got {text!r}")
-    s = None if name in PSEUDO_PARAMETERS else _checked(spec, name)
+    s = None if name in PSEUDO_PARAMETERS else _checked(_spec, name)
     if ":" in values:
         parts = values.split(":")
         try:
@@ -603,14 +746,32 @@ def _grid_axis(text: str, log: bool) -> tuple[str, list]:
     return name, xs
 
 
+def _axis_size(text: str) -> int:
+    """The number of values of a ``--grid`` axis, read without building them (0 if unreadable:
+    :func:`_grid_axis` then says why)."""
+    values = text.partition("=")[2]
+    if ":" in values:
+        try:
+            return max(0, int(values.split(":")[2]))
+        except (ValueError, IndexError):
+            return 0
+    return len(values.split(","))
+
+
 def _cmd_sweep(args) -> int:
     from . import scenarios as S
     from . import sweep
 
     _checked(sweep.check_dependencies)
+    if not args.no_figure:
+        _need("matplotlib", "the phase diagram", "--no-figure")
     sc = _checked(S.scenario, args.scenario)
     overrides = _overrides(args.set)
-    _checked(sc.params, **overrides)
+    params = _checked(sc.params, **overrides)
+    n_el = sc.n_elements if args.n_elements is None else args.n_elements
+    # the cost from the axes' sizes, before a single value is built (a 10^6-point grid)
+    _checked(sweep.check_size, [_axis_size(t) for t in args.grid], args.hours,
+             params["time_step"], n_el, args.max_points)
     grid: dict[str, list] = {}
     for text in args.grid:
         name, values = _grid_axis(text, text.partition("=")[0].strip() in args.log)
@@ -621,12 +782,14 @@ def _cmd_sweep(args) -> int:
     if unused:
         raise UsageError(f"--log {unused[0]}: not a --grid axis")
     out = Path(args.out)
+    stale = _check_out(out, "sweep", args.overwrite, resume=True)
     _writable_dir("--out", out)
+    _remove(stale)  # --overwrite: every point afresh
     bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
     start = time.perf_counter()
     table = _checked(sweep.sweep, sc.name, grid, args.hours, scheduler=args.scheduler,
                      workers=args.workers, overrides=overrides, n_elements=args.n_elements,
-                     out=out, progress=bar)
+                     out=out, progress=bar, max_points=args.max_points)
     files = sweep.write_results(table, out, figure=not args.no_figure, log_axes=args.log)
     counts = table["status"].value_counts()
     print(f"{sc.name}: {len(table)} points ({table.attrs['computed']} computed, "
@@ -641,12 +804,18 @@ def _cmd_sweep(args) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``morphorod`` console script; returns the exit code."""
     parser = _build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:  # bare `morphorod`: the usage line and where to look
+        print(parser.format_usage().strip(), file=sys.stderr)
+        print(f"{PROG}: error: no command given; see `{PROG} --help`", file=sys.stderr)
+        return 2
     try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
-        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
-                   "analyze": _cmd_analyze, "stability": _cmd_stability,
-                   "sweep": _cmd_sweep}[args.command]
-        return handler(args)
+        with _sigterm_as_interrupt():
+            args = parser.parse_args(argv)
+            handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
+                       "analyze": _cmd_analyze, "stability": _cmd_stability,
+                       "sweep": _cmd_sweep}[args.command]
+            return handler(args)
     except UsageError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -659,11 +828,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             pass
         return 1
     except KeyboardInterrupt:
-        print(f"\n{PROG}: interrupted", file=sys.stderr)
+        print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
     except OSError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM raises ``KeyboardInterrupt`` (in the main thread), as Ctrl-C does: a ``kill``
+    keeps the work done as an interrupt keeps it, and exits 130."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 def _print_onset(label: str, compute, describe) -> None:

@@ -23,3 +23,13 @@ class SolverError(MorphorodError):
 class StepError(MorphorodError):
     """A step failed for another reason (refinement, a non-finite state, an internal error);
     the shoot keeps its last good state. ``__cause__`` holds the original exception."""
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by an interrupt (Ctrl-C, or SIGTERM turned into one by the CLI): still a
+    ``KeyboardInterrupt`` for whoever does not catch it, but ``record`` holds what was computed
+    (:func:`morphorod_core.scenarios.simulate`), so that the caller can keep it."""
+
+    def __init__(self, record):
+        super().__init__(record.stopped)
+        self.record = record

@@ -65,7 +65,9 @@ class Spec:
         if self.kind == STR:
             return "any string"
         if self.kind == VECTOR3:
-            return ("3 finite numbers, norm <= 1e+150" + (", not all zero" if self.nonzero else ""))
+            if self.nonzero:  # a direction: normalised, so its norm must not underflow
+                return f"3 finite numbers, {_MIN_NORM:g} <= norm <= {_MAX_NORM:g}"
+            return f"3 finite numbers, norm <= {_MAX_NORM:g}"
         if self.kind == BOOLS:
             return "list of true/false"
         if self.kind == FLOATS:
@@ -116,6 +118,9 @@ class Spec:
             norm = math.hypot(*vec)
             if not math.isfinite(norm) or norm > _MAX_NORM:
                 raise ValueError(f"{where}: its norm {norm:g} overflows (keep |v| <= {_MAX_NORM:g})")
+            if self.nonzero and norm < _MIN_NORM:
+                raise ValueError(f"{where}: its norm {norm:g} is too small to normalise (keep "
+                                 f"|v| >= {_MIN_NORM:g})")
             return vec
         if self.kind in (FLOATS, BOOLS):
             return self._validate_list(value, where)
@@ -183,6 +188,8 @@ class Spec:
 
 #: Largest accepted vector norm: squares and sums of components stay finite (no overflow).
 _MAX_NORM = 1e150
+#: Smallest norm of a direction (``nonzero``): its squared components must not underflow.
+_MIN_NORM = 1e-150
 
 
 def _subnormal(x: float) -> bool:

@@ -23,6 +23,7 @@ import csv
 import json
 import math
 import shutil
+import zipfile
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
@@ -30,8 +31,8 @@ import numpy as np
 
 from .parameters import HOUR, PARAMETERS, ShootParams, spec, yaml_scalar
 
-__all__ = ["write_run", "write_summary", "write_bag", "read_bag", "ros_params_text",
-           "TIP_TOPIC", "CENTERLINE_TOPIC", "TIP_TYPE", "CENTERLINE_TYPE", "BAG_DIR"]
+__all__ = ["write_run", "write_summary", "load_run", "strict_json", "RunFileError", "write_bag",
+           "read_bag", "ros_params_text", "TIP_TOPIC", "CENTERLINE_TOPIC", "TIP_TYPE", "CENTERLINE_TYPE", "BAG_DIR"]
 
 TIP_TOPIC = "/tip"
 CENTERLINE_TOPIC = "/centerline"
@@ -109,19 +110,112 @@ def write_run(record, out: Path, bag: bool = True) -> dict:
 
 
 def write_summary(out: Path, summary: dict) -> Path:
-    """Write ``summary`` as ``out/run.json``; returns the path."""
+    """Write ``summary`` as ``out/run.json`` (strict JSON: a NaN is ``null``); returns the
+    path."""
     path = Path(out) / "run.json"
     with open(path, "w") as fh:
-        json.dump(summary, fh, indent=2, default=_json_default)
+        json.dump(strict_json(summary), fh, indent=2, allow_nan=False)
     return path
 
 
-def _json_default(o):
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
+def strict_json(obj):
+    """``obj`` with numpy scalars and arrays as Python values and every non-finite float as
+    ``None``: what ``json.dumps(..., allow_nan=False)`` accepts, so that any JSON reader (not
+    only Python's, which would take a bare ``NaN``) reads the file."""
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict_json(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+class RunFileError(ValueError):
+    """A run directory or file that cannot be read back: missing, empty, truncated or not a
+    run (the message names the file and what is wrong)."""
+
+
+#: The arrays every ``run.npz`` holds.
+_RUN_ARRAYS = ("times", "tips", "lengths")
+
+
+def load_run(path):
+    """The run that ``morphorod simulate`` wrote into directory ``path``, as a
+    :class:`~morphorod_core.scenarios.Record` (``to_dataframe()``, ``to_dataset()``).
+
+    Arrays from ``run.npz``; ``stopped``, the wall time and the events from ``run.json`` when it
+    is there. :class:`RunFileError` (a ``ValueError``) in one line for a missing, empty,
+    truncated or foreign file.
+    """
+    from .scenarios import Event, Record
+
+    d = Path(path)
+    f = d / "run.npz"
+    if not f.is_file():
+        raise RunFileError(f"{d}: no run.npz (not an output directory of simulate)")
+    if f.stat().st_size == 0:
+        raise RunFileError(f"{f}: empty file (the run was not written to the end)")
+    if not zipfile.is_zipfile(f):
+        raise RunFileError(f"{f}: not an NPZ archive (truncated, or another kind of file)")
+    try:
+        with np.load(f, allow_pickle=False) as z:
+            missing = [k for k in _RUN_ARRAYS if k not in z.files]
+            if missing:
+                raise RunFileError(f"{f}: not a run file (no {', '.join(missing)})")
+            a = {k: z[k] for k in z.files}
+    except RunFileError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise RunFileError(f"{f}: unreadable ({' '.join(str(exc).split()) or type(exc).__name__}"
+                           "; truncated or corrupt?)") from None
+    try:
+        times = np.asarray(a["times"], dtype=float).reshape(-1)
+        tips = np.asarray(a["tips"], dtype=float).reshape(times.size, 3)
+        lengths = np.asarray(a["lengths"], dtype=float).reshape(times.size)
+        params = ShootParams(json.loads(str(a["params"]))) if "params" in a else ShootParams()
+        shape_times = np.asarray(a.get("shape_times", np.zeros(0)), dtype=float).reshape(-1)
+        counts = np.asarray(a.get("shape_nodes", np.zeros(0, int)), dtype=int).reshape(-1)
+        shapes = [np.asarray(a["shapes"][k, :c], dtype=float) for k, c in enumerate(counts)]
+        quats = [np.asarray(a["shape_quaternions"][k, :c], dtype=float)
+                 for k, c in enumerate(counts)]
+        if len(shapes) != shape_times.size:
+            raise ValueError("shape_times and shape_nodes differ in length")
+    except (ValueError, TypeError, KeyError, IndexError) as exc:
+        raise RunFileError(f"{f}: not a consistent run file ({' '.join(str(exc).split())})") \
+            from None
+    summary: dict = {}
+    with _suppress_errors():
+        summary = json.loads((d / "run.json").read_text())
+    if not isinstance(summary, dict):
+        summary = {}
+    events = []
+    for e in summary.get("events") or ():
+        with _suppress_errors():
+            e = dict(e)
+            t, lights = float(e.pop("time_s")), e.pop("lights", None)
+            events.append(Event(t, e, lights))
+    hours = summary.get("hours")
+    duration = float(hours) * HOUR if isinstance(hours, (int, float)) else (
+        float(times[-1]) if times.size else 0.0)
+    wall = summary.get("wall_time_s")
+    return Record(params=params, duration=duration, times=times, tips=tips, lengths=lengths,
+                  shape_times=shape_times, shapes=shapes, shape_quaternions=quats,
+                  events=tuple(events), scenario=str(a.get("scenario", "")) or None,
+                  n_elements=int(summary.get("n_elements") or 0),
+                  stopped=summary.get("stopped"),
+                  wall_time=float(wall) if isinstance(wall, (int, float)) else 0.0)
+
+
+def _suppress_errors():
+    """Optional parts of a run (``run.json``, its events) that cannot be read are left out."""
+    import contextlib
+
+    return contextlib.suppress(OSError, ValueError, TypeError, KeyError, AttributeError)
 
 
 # ------------------------------------------------------------------------------------------------

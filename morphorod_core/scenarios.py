@@ -35,6 +35,7 @@ import numpy as np
 
 from .parameters import HOUR, MINUTE, SPECS, ShootParams
 from .phototropism import normalize_lamps
+from .errors import RunInterrupted
 from .rod import SolverError
 
 __all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
@@ -232,7 +233,12 @@ def scenario(name: str) -> Scenario:
     try:
         return SCENARIOS[ALIASES.get(name, name)]
     except (KeyError, TypeError):
-        raise ValueError(f"unknown scenario {name!r}; valid scenarios: "
+        import difflib
+
+        close = (difflib.get_close_matches(name, [*SCENARIOS, *ALIASES], n=3)
+                 if isinstance(name, str) else [])
+        hint = f" (did you mean {', '.join(close)}?)" if close else ""
+        raise ValueError(f"unknown scenario {name!r}{hint}; valid scenarios: "
                          f"{', '.join(SCENARIOS)} (aliases: "
                          f"{', '.join(f'{a} = {n}' for a, n in ALIASES.items())})") from None
 
@@ -283,6 +289,20 @@ class Record:
     def completed(self) -> bool:
         return self.stopped is None
 
+    def to_dataframe(self):
+        """The tip samples as a ``pandas.DataFrame``, units in ``attrs``
+        (:func:`morphorod_core.export.record_dataframe`)."""
+        from .export import record_dataframe
+
+        return record_dataframe(self)
+
+    def to_dataset(self):
+        """Tip samples and shapes as an ``xarray.Dataset`` with ``units`` on every variable
+        (:func:`morphorod_core.export.record_dataset`)."""
+        from .export import record_dataset
+
+        return record_dataset(self)
+
 
 def _grid(duration: float, interval: float) -> np.ndarray:
     n = max(1, int(math.ceil(duration / interval - 1e-9)))
@@ -299,7 +319,8 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
     ``shape_interval`` s (default: duration/12); ``events`` are applied at their times (the run
     steps exactly to them). ``progress(fraction)`` is called after every sample. A
     :class:`~morphorod_core.SolverError` ends the run early: the record keeps what was computed
-    and says why in ``stopped``.
+    and says why in ``stopped``; an interrupt (``KeyboardInterrupt``) raises
+    :class:`~morphorod_core.errors.RunInterrupted` holding the record of what was computed.
     """
     import time as _time
 
@@ -337,27 +358,36 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
             shapes.append(shoot.positions)
             quats.append(shoot.quaternions)
 
-    for k, t in enumerate(stops):
-        if k:
-            try:
-                shoot.advance(float(t) - shoot.t)
-            except SolverError as exc:
-                stopped = f"stopped at t = {shoot.t / HOUR:.2f} h: {exc}"
-                break
-        while pending and pending[0].time <= t + 1e-9:
-            event = pending.pop(0)
-            shoot.update_params(**event.changes)
-            if event.lights is not None:
-                shoot.set_lights(**event.lights)
-        record(float(t))
-        if progress is not None:
-            progress(float(t) / duration)
-    return Record(params=params, duration=float(duration),
-                  times=np.array(times), tips=np.array(tips).reshape(-1, 3),
-                  lengths=np.array(lengths), shape_times=np.array(shape_times), shapes=shapes,
-                  shape_quaternions=quats, events=events, scenario=scenario_name,
-                  n_elements=int(n_elements), stopped=stopped,
-                  wall_time=_time.perf_counter() - start)
+    interrupted = False
+    try:
+        for k, t in enumerate(stops):
+            if k:
+                try:
+                    shoot.advance(float(t) - shoot.t)
+                except SolverError as exc:
+                    stopped = f"stopped at t = {shoot.t / HOUR:.2f} h: {exc}"
+                    break
+            while pending and pending[0].time <= t + 1e-9:
+                event = pending.pop(0)
+                shoot.update_params(**event.changes)
+                if event.lights is not None:
+                    shoot.set_lights(**event.lights)
+            record(float(t))
+            if progress is not None:
+                progress(float(t) / duration)
+    except KeyboardInterrupt:  # advance() rolled back: keep the samples taken so far
+        interrupted = True
+        stopped = f"interrupted at t = {shoot.t / HOUR:.2f} h"
+    n, m = min(map(len, (times, tips, lengths))), min(map(len, (shape_times, shapes, quats)))
+    rec = Record(params=params, duration=float(duration),
+                 times=np.array(times[:n]), tips=np.array(tips[:n]).reshape(-1, 3),
+                 lengths=np.array(lengths[:n]), shape_times=np.array(shape_times[:m]),
+                 shapes=shapes[:m], shape_quaternions=quats[:m], events=events,
+                 scenario=scenario_name, n_elements=int(n_elements), stopped=stopped,
+                 wall_time=_time.perf_counter() - start)
+    if interrupted:
+        raise RunInterrupted(rec)
+    return rec
 
 
 def run_scenario(name: str, hours: float | None = None, n_elements: int | None = None,

@@ -38,7 +38,8 @@ from .parameters import HOUR, ShootParams, spec
 
 __all__ = ["sweep", "stability_map", "engine", "run_point", "orbit_metrics", "point_key",
            "grid_points", "to_dataset", "write_results", "map_chunk", "check_dependencies",
-           "ProgressBar", "METRICS", "STATUSES", "SweepError"]
+           "ProgressBar", "estimate_cost", "check_size", "METRICS", "STATUSES", "UNITS",
+           "MAX_POINTS", "SweepError"]
 
 #: Result columns after the grid's, in order (units in the names; docs/sweeps.md defines each).
 METRICS = ("period_h", "amplitude_m", "offset_m", "axis_ratio", "sense", "sigma",
@@ -59,6 +60,51 @@ LINEAR_FRACTION = 0.2
 
 class SweepError(ValueError):
     """A sweep that cannot start (bad grid, unknown parameter, unreachable scheduler)."""
+
+
+# ------------------------------------------------------------------------------------------------
+# the cost, before anything is built
+# ------------------------------------------------------------------------------------------------
+#: Largest grid run without being asked for more (``max_points``; ``--max-points``).
+MAX_POINTS = 10_000
+#: CPU seconds of one time step of a point at up to 64 elements (about 2 ms measured on this
+#: project's 2-core machine, rounded up), and per point outside the steps (set-up, metrics,
+#: the linear eigenvalue). Rough by design: they tell minutes from days.
+SECONDS_PER_STEP = 2.5e-3
+SECONDS_PER_POINT = 0.5
+#: Memory a pending point holds in this process and on the scheduler (its task, its row).
+BYTES_PER_POINT = 20_000
+
+
+def estimate_cost(n_points: int, hours: float, time_step: float, n_elements: int) -> dict:
+    """Rough ``{'points', 'cpu_s', 'bytes'}`` of a sweep: CPU seconds (all workers together)
+    and the memory of its pending tasks, from the size alone (nothing is built)."""
+    steps = hours * 3600.0 / time_step
+    per_point = SECONDS_PER_POINT + steps * SECONDS_PER_STEP * max(1.0, n_elements / 64.0)
+    return {"points": int(n_points), "cpu_s": n_points * per_point,
+            "bytes": n_points * BYTES_PER_POINT}
+
+
+def describe_cost(cost: Mapping[str, float]) -> str:
+    """``'about 560 CPU hours, 20 GB of task memory'``."""
+    cpu = cost["cpu_s"]
+    when = (f"{cpu:.0f} CPU s" if cpu < 120 else f"{cpu / 60:.0f} CPU min" if cpu < 7200
+            else f"{cpu / 3600:,.0f} CPU hours")
+    mem = cost["bytes"]
+    size = f"{mem / 1e9:.3g} GB" if mem >= 1e9 else f"{mem / 1e6:.3g} MB"
+    return f"about {when}, {size} of task memory"
+
+
+def check_size(sizes: Sequence[int], hours: float, time_step: float, n_elements: int,
+               max_points: int | None = MAX_POINTS) -> dict:
+    """:class:`SweepError` if a grid with axes of ``sizes`` values exceeds ``max_points``
+    (``None``: no limit), saying what it would cost; returns the estimate."""
+    n = math.prod(int(k) for k in sizes)
+    cost = estimate_cost(n, hours, time_step, n_elements)
+    if max_points is not None and n > max_points:
+        raise SweepError(f"the grid has {n} points ({describe_cost(cost)}), more than the limit "
+                         f"of {max_points}; raise the limit (--max-points) to run it")
+    return cost
 
 
 # ------------------------------------------------------------------------------------------------
@@ -326,7 +372,8 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
           client=None, scheduler: str | None = None, workers: int | None = None,
           overrides: Mapping[str, Any] | None = None, n_elements: int | None = None,
           sample_interval: float | None = None, cycles: float = 4.0, out=None,
-          progress: Callable[[int, int], None] | None = None):
+          progress: Callable[[int, int], None] | None = None,
+          max_points: int | None = MAX_POINTS):
     """Run every point of ``grid`` (``{parameter: values}``, Cartesian product) from ``base`` (a
     scenario name or a :class:`ShootParams`, with ``overrides``) for ``hours`` of plant time.
 
@@ -334,22 +381,25 @@ def sweep(base, grid: Mapping[str, Sequence[Any]], hours: float | None = None, *
     :data:`METRICS`. ``out``: a directory where each finished point is stored and from which a
     rerun resumes. ``progress(done, total)`` after every point. ``SweepError`` (a ``ValueError``)
     for a bad grid or an unreachable scheduler; ``attrs['computed']`` of the result counts the
-    points actually run.
+    points actually run. A grid of more than ``max_points`` points is refused before anything
+    is built (:func:`check_size`; ``None``: no limit).
     """
     check_dependencies("pandas")
     import pandas as pd
 
     try:
-        points = grid_points(grid)
         params0, events, h0, n0, name = _base(base, dict(overrides or {}))
+        hours = h0 if hours is None else float(hours)
+        if hours is None or not (math.isfinite(hours) and hours > 0):
+            raise SweepError(f"hours must be a positive number, got {hours!r}")
+        n_el = n0 if n_elements is None else int(n_elements)
+        check_size([len(v) for v in grid.values()], hours, params0["time_step"], n_el,
+                   max_points)
+        points = grid_points(grid)
     except SweepError:
         raise
     except ValueError as exc:
         raise SweepError(str(exc)) from None
-    hours = h0 if hours is None else float(hours)
-    if hours is None or not (math.isfinite(hours) and hours > 0):
-        raise SweepError(f"hours must be a positive number, got {hours!r}")
-    n_el = n0 if n_elements is None else int(n_elements)
     names = list(grid)
     setters = {k: _setter(k) for k in names}
     ev = [(e.time, dict(e.changes)) for e in events if e.time < hours * HOUR]
@@ -453,43 +503,62 @@ def _load(store: Path | None, key: str) -> dict | None:
         data = json.loads(path.read_text())
     except (OSError, ValueError):
         return None
-    result = data.get("result")
-    return result if isinstance(result, dict) and result.get("status") in STATUSES else None
+    result = data.get("result") if isinstance(data, dict) else None
+    if not (isinstance(result, dict) and result.get("status") in STATUSES):
+        return None
+    return {k: (math.nan if v is None and k in UNITS else v) for k, v in result.items()}
 
 
 def _save(store: Path, key: str, point: Mapping[str, Any], result: Mapping[str, Any]) -> None:
     """Write one finished point atomically (a crash leaves either the whole file or none)."""
+    from .recording import strict_json
+
     path = store / f"{key}.json"
     tmp = path.with_suffix(f".tmp{os.getpid()}")
-    tmp.write_text(json.dumps({"point": dict(point), "result": dict(result)},
-                              default=_json_default))
+    tmp.write_text(json.dumps(strict_json({"point": dict(point), "result": dict(result)}),
+                              allow_nan=False))  # NaN as null: strict JSON for any reader
     os.replace(tmp, path)
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o).__name__)
 
 
 # ------------------------------------------------------------------------------------------------
 # outputs: CSV, NetCDF (xarray), phase diagram
 # ------------------------------------------------------------------------------------------------
+#: Units of the numeric result columns (``1``: dimensionless), the ``units`` of sweep.nc.
+UNITS = {"period_h": "h", "amplitude_m": "m", "offset_m": "m", "axis_ratio": "1", "sense": "1",
+         "sigma": "1/s", "sigma_linear": "1/s", "simulated_h": "h", "wall_s": "s", "cpu_s": "s"}
+
+
+def _axis_units(name: str) -> str:
+    from .stability import PSEUDO_PARAMETERS
+
+    if name in PSEUDO_PARAMETERS:
+        return "1/s"  # growth_rate = 1/τg
+    unit = spec(name).unit
+    return "1" if unit in ("", "-") else unit
+
+
 def to_dataset(table):
-    """The table as an ``xarray.Dataset`` on the grid's axes (one dimension per parameter)."""
+    """The table as an ``xarray.Dataset`` on the grid's axes (one dimension per parameter,
+    named as a Python identifier: ``proprioception.sensitivity`` → ``proprioception_sensitivity``,
+    the table name in its ``parameter`` attribute); every numeric variable has ``units``."""
     check_dependencies("xarray")
     import xarray as xr
 
+    from .export import identifier
+
     grid = table.attrs["grid"]
     names = list(grid)
+    dims = [identifier(k) for k in names]
     shape = tuple(len(grid[k]) for k in names)
-    coords = {k: np.asarray(grid[k]) for k in names}
+    coords = {d: (d, np.asarray(grid[k]), {"parameter": k, "units": _axis_units(k)})
+              for d, k in zip(dims, names)}
     data = {}
     for col in METRICS:
         values = table[col].to_numpy()
         if values.dtype == object:
             values = values.astype(str)
-        data[col] = (names, values.reshape(shape))
+        attrs = {"units": UNITS[col]} if col in UNITS else {}
+        data[col] = (dims, values.reshape(shape), attrs)
     attrs = {"base": table.attrs["base"], "hours": table.attrs["hours"],
              "n_elements": table.attrs["n_elements"],
              "overrides": json.dumps(table.attrs["overrides"], default=list),

@@ -1,0 +1,93 @@
+"""A run's :class:`~morphorod_core.scenarios.Record` as a ``pandas.DataFrame`` or an
+``xarray.Dataset``, units as attributes (pandas and xarray imported here, lazily).
+
+::
+
+    from morphorod_core import load_run
+    run = load_run("out")                  # the directory `morphorod simulate` wrote
+    df = run.to_dataframe()                # t, length, x, y, z; df.attrs["units"]["x"] == "m"
+    ds = run.to_dataset()                  # ds.x.attrs["units"] == "m", ds.shape_position, ...
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import re
+
+import numpy as np
+
+__all__ = ["record_dataframe", "record_dataset", "identifier", "RUN_UNITS"]
+
+#: Columns of :func:`record_dataframe` (the tip samples) with their SI units.
+RUN_UNITS = {"t": "s", "length": "m", "x": "m", "y": "m", "z": "m"}
+_LONG_NAMES = {"t": "plant time", "length": "shoot length", "x": "tip x (world frame, z up)",
+               "y": "tip y (world frame, z up)", "z": "tip z (world frame, z up)"}
+
+
+def _module(name: str):
+    """Import ``name`` or raise one line saying which extra installs it."""
+    try:
+        return importlib.import_module(name)
+    except ImportError:
+        raise ImportError(f"exporting a run needs {name}: pip install '.[sweep]'") from None
+
+
+def identifier(name: str) -> str:
+    """A parameter name as a Python identifier (``proprioception.sensitivity`` →
+    ``proprioception_sensitivity``): attribute access (``ds.x``) and ``DataFrame.query`` work."""
+    out = re.sub(r"\W", "_", name)
+    return f"_{out}" if not out or out[0].isdigit() else out
+
+
+def _attrs(record) -> dict:
+    """Run-wide attributes, as NetCDF takes them (strings and numbers only)."""
+    return {"scenario": record.scenario or "", "stopped": record.stopped or "",
+            "n_elements": int(record.n_elements), "duration_s": float(record.duration),
+            "params": json.dumps(record.params.to_dict(), default=list),
+            "description": "morphorod run: tip samples and sampled shapes (docs/model.md §9)"}
+
+
+def record_dataframe(record):
+    """The tip samples, one row each: ``t`` (s), ``length``, ``x``, ``y``, ``z`` (m);
+    ``attrs['units']`` maps each column to its unit, ``attrs['params']`` is the parameter table."""
+    pd = _module("pandas")
+    tips = np.asarray(record.tips, dtype=float).reshape(-1, 3)
+    df = pd.DataFrame({"t": np.asarray(record.times, dtype=float),
+                       "length": np.asarray(record.lengths, dtype=float),
+                       "x": tips[:, 0], "y": tips[:, 1], "z": tips[:, 2]})
+    df.attrs.update(_attrs(record), units=dict(RUN_UNITS), params=record.params.to_dict())
+    return df
+
+
+def record_dataset(record):
+    """The tip samples on dimension ``t`` (``length``, ``x``, ``y``, ``z``) and the sampled
+    shapes on ``(shape_t, node, axis)`` / ``(shape_t, node, component)`` (NaN past a shape's
+    ``shape_nodes``), each variable with ``units`` and ``long_name``."""
+    xr = _module("xarray")
+    tips = np.asarray(record.tips, dtype=float).reshape(-1, 3)
+    n_nodes = [len(s) for s in record.shapes]
+    width = max(n_nodes, default=0)
+    shapes = np.full((len(n_nodes), width, 3), np.nan)
+    quats = np.full((len(n_nodes), width, 4), np.nan)
+    for k, (s, q) in enumerate(zip(record.shapes, record.shape_quaternions)):
+        shapes[k, :len(s)], quats[k, :len(q)] = s, q
+
+    def var(dims, values, name):
+        return dims, values, {"units": RUN_UNITS[name], "long_name": _LONG_NAMES[name]}
+
+    data = {"length": var("t", np.asarray(record.lengths, dtype=float), "length"),
+            **{c: var("t", tips[:, i], c) for i, c in enumerate("xyz")},
+            "shape_position": (("shape_t", "node", "axis"), shapes,
+                               {"units": "m", "long_name": "node positions of a sampled shape"}),
+            "shape_quaternion": (("shape_t", "node", "component"), quats,
+                                 {"units": "1", "long_name": "director frame (d1, d2, d3) as a "
+                                  "quaternion (x, y, z, w)"}),
+            "shape_nodes": ("shape_t", np.asarray(n_nodes, dtype=int),
+                            {"units": "1", "long_name": "nodes of a sampled shape"})}
+    coords = {"t": ("t", np.asarray(record.times, dtype=float),
+                    {"units": "s", "long_name": "plant time"}),
+              "shape_t": ("shape_t", np.asarray(record.shape_times, dtype=float),
+                          {"units": "s", "long_name": "plant time of a sampled shape"}),
+              "axis": ("axis", ["x", "y", "z"]), "component": ("component", ["x", "y", "z", "w"])}
+    return xr.Dataset(data, coords=coords, attrs=_attrs(record))
