@@ -678,8 +678,13 @@ def _cmd_stability(args) -> int:
         from .figures import stability_map_figure
 
         bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
-        m = _checked(sweep.stability_map, params, args.x, xs, args.y, ys,
-                     scheduler=args.scheduler, workers=args.workers, progress=bar)
+        try:
+            m = _checked(sweep.stability_map, params, args.x, xs, args.y, ys,
+                         scheduler=args.scheduler, workers=args.workers, progress=bar)
+        except KeyboardInterrupt:
+            bar.close()
+            print(f"{PROG}: interrupted: no map written", file=sys.stderr)
+            return 130
         stability_map_figure(m, Path(args.map), params)
         print(f"wrote {args.map}")
     return 0
@@ -787,9 +792,16 @@ def _cmd_sweep(args) -> int:
     _remove(stale)  # --overwrite: every point afresh
     bar = sweep.ProgressBar(args.progress or sys.stderr.isatty())
     start = time.perf_counter()
-    table = _checked(sweep.sweep, sc.name, grid, args.hours, scheduler=args.scheduler,
-                     workers=args.workers, overrides=overrides, n_elements=args.n_elements,
-                     out=out, progress=bar, max_points=args.max_points)
+    try:
+        table = _checked(sweep.sweep, sc.name, grid, args.hours, scheduler=args.scheduler,
+                         workers=args.workers, overrides=overrides, n_elements=args.n_elements,
+                         out=out, progress=bar, max_points=args.max_points)
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the finished points are in out/points
+        bar.close()
+        kept = len(list((out / "points").glob("*.json")))
+        print(f"{PROG}: interrupted: {kept} finished points kept in {out / 'points'} (the same "
+              f"command resumes)", file=sys.stderr)
+        return 130
     files = sweep.write_results(table, out, figure=not args.no_figure, log_axes=args.log)
     counts = table["status"].value_counts()
     print(f"{sc.name}: {len(table)} points ({table.attrs['computed']} computed, "

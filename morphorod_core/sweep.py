@@ -313,11 +313,32 @@ def engine(client=None, scheduler: str | None = None, workers: int | None = None
     import logging
 
     # no dashboard; the scheduler's HTTP routes (health, metrics) on a free port, not 8787
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                      dashboard_address=None, scheduler_kwargs={"dashboard_address": ":0"},
-                      silence_logs=logging.CRITICAL, env=dict(WORKER_ENV)) as cluster, \
-            Client(cluster) as c:
+    with _sigint_ignored():  # the worker processes inherit SIG_IGN
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": ":0"},
+                               silence_logs=logging.CRITICAL, env=dict(WORKER_ENV))
+    with cluster, Client(cluster) as c:  # closed client first, then the cluster
         yield c
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Processes started in here ignore SIGINT (an ignored signal stays ignored across exec):
+    a Ctrl-C, which the terminal sends to the whole process group, then stops only this
+    process, which shuts the cluster down in order, instead of every worker printing its
+    KeyboardInterrupt traceback."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 #: Seconds ``engine(scheduler=..., workers=N)`` waits for N workers to join.
@@ -705,3 +726,11 @@ class ProgressBar:
         if done >= total:
             self.stream.write("\n")
         self.stream.flush()
+
+    def close(self) -> None:
+        """End an unfinished bar's line (an interrupted sweep), so the next message starts on
+        its own."""
+        if self.enabled and self.last >= 0 and self.first is not None:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.enabled = False

@@ -189,7 +189,20 @@ BAD = [
     (["stability", "--map", "m.png", "--x-range=-1:0.05:4"], "parameter 'length'"),
     (["scenarios", "nope"], "unknown scenario 'nope'"),
     (["frobnicate"], "invalid choice: 'frobnicate'"),
-    ([], "the following arguments are required: COMMAND"),
+    # issue 15, items 8 and 10
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "base_direction=1e-200,0,1e-200"],
+     "parameter 'base_direction': its norm 1.41421e-200 is too small to normalise"),
+    (["simulate", "endogenous_growing", "--out", "x", "--n-elements", "2.5"],
+     "--n-elements: expected a positive integer, got '2.5'"),
+    (["simulate", "endogenous_growing", "--out", "x", "--set", "n_elements=64"],
+     "n_elements is not a --set parameter: the initial element count is the option --n-elements"),
+    (["sweep", "graviceptive", "--out", "x", "--hours", "1", "--grid", "n_elements=8,16"],
+     "the option --n-elements"),
+    (["simulate", "gravicep", "--out", "x"], "unknown scenario 'gravicep' (did you mean graviceptive?)"),
+    (["scenarios", "endogenus"], "(did you mean endogenous"),
+    (["analyze", "x", "--from", "5", "--to", "4"], "--from must be before --to, got --from 5 --to 4"),
+    (["analyze", "x", "--from", "-5"], "--from: expected a plant time >= 0 h, got -5"),
+    (["analyze", "x", "--to", "nan"], "--to: expected a plant time >= 0 h, got nan"),
 ]
 
 
@@ -202,6 +215,17 @@ def test_bad_arguments_give_one_line_and_exit_2(argv, message, capsys, tmp_path,
     assert len(err.splitlines()) == 1 and err.startswith("morphorod: error: ")
     assert message in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_bare_morphorod_points_to_help_and_there_is_a_version(capsys):
+    from morphorod_core import __version__
+
+    assert cli.main([]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["usage: morphorod [-h] [--version] COMMAND ...",
+                   "morphorod: error: no command given; see `morphorod --help`"]
+    assert cli.main(["--version"]) == 0
+    assert capsys.readouterr().out == f"morphorod {__version__}\n"
 
 
 def test_parse_value_types():
@@ -319,3 +343,159 @@ def test_stability_map_shows_a_progress_bar(tmp_path, capsys):
                      "--y-range", "1e-5:1e-4:2", "--progress"]) == 0
     err = capsys.readouterr().err
     assert "6/6 points" in err and err.endswith("\n")
+
+
+# ------------------------------------------------------------------------------------------------
+# issue 15: an interrupt keeps the run; --out never mixes two runs; a run directory is an object
+# ------------------------------------------------------------------------------------------------
+LONG = ["simulate", "graviceptive", "--hours", "20000", "--n-elements", "8", "--set",
+        "time_step=300", "--sample", "3600", "--shapes", "400", "--no-figures", "--progress"]
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_simulate_writes_what_it_computed_and_exits_130(sig, tmp_path):
+    """Ctrl-C (SIGINT to the process group) or a kill (SIGTERM): tip.csv, run.npz, the bag and
+    run.json of the hours computed, one line saying so, exit code 130."""
+    import signal
+
+    from cli_helpers import interrupt, messages
+
+    out = tmp_path / "run"
+    def two_hours_done(err):
+        import re
+
+        done = re.findall(r"t = +([0-9.]+) /", err)
+        return bool(done) and float(done[-1]) >= 2
+
+    code, err = interrupt([*LONG, "--out", str(out)], two_hours_done, getattr(signal, sig),
+                          group=sig == "SIGINT")
+    assert code == 130, err
+    lines = messages(err)
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("morphorod: interrupted at t = ") and f"to {out}" in lines[0]
+    summary = json.loads((out / "run.json").read_text())
+    assert summary["stopped"].startswith("interrupted at t = ") and summary["command"] == "simulate"
+    hours = summary["simulated_hours"]
+    assert 2 <= hours < 20000
+    run = np.load(out / "run.npz")
+    assert run["times"][-1] == hours * 3600 and len(run["tips"]) == hours + 1
+    with open(out / "tip.csv") as fh:
+        assert len(list(csv.DictReader(fh))) == hours + 1
+    assert len(read_bag(out / "bag")["tips"]) == hours + 1
+
+
+def test_analyze_refuses_an_empty_truncated_or_foreign_run_file_in_one_line(tmp_path, capsys):
+    from morphorod_core.recording import RunFileError, load_run
+
+    good = tmp_path / "good"
+    assert cli.main(["simulate", "graviceptive", "--hours", "2", "--out", str(good), "--no-bag",
+                     "--no-figures", *TINY]) == 0
+    data = (good / "run.npz").read_bytes()
+    cases = {"empty": b"", "truncated": data[:len(data) // 2], "text": b"t,x\n0,1\n",
+             "npy": None}
+    for name, content in cases.items():
+        d = tmp_path / name
+        d.mkdir()
+        if content is None:
+            np.save(d / "run.npy", np.zeros(3))
+            (d / "run.npy").rename(d / "run.npz")
+        else:
+            (d / "run.npz").write_bytes(content)
+        capsys.readouterr()
+        assert cli.main(["analyze", str(d)]) == 2, name
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1 and err.startswith(f"morphorod: error: {d}/run.npz: ")
+        assert "Traceback" not in err and "pickle" not in err and "unsafe" not in err, err
+        with pytest.raises(RunFileError, match="run.npz"):
+            load_run(d)
+    assert "empty file" in str(pytest.raises(RunFileError, load_run, tmp_path / "empty").value)
+
+
+def test_a_run_directory_loads_and_exports_to_pandas_and_xarray(tmp_path):
+    import morphorod_core
+    from morphorod_core.scenarios import run_scenario
+
+    out = tmp_path / "run"
+    assert cli.main(["simulate", "endogenous_reversed", "--hours", "2", "--out", str(out),
+                     "--no-bag", "--no-figures", "--shapes", "2", "--sample", "600", *TINY]) == 0
+    rec = morphorod_core.load_run(out)
+    ref = run_scenario("endogenous_reversed", hours=2, n_elements=8, sample_interval=600,
+                       shape_interval=3600, time_step=300)
+    assert rec.scenario == "endogenous_reversed" and rec.stopped is None
+    assert np.array_equal(rec.times, ref.times) and np.allclose(rec.tips, ref.tips, rtol=1e-8)
+    assert rec.params == ref.params and len(rec.events) == len(ref.events)
+    assert [len(s) for s in rec.shapes] == [9, 9, 9]
+    df = rec.to_dataframe()
+    assert list(df.columns) == ["t", "length", "x", "y", "z"] and len(df) == 13
+    assert df.attrs["units"] == {"t": "s", "length": "m", "x": "m", "y": "m", "z": "m"}
+    assert df.attrs["params"]["length"] == rec.params["length"]
+    assert len(df.query("t > 3600 and x == x")) == 6  # plain identifiers: query works
+    ds = rec.to_dataset()
+    assert ds.x.attrs["units"] == "m" and ds.t.attrs["units"] == "s"
+    assert all("units" in ds[v].attrs for v in ds.data_vars)
+    assert ds.shape_position.dims == ("shape_t", "node", "axis")
+    assert np.allclose(ds.shape_position.values[-1], ref.shapes[-1])
+    path = tmp_path / "run.nc"
+    ds.to_netcdf(path, engine="scipy")  # NetCDF takes the attributes as they are
+    import xarray as xr
+
+    with xr.open_dataset(path, engine="scipy") as back:
+        assert back.z.attrs["units"] == "m" and back.attrs["scenario"] == "endogenous_reversed"
+
+
+def _strict(text):
+    def refuse(name):
+        raise ValueError(f"not strict JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_run_json_is_strict_json(tmp_path):
+    """A run too short for an orbit has NaN metrics: they are null, not a bare NaN."""
+    out = tmp_path / "run"
+    assert cli.main(["simulate", "endogenous_subcritical", "--hours", "1", "--out", str(out),
+                     "--no-bag", "--no-figures", *TINY]) == 0
+    text = (out / "run.json").read_text()
+    summary = _strict(text)
+    assert "NaN" not in text and summary["orbit_last_cycles"]["period_h"] is None
+
+
+def test_out_is_new_or_a_previous_run_and_never_mixes_two_runs(tmp_path, capsys):
+    out = tmp_path / "run"
+    first = ["simulate", "graviceptive", "--hours", "2", "--out", str(out), "--plots", "tip_t",
+             *TINY]
+    assert cli.main(first) == 0
+    assert (out / "tip_t.png").exists() and (out / "bag").exists()
+    capsys.readouterr()
+    second = ["simulate", "graviceptive", "--hours", "1", "--out", str(out), "--no-bag",
+              "--no-figures", *TINY]
+    assert cli.main(second) == 2
+    err = capsys.readouterr().err
+    assert err == (f"morphorod: error: --out {out}: holds a previous simulate run (graviceptive, "
+                   "2 h); add --overwrite to replace it\n")
+    assert cli.main([*second, "--overwrite"]) == 0  # the old bag and figure go with the old run
+    assert sorted(p.name for p in out.iterdir()) == ["run.json", "run.npz", "shapes.csv",
+                                                     "tip.csv"]
+    assert json.loads((out / "run.json").read_text())["simulated_hours"] == 1
+    capsys.readouterr()
+    (out / "notes.txt").write_text("mine")
+    for extra in ([], ["--overwrite"]):
+        assert cli.main([*second, *extra]) == 2
+        err = capsys.readouterr().err
+        assert "holds a previous simulate run (graviceptive, 1 h) and other files (notes.txt)" \
+            in err and len(err.splitlines()) == 1
+    foreign = tmp_path / "home"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("x")
+    assert cli.main(["simulate", "graviceptive", "--out", str(foreign), "--overwrite"]) == 2
+    assert "--out " + str(foreign) + ": not empty (thesis.tex)" in capsys.readouterr().err
+    assert (foreign / "thesis.tex").read_text() == "x" and (out / "notes.txt").exists()
+
+
+def test_a_failed_figures_dir_check_leaves_no_out_directory(tmp_path, capsys, no_computation):
+    blocked = _blocked(tmp_path)
+    out = tmp_path / "new" / "run"
+    assert cli.main(["simulate", "graviceptive", "--out", str(out), "--figures-dir",
+                     str(blocked)]) == 2
+    assert "--figures-dir" in capsys.readouterr().err
+    assert not (tmp_path / "new").exists()

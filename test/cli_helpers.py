@@ -1,0 +1,51 @@
+"""Run the ``morphorod`` command line as a child process and interrupt it once it has shown
+that it is working (tests of issue 15: an interrupt keeps the work done)."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+
+def interrupt(argv, ready, sig=signal.SIGINT, group=False, timeout=240.0, log=None):
+    """Start ``python -m morphorod_core.cli *argv``, wait until ``ready(stderr_text)`` is true
+    (polled, with a deadline), send ``sig`` (to its whole process group if ``group``, as a
+    terminal's Ctrl-C does), and return ``(exit code, stderr text)``."""
+    log = Path(log) if log is not None else Path(os.environ.get("TMPDIR", "/tmp")) / \
+        f"morphorod-interrupt-{os.getpid()}-{time.monotonic_ns()}.err"
+    with open(log, "w") as fh:
+        proc = subprocess.Popen([sys.executable, "-m", "morphorod_core.cli", *argv],
+                                stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True,
+                                env=dict(os.environ, MPLBACKEND="Agg"))
+    try:
+        deadline = time.monotonic() + timeout
+        while not ready(log.read_text()):
+            if proc.poll() is not None:
+                raise AssertionError(f"ended ({proc.returncode}) before it was interrupted: "
+                                     f"{log.read_text()[-2000:]}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"not ready within {timeout:g} s: {log.read_text()[-2000:]}")
+            time.sleep(0.05)  # the polling interval
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        code = proc.wait(timeout=timeout)
+        return code, log.read_text()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        log.unlink(missing_ok=True)
+
+
+def messages(stderr: str) -> list[str]:
+    """The lines of ``stderr`` other than progress-bar redraws (``\\r[###...]``)."""
+    lines = []
+    for line in stderr.split("\n"):
+        text = line.split("\r")[-1]
+        if text.strip() and not text.startswith("["):
+            lines.append(text)
+    return lines
