@@ -356,3 +356,117 @@ def test_the_fitted_growth_rate_of_a_run_is_the_linear_eigenvalue():
     assert row["status"] == "ok" and row["sigma_linear"] > 1e-4
     assert row["sigma"] == pytest.approx(row["sigma_linear"], rel=0.02)
     assert row["classification"] == "growing" and math.isfinite(row["period_h"])
+
+
+# ------------------------------------------------------------------------------------------------
+# issue 15: stopping quietly, refusing a grid too large, outputs that pandas and xarray take in
+# ------------------------------------------------------------------------------------------------
+SLOW = ["sweep", "graviceptive", "--grid", "length=0.06:0.07:40", "--hours", "48",
+        "--n-elements", "8", "--set", "time_step=300", "--workers", "2", "--no-figure",
+        "--progress"]
+
+
+@pytest.mark.parametrize("sig,group", [("SIGINT", True), ("SIGTERM", False)])
+def test_stopping_a_sweep_prints_one_line_and_keeps_the_finished_points(sig, group, tmp_path):
+    """Ctrl-C reaches every process of the group (the workers too); a kill only the parent.
+    Either way: one line, exit 130, no worker or Nanny traceback, no leaked semaphores, and
+    the finished points stay for a rerun."""
+    from cli_helpers import interrupt, messages
+
+    out = tmp_path / "s"
+    code, err = interrupt([*SLOW, "--out", str(out)], lambda e: "40 points" in e and
+                          not e.rstrip().endswith("0/40 points"), getattr(signal, sig), group)
+    assert code == 130, err
+    lines = messages(err)
+    assert len(lines) == 1 and lines[0].startswith("morphorod: interrupted: "), err
+    assert "Traceback" not in err and "leaked" not in err and "KeyboardInterrupt" not in err
+    kept = len(list((out / "points").glob("*.json")))
+    assert 1 <= kept < 40 and f"{kept} finished points kept in {out / 'points'}" in lines[0]
+
+
+@pytest.mark.parametrize("sig,group", [("SIGINT", True), ("SIGTERM", True)])
+def test_stopping_a_stability_map_prints_one_line(sig, group, tmp_path):
+    from cli_helpers import interrupt, messages
+
+    path = tmp_path / "m.png"
+    code, err = interrupt(["stability", "--map", str(path), "--x-range", "0.02:0.078:80",
+                           "--y-range", "2e-6:2e-4:80", "--workers", "2", "--progress"],
+                          lambda e: " points" in e, getattr(signal, sig), group)
+    assert code == 130, err
+    assert messages(err) == ["morphorod: interrupted: no map written"], err
+    assert not path.exists()
+
+
+def test_a_huge_grid_is_refused_before_anything_is_built(monkeypatch, capsys, tmp_path):
+    def boom(*a, **k):
+        raise AssertionError("the grid was built")
+
+    monkeypatch.setattr(sw, "grid_points", boom)
+    monkeypatch.setattr(np, "linspace", boom)
+    argv = ["sweep", "graviceptive", "--grid", "length=0.06:0.07:1000000", "--hours", "48",
+            "--out", str(tmp_path / "o")]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("morphorod: error: the grid has 1000000 points (about ") and \
+        "CPU hours" in err and "GB of task memory), more than the limit of 10000; raise the " \
+        "limit (--max-points) to run it" in err and len(err.splitlines()) == 1
+    assert cli.main([*argv[:3], "length=0.06:0.07:100", "--grid", "radius=1e-4:1e-3:101",
+                     *argv[4:], "--max-points", "10000"]) == 2
+    assert "the grid has 10100 points" in capsys.readouterr().err
+    with pytest.raises(sw.SweepError, match="the grid has 200000 points"):
+        sw.sweep("graviceptive", {"length": range(200_000)}, 1.0)
+    assert not (tmp_path / "o").exists()
+    cost = sw.estimate_cost(100, 48, 300, 8)
+    assert cost["cpu_s"] == pytest.approx(100 * (0.5 + 576 * 2.5e-3)) and cost["points"] == 100
+
+
+def test_sweep_nc_has_units_and_identifier_dimensions_and_points_are_strict_json(client,
+                                                                                 tmp_path):
+    import json
+
+    import xarray as xr
+
+    grid = {"proprioception.sensitivity": [0.0, 0.5], "growth_rate": [1e-5]}
+    table = sw.sweep("graviceptive", grid, 0.5, client=client, overrides=FAST, n_elements=N,
+                     out=tmp_path)
+    sw.write_results(table, tmp_path, figure=False)
+    with xr.open_dataset(tmp_path / "sweep.nc", engine="scipy") as ds:
+        assert ds.amplitude_m.dims == ("proprioception_sensitivity", "growth_rate")
+        assert ds.proprioception_sensitivity.attrs == {"parameter": "proprioception.sensitivity",
+                                                       "units": "1"}
+        assert ds.growth_rate.attrs["units"] == "1/s" and ds.sigma.attrs["units"] == "1/s"
+        assert ds.period_h.attrs["units"] == "h" and ds.amplitude_m.attrs["units"] == "m"
+        assert all("units" in ds[v].attrs for v in sw.UNITS)
+        assert math.isnan(float(ds.period_h.values[0, 0]))  # half an hour: no period
+    for path in (tmp_path / "points").glob("*.json"):
+        text = path.read_text()
+
+        def refuse(name):
+            raise ValueError(f"{path.name}: bare {name}")
+
+        assert json.loads(text, parse_constant=refuse)["result"]["period_h"] is None
+    again = sw.sweep("graviceptive", grid, 0.5, client=client, overrides=FAST, n_elements=N,
+                     out=tmp_path)
+    assert again.attrs["computed"] == 0 and again["period_h"].isna().all()
+    assert again["period_h"].dtype == float
+
+
+def test_sweep_out_resumes_a_sweep_and_refuses_other_files(client, tmp_path, capsys):
+    out = tmp_path / "s"
+    argv = ["sweep", "graviceptive", "--grid", "length=0.06,0.07", "--hours", "0.5",
+            "--n-elements", str(N), "--set", "time_step=300", "--out", str(out),
+            "--scheduler", client.scheduler.address, "--no-figure"]
+    assert cli.main(argv) == 0
+    assert cli.main(argv) == 0 and "(0 computed, 2 from" in capsys.readouterr().out
+    assert cli.main([*argv, "--overwrite"]) == 0 and "(2 computed, 0 from" in \
+        capsys.readouterr().out
+    (out / "mine.txt").write_text("x")
+    assert cli.main(argv) == 2
+    assert "holds a previous sweep and other files (mine.txt)" in capsys.readouterr().err
+    run = tmp_path / "run"
+    assert cli.main(["simulate", "graviceptive", "--hours", "1", "--out", str(run), "--no-bag",
+                     "--no-figures", "--n-elements", "8", "--set", "time_step=300"]) == 0
+    capsys.readouterr()
+    assert cli.main([*argv[:-5], "--out", str(run), *argv[-3:]]) == 2  # a simulate run
+    assert f"--out {run}: not empty (run.json, run.npz, shapes.csv, ...)" in \
+        capsys.readouterr().err
