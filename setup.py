@@ -18,8 +18,11 @@ setup(
         ("share/" + package_name + "/launch", glob("launch/*.py")),
     ],
     install_requires=["setuptools", "numpy", "scipy"],
-    # `pip install .[sweep]` on every Dask worker machine (docs/sweeps.md)
-    extras_require={"sweep": ["dask[distributed]", "pandas", "xarray"]},
+    # the optional parts of the `morphorod` command; each command names the extra it misses.
+    # `pip install ".[sweep]"` on every Dask worker machine (docs/sweeps.md)
+    extras_require={"bag": ["rosbags"], "figures": ["matplotlib"],
+                    "sweep": ["dask[distributed]", "pandas", "xarray", "matplotlib"],
+                    "all": ["rosbags", "matplotlib", "dask[distributed]", "pandas", "xarray"]},
     zip_safe=True,
     maintainer="morphorod developers",
     maintainer_email="morphorod@example.org",

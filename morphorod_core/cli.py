@@ -647,6 +647,10 @@ def _cmd_stability(args) -> int:
         if args.x == args.y:
             raise UsageError(f"--x and --y must differ, got {args.x!r} twice")
         _checked(stability_map_axes_check, params, args.x, xs, args.y, ys)
+        from .sweep import check_dependencies
+
+        _checked(check_dependencies, "dask", "distributed")  # the map runs on the sweep engine
+        _need("matplotlib", "a stability map")
         _writable_file("--map", Path(args.map), _figure_formats())
     if not params["reduced_model"]:
         print("note: linear stability is that of the reduced model (length fixed, whole organ "

@@ -499,3 +499,81 @@ def test_a_failed_figures_dir_check_leaves_no_out_directory(tmp_path, capsys, no
                      str(blocked)]) == 2
     assert "--figures-dir" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# issue 15, item 12: every install route runs its commands or names the extra it needs
+# ------------------------------------------------------------------------------------------------
+def test_each_extra_in_a_clean_venv_runs_its_commands_or_names_the_missing_one(tmp_path):
+    """A clean venv (no system site-packages), filled step by step: the core, then `.[sweep]`
+    (docs/sweeps.md's route), then `.[bag]`. At each step every documented command runs or
+    stops in one line naming the extra to install, before any work. One test, in sequence:
+    about two minutes, most of it pip (the pinned versions of requirements.txt)."""
+    import os
+    import re
+    import shutil
+    from pathlib import Path
+
+    root = Path(cli.__file__).resolve().parents[1]
+    src = tmp_path / "src"  # pip builds in the source tree: a copy, not the checkout
+    for name in ("morphorod_core", "morphorod_ros", "launch", "config", "resource",
+                 "package.xml", "setup.py", "setup.cfg", "README.md"):
+        (shutil.copytree if (root / name).is_dir() else shutil.copy)(
+            root / name, src / name, **({"ignore": shutil.ignore_patterns("__pycache__")}
+                                        if (root / name).is_dir() else {}))
+    pins = [re.sub(r"\[.*?\]", "", line) for line in (root / "requirements.txt").read_text()
+            .splitlines() if line.strip() and not line.startswith("#")]
+    (tmp_path / "pins.txt").write_text("\n".join(pins) + "\n")  # constraints: no extras syntax
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True, timeout=300)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+    env.update(MPLBACKEND="Agg", OPENBLAS_NUM_THREADS="1")
+
+    def install(extra=""):
+        proc = subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "-q",
+                               "--no-compile", "-c", str(tmp_path / "pins.txt"), f"{src}{extra}"],
+                              capture_output=True, text=True, timeout=900, env=env)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+
+    def run(line, code=0, needs=None):
+        proc = subprocess.run([str(venv / "bin" / "morphorod"), *line.split()], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=600, env=env)
+        assert proc.returncode == code, (line, proc.stdout[-1000:], proc.stderr[-2000:])
+        if needs is not None:
+            assert proc.stderr.count("\n") == 1 and f"pip install '.[{needs}]'" in proc.stderr, \
+                (line, proc.stderr)
+        assert "Traceback" not in proc.stderr, (line, proc.stderr)
+        return proc
+
+    tiny = "--hours 1 --n-elements 6 --set time_step=900 --sample 120 --shapes 2"
+    install()
+    run("--version")
+    run("scenarios graviceptive --ros-params g.yaml")
+    run(f"simulate graviceptive {tiny} --out a", 2, needs="bag")
+    run(f"simulate graviceptive {tiny} --out a --no-bag", 2, needs="figures")
+    run(f"simulate graviceptive {tiny} --out a --no-bag --no-figures")
+    run("analyze a")
+    run("stability -k 1")
+    run("stability -k 1 --map m.png --x-range 0.05:0.07:2 --y-range 1e-5:1e-4:2", 2,
+        needs="sweep")
+    run("sweep graviceptive --grid length=0.06,0.07 --hours 1 --out s", 2, needs="sweep")
+    probe = "import morphorod_core as m; m.load_run('a').to_dataframe()"
+    proc = subprocess.run([str(venv / "bin" / "python"), "-c", probe], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 1 and "ImportError: exporting a run needs pandas: pip install " \
+        "'.[sweep]'" in proc.stderr
+
+    install("[sweep]")
+    run("stability -k 1 --map m.png --x-range 0.05:0.07:2 --y-range 1e-5:1e-4:2 --workers 1")
+    run("sweep graviceptive --grid length=0.06,0.07 --hours 1 --n-elements 6 --set "
+        "time_step=900 --out s --workers 1")
+    assert (tmp_path / "s" / "phase_diagram.png").exists()
+    run(f"simulate graviceptive {tiny} --out b", 2, needs="bag")
+    run(f"simulate graviceptive {tiny} --out b --no-bag")
+    subprocess.run([str(venv / "bin" / "python"), "-c", probe.replace("frame", "frame(); "
+                    "m.load_run('a').to_dataset")], cwd=tmp_path, check=True, timeout=300, env=env)
+
+    install("[bag]")
+    run(f"simulate graviceptive {tiny} --out c")
+    assert (tmp_path / "c" / "bag" / "metadata.yaml").exists()
+    assert (tmp_path / "c" / "tip_xy.png").exists()
