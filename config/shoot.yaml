@@ -37,7 +37,7 @@
     reduced_model: false
     # cross-section radius r (§3) [m]; [1e-06, 0.1]
     radius: 0.0005
-    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, norm <= 1e+150, not all zero; read-only
+    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, 1e-150 <= norm <= 1e+150; read-only
     base_direction: [0.0, 0.0, 1.0]
     # Young's modulus E0 of young tissue (§3) [Pa]; [1, 1e+12]
     youngs_modulus: 10000000.0
