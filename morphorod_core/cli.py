@@ -11,7 +11,11 @@
 
 ``--set`` takes parameter-table names (``morphorod_core/parameters.py``); values are numbers
 (``1e-3``), booleans (``true``/``false``), vectors (``0,1e-6,0``) or words (``linear``). Bad
-arguments give one line on stderr (``morphorod: error: ...``) and exit code 2, no traceback.
+arguments give one line on stderr (``morphorod: error: ...``) and exit code 2, no traceback;
+a missing optional package names its extra (``pip install '.[bag]'``). Ctrl-C or SIGTERM ends
+a command with one line and exit code 130, keeping what was computed (simulate writes the run
+so far, a sweep keeps its finished points). ``--out`` is new, empty, or a previous run of the
+same command (replaced with ``--overwrite``, a sweep resumed); other files are never touched.
 
 This module parses and runs the commands; the files are written by :mod:`.recording` (CSV,
 NPZ, JSON, the MCAP rosbag2, ROS params files) and the figures drawn by :mod:`.figures`. Heavy
@@ -286,6 +290,8 @@ def _build_parser() -> argparse.ArgumentParser:
     from . import __version__
     from .sweep import MAX_POINTS
 
+    MAX_MAP_POINTS = 1_000_000  # a map point is ~15 ms of CPU: about 4 CPU hours
+
     p = _Parser(prog=PROG, description="Scenarios of a growing plant shoot as a 3D "
                 "morphoelastic rod (docs/model.md §9): run, analyse, check linear stability.")
     p.add_argument("--version", action="version", version=f"{PROG} {__version__}")
@@ -350,6 +356,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="map y axis (default growth_rate = 1/τg in 1/s)")
     st.add_argument("--y-range", default="2e-6:2e-4:40", metavar="A:B:N",
                     help="y values, linearly spaced (default 2e-6:2e-4:40)")
+    st.add_argument("--max-points", type=_positive(int), default=MAX_MAP_POINTS, metavar="N",
+                    help=f"refuse a map of more than N points (default {MAX_MAP_POINTS})")
     _engine_arguments(st)
 
     sw = sub.add_parser("sweep", help="run a scenario over a parameter grid on Dask: "
@@ -629,7 +637,7 @@ def _range(text: str, what: str) -> np.ndarray:
     except (ValueError, IndexError):
         raise UsageError(f"{what}: expected A:B:N with A != B and N >= 2, got {text!r}") \
             from None
-    return np.linspace(a, b, n)
+    return a, b, n
 
 
 def _cmd_stability(args) -> int:
@@ -639,8 +647,13 @@ def _cmd_stability(args) -> int:
 
     params = _checked(S.scenario_params, args.scenario, **_overrides(args.set))
     if args.map:
-        xs = _range(args.x_range, "--x-range")
-        ys = _range(args.y_range, "--y-range")
+        (xa, xb, nx), (ya, yb, ny) = _range(args.x_range, "--x-range"), _range(args.y_range,
+                                                                             "--y-range")
+        if nx * ny > args.max_points:  # ~15 ms of CPU per point (sweep.MAP_MIN_CHUNK)
+            raise UsageError(f"the map has {nx * ny} points (about {nx * ny * 0.015 / 3600:.3g} "
+                             f"CPU hours), more than the limit of {args.max_points}; raise the "
+                             "limit (--max-points) to draw it")
+        xs, ys = np.linspace(xa, xb, nx), np.linspace(ya, yb, ny)
         for axis in (args.x, args.y):
             if axis not in stab.PSEUDO_PARAMETERS:
                 _checked(_spec, axis)

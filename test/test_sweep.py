@@ -416,6 +416,9 @@ def test_a_huge_grid_is_refused_before_anything_is_built(monkeypatch, capsys, tm
     with pytest.raises(sw.SweepError, match="the grid has 200000 points"):
         sw.sweep("graviceptive", {"length": range(200_000)}, 1.0)
     assert not (tmp_path / "o").exists()
+    assert cli.main(["stability", "--map", str(tmp_path / "m.png"), "--x-range",
+                     "0.02:0.07:100000", "--y-range", "1e-6:1e-4:100000"]) == 2
+    assert capsys.readouterr().err.startswith("morphorod: error: the map has 10000000000 points")
     cost = sw.estimate_cost(100, 48, 300, 8)
     assert cost["cpu_s"] == pytest.approx(100 * (0.5 + 576 * 2.5e-3)) and cost["points"] == 100
 
