@@ -833,18 +833,17 @@ def _cmd_sweep(args) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``morphorod`` console script; returns the exit code."""
     parser = _build_parser()
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv:  # bare `morphorod`: the usage line and where to look
+    if not list(sys.argv[1:] if argv is None else argv):  # bare `morphorod`: where to look
         print(parser.format_usage().strip(), file=sys.stderr)
         print(f"{PROG}: error: no command given; see `{PROG} --help`", file=sys.stderr)
         return 2
+    sigterm = _sigterm_as_interrupt()
     try:
-        with _sigterm_as_interrupt():
-            args = parser.parse_args(argv)
-            handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
-                       "analyze": _cmd_analyze, "stability": _cmd_stability,
-                       "sweep": _cmd_sweep}[args.command]
-            return handler(args)
+        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+        handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
+                   "analyze": _cmd_analyze, "stability": _cmd_stability,
+                   "sweep": _cmd_sweep}[args.command]
+        return handler(args)
     except UsageError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -862,24 +861,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
         return 1
+    finally:
+        sigterm()
 
 
-@contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """SIGTERM raises ``KeyboardInterrupt`` (in the main thread), as Ctrl-C does: a ``kill``
-    keeps the work done as an interrupt keeps it, and exits 130."""
+    """Make SIGTERM raise ``KeyboardInterrupt`` (in the main thread), as Ctrl-C does: a ``kill``
+    keeps the work done as an interrupt keeps it, and exits 130. Returns the undo."""
     if threading.current_thread() is not threading.main_thread():
-        yield
-        return
+        return lambda: None
 
     def interrupt(signum, frame):
         raise KeyboardInterrupt
 
     old = signal.signal(signal.SIGTERM, interrupt)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
+    return lambda: signal.signal(signal.SIGTERM, old)
 
 
 def _print_onset(label: str, compute, describe) -> None:
