@@ -628,7 +628,8 @@ def _cmd_analyze(args) -> int:
 # ------------------------------------------------------------------------------------------------
 # stability
 # ------------------------------------------------------------------------------------------------
-def _range(text: str, what: str) -> np.ndarray:
+def _range(text: str, what: str) -> tuple[float, float, int]:
+    """``A:B:N`` → ``(A, B, N)``, checked (the values are built once their number is known)."""
     parts = text.split(":")
     try:
         a, b, n = float(parts[0]), float(parts[1]), int(parts[2])
@@ -649,7 +650,7 @@ def _cmd_stability(args) -> int:
     if args.map:
         (xa, xb, nx), (ya, yb, ny) = _range(args.x_range, "--x-range"), _range(args.y_range,
                                                                              "--y-range")
-        if nx * ny > args.max_points:  # ~15 ms of CPU per point (sweep.MAP_MIN_CHUNK)
+        if nx * ny > args.max_points:  # ~15 ms of CPU per point (sweep.py, docs/sweeps.md)
             raise UsageError(f"the map has {nx * ny} points (about {nx * ny * 0.015 / 3600:.3g} "
                              f"CPU hours), more than the limit of {args.max_points}; raise the "
                              "limit (--max-points) to draw it")
