@@ -817,8 +817,8 @@ def _cmd_sweep(args) -> int:
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM: the finished points are in out/points
         bar.close()
         kept = len(list((out / "points").glob("*.json")))
-        print(f"{PROG}: interrupted: {kept} finished points kept in {out / 'points'} (the same "
-              f"command resumes)", file=sys.stderr)
+        print(f"{PROG}: interrupted: {kept} finished point{'s' * (kept != 1)} kept in "
+              f"{out / 'points'} (the same command resumes)", file=sys.stderr)
         return 130
     files = sweep.write_results(table, out, figure=not args.no_figure, log_axes=args.log)
     counts = table["status"].value_counts()

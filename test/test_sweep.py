@@ -381,7 +381,8 @@ def test_stopping_a_sweep_prints_one_line_and_keeps_the_finished_points(sig, gro
     assert len(lines) == 1 and lines[0].startswith("morphorod: interrupted: "), err
     assert "Traceback" not in err and "leaked" not in err and "KeyboardInterrupt" not in err
     kept = len(list((out / "points").glob("*.json")))
-    assert 1 <= kept < 40 and f"{kept} finished points kept in {out / 'points'}" in lines[0]
+    assert 1 <= kept < 40 and f"{kept} finished point{'s' * (kept != 1)} kept in " \
+        f"{out / 'points'} (the same command resumes)" in lines[0]
 
 
 @pytest.mark.parametrize("sig,group", [("SIGINT", True), ("SIGTERM", True)])
