@@ -41,7 +41,7 @@
     reduced_model: false
     # cross-section radius r (§3) [m]; [1e-06, 0.1]
     radius: 0.0005
-    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, norm <= 1e+150, not all zero; read-only
+    # direction of d3 at the clamped base, world frame (§2); 3 finite numbers, 1e-150 <= norm <= 1e+150; read-only
     base_direction: [0.0, 0.0, 1.0]
     # initial rest curvature u* = (u*1, u*2, u*3) of the whole shoot at t = 0, director frame (bending u*1, u*2; twist u*3): a hooked or pre-bent seedling; 0 = straight (§6) [1/m]; 3 finite numbers, norm <= 1000; read-only
     rest_curvature: [0.0, 0.0, 0.0]

@@ -33,3 +33,13 @@ class StateFileError(MorphorodError, ValueError):
         super().__init__(f"{path}: {reason}")
         self.path = path
         self.reason = reason
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """A run stopped by an interrupt (Ctrl-C, or SIGTERM turned into one by the CLI): still a
+    ``KeyboardInterrupt`` for whoever does not catch it, but ``record`` holds what was computed
+    (:func:`morphorod_core.scenarios.simulate`), so that the caller can keep it."""
+
+    def __init__(self, record):
+        super().__init__(record.stopped)
+        self.record = record

@@ -66,8 +66,9 @@ class Spec:
             return "any string"
         if self.kind == VECTOR3:
             top = _MAX_NORM if self.high is None else self.high
-            return (f"3 finite numbers, norm <= {_fmt(top)}"
-                    + (", not all zero" if self.nonzero else ""))
+            if self.nonzero:  # a direction: normalised, so its norm must not underflow
+                return f"3 finite numbers, {_MIN_NORM:g} <= norm <= {_fmt(top)}"
+            return f"3 finite numbers, norm <= {_fmt(top)}"
         if self.kind == BOOLS:
             return "list of true/false"
         if self.kind == FLOATS:
@@ -121,6 +122,9 @@ class Spec:
             if self.high is not None and norm > self.high:
                 raise ValueError(f"{where}: its norm must be <= {_fmt(self.high)} {self.unit}, "
                                  f"got {norm:g}")
+            if self.nonzero and norm < _MIN_NORM:
+                raise ValueError(f"{where}: its norm {norm:g} is too small to normalise (keep "
+                                 f"|v| >= {_MIN_NORM:g})")
             return vec
         if self.kind in (FLOATS, BOOLS):
             return self._validate_list(value, where)
@@ -188,6 +192,8 @@ class Spec:
 
 #: Largest accepted vector norm: squares and sums of components stay finite (no overflow).
 _MAX_NORM = 1e150
+#: Smallest norm of a direction (``nonzero``): its squared components must not underflow.
+_MIN_NORM = 1e-150
 
 
 def _subnormal(x: float) -> bool:

@@ -433,7 +433,7 @@ def check_state(d: dict, params: ShootParams) -> None:
     if any(k in d for k in _LAMPS):
         if not all(k in d for k in _LAMPS):
             raise ValueError("'lamps.positions', 'lamps.intensities' and 'lamps.on' go together")
-        from .phototropism import normalize_lamps
+        from .biology.phototropism import normalize_lamps
         normalize_lamps(d["lamps.positions"], d["lamps.intensities"], d["lamps.on"])
     if flag("has_prev"):
         for key in _PREV:
