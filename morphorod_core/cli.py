@@ -8,6 +8,7 @@
     morphorod analyze DIR [--from H] [--to H]  # tip-orbit metrics of a simulated run
     morphorod stability [NAME] [--set name=value ...] [--map FILE [--scheduler ADDR]]
     morphorod sweep NAME --grid name=A:B:N [--grid ...] --hours H --out DIR [--scheduler ADDR]
+    morphorod fit TRACK.csv --scenario NAME --free NAME=LOW:HIGH ... [--out DIR]  # docs/fitting.md
 
 ``--set`` takes parameter-table names (``morphorod_core/parameters.py``); values are numbers
 (``1e-3``), booleans (``true``/``false``), vectors (``0,1e-6,0``) or words (``linear``). Bad
@@ -269,6 +270,10 @@ def _build_parser() -> argparse.ArgumentParser:
                     "resumes from the points stored there)")
     sw.add_argument("--no-figure", action="store_true", help="do not write phase_diagram.png")
     _engine_arguments(sw)
+
+    from .cli_fit import add_fit_parser  # `morphorod fit` (docs/fitting.md)
+
+    add_fit_parser(sub, listed)
     return p
 
 
@@ -637,6 +642,12 @@ def _cmd_sweep(args) -> int:
     return 1 if "lost" in counts else 0
 
 
+def _cmd_fit(args) -> int:
+    from .cli_fit import fit_command
+
+    return fit_command(args)
+
+
 # ------------------------------------------------------------------------------------------------
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``morphorod`` console script; returns the exit code."""
@@ -645,7 +656,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
         handler = {"scenarios": _cmd_scenarios, "simulate": _cmd_simulate,
                    "analyze": _cmd_analyze, "stability": _cmd_stability,
-                   "sweep": _cmd_sweep}[args.command]
+                   "sweep": _cmd_sweep, "fit": _cmd_fit}[args.command]
         return handler(args)
     except UsageError as exc:
         print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)

@@ -14,7 +14,7 @@ import numpy as np
 from .parameters import HOUR, ShootParams
 
 __all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure",
-           "lamp_marks"]
+           "lamp_marks", "fit_figure"]
 
 #: The figures of `simulate`, in the order they are written.
 PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
@@ -415,3 +415,67 @@ def _zero_crossings_1d(x, y) -> list[float]:
     x, y = x[ok], y[ok]
     i = np.flatnonzero(np.sign(y[:-1]) * np.sign(y[1:]) < 0)
     return [float(x[k] - y[k] * (x[k + 1] - x[k]) / (y[k + 1] - y[k])) for k in i]
+
+
+def fit_figure(result, path) -> None:
+    """A fit (:func:`morphorod_core.fit.fit`): measured and fitted tips from above and over time,
+    and the misfit over the global design in the two most sensitive free parameters."""
+    plt = _pyplot()
+    track = result.track
+    t_h = track.t / HOUR
+    shift = result.time_shift_s or 0.0
+    keep = (result.model_t >= track.t[0] + shift - 1e-9) & (result.model_t <= track.t[-1]
+                                                             + shift + 1e-9)
+    mt = (result.model_t[keep] - shift) / HOUR
+    mp = result.model_tips[keep]
+    scale, unit = _length_unit(np.concatenate([track.positions[:, :2].ravel(), mp[:, :2].ravel()]))
+    fig, axes = plt.subplots(1, 3, figsize=(12.5, 3.9))
+    ax = axes[0]
+    ax.plot(track.positions[:, 0] * scale, track.positions[:, 1] * scale, ".", ms=2.5,
+            color="0.45", label="measured")
+    ax.plot(mp[:, 0] * scale, mp[:, 1] * scale, "-", color="C3", lw=1.0, label="fitted")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set(xlabel=f"x [{unit}]", ylabel=f"y [{unit}]", title="tip from above")
+    ax.legend(loc="best")
+    ax = axes[1]
+    axes_used = track.axes
+    for k in axes_used:
+        c = f"C{k}"
+        ax.plot(t_h, track.positions[:, k] * scale, ".", ms=2.0, color=c, alpha=0.6)
+        ax.plot(mt, mp[:, k] * scale, "-", color=c, lw=1.0, label="xyz"[k])
+    ax.set(xlabel="track time [h]", ylabel=f"tip [{unit}]",
+           title=f"over time: RMS misfit {result.rms_m * 1e3:.3g} mm")
+    ax.legend(loc="best", title="dots measured, lines fitted")
+    ax = axes[2]
+    glob = [r for r in result.points if r["stage"] == "global"]
+    names = sorted(result.sensitivity, key=lambda n: -result.sensitivity[n])
+    names = [n for n in names if n != "time_shift_s"][:2]
+    free = {f.name: f for f in result.free}
+    rms = np.array([r["rms_m"] for r in glob], float) * 1e3
+    ok = np.isfinite(rms)
+    if len(names) == 2:
+        x = np.array([r[names[0]] for r in glob], float)
+        y = np.array([r[names[1]] for r in glob], float)
+        sc = ax.scatter(x[ok], y[ok], c=np.log10(rms[ok]), cmap="viridis_r", s=30)
+        ax.scatter(x[~ok], y[~ok], marker="x", color="k", s=25, label="failed")
+        local = [r for r in result.points if r["stage"] == "local"]
+        ax.plot([r[names[0]] for r in local], [r[names[1]] for r in local], ".-", color="C3",
+                ms=3, lw=0.6, label="local polish")
+        ax.plot(result.best[names[0]], result.best[names[1]], "*", color="C3", ms=13,
+                mec="k", label="best")
+        fig.colorbar(sc, ax=ax, label="log10 RMS misfit [mm]")
+        ax.set(xlabel=_label(names[0]), ylabel=_label(names[1]))
+        for n, setter in ((names[0], ax.set_xscale), (names[1], ax.set_yscale)):
+            if free[n].log:
+                setter("log")
+        ax.legend(loc="best")
+    else:
+        x = np.array([r[names[0]] for r in glob], float)
+        ax.semilogy(x[ok], rms[ok], "o", ms=4)
+        ax.axvline(result.best[names[0]], color="C3", lw=1.0, label="best")
+        ax.set(xlabel=_label(names[0]), ylabel="RMS misfit [mm]")
+        if free[names[0]].log:
+            ax.set_xscale("log")
+        ax.legend(loc="best")
+    ax.set_title("misfit over the global design")
+    _save(plt, fig, Path(path).parent, Path(path).name)

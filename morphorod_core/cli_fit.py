@@ -1,0 +1,120 @@
+"""``morphorod fit``: the command line of :mod:`morphorod_core.fit` (docs/fitting.md).
+
+::
+
+    morphorod fit TRACK.csv --scenario NAME --free NAME=LOW:HIGH[:log] ... [--fixed NAME=VALUE]
+        [--hours H] [--out DIR] [--scheduler ADDR] [--workers N]
+
+Kept apart from :mod:`morphorod_core.cli` (which adds the sub-command from here) so that the
+fit's options live with the fit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["add_fit_parser", "fit_command"]
+
+
+def _free_help() -> str:
+    from .fit import DEFAULT_FREE
+
+    from .parameters import HOUR, MINUTE
+
+    def text(name, lo, hi):
+        if name.endswith(("_time", "period")):  # times also in minutes or hours, for reading
+            for u, k in (("h", HOUR), ("min", MINUTE)):
+                if hi >= 2 * k:
+                    return f"{name}={lo:g}:{hi:g} ({lo / k:g}-{hi / k:g} {u})"
+        return f"{name}={lo:g}:{hi:g}"
+
+    return ("free parameter with bounds in SI units, repeatable: NAME=LOW:HIGH, NAME=LOW:HIGH:log "
+            "(a log axis; automatic when HIGH/LOW >= 100), or a NAME alone for the suggested "
+            "bounds: " + ", ".join(text(n, *b) for n, b in DEFAULT_FREE.items()))
+
+
+def add_fit_parser(sub, listed: dict) -> None:
+    """Add ``fit`` to the ``morphorod`` sub-commands."""
+    from .cli import SET_HELP, _engine_arguments, _positive
+    from .fit import LOSSES
+
+    f = sub.add_parser("fit", help="fit a scenario's parameters to a measured tip track on "
+                       "Dask: fit.json, fit.csv, fit.png (docs/fitting.md)", **listed)
+    f.add_argument("track", metavar="TRACK", help="CSV t_s,x_m,y_m[,z_m] (columns in any common "
+                   "naming and unit, e.g. time_h, x_mm), or a `morphorod simulate` output DIR")
+    f.add_argument("--scenario", required=True, metavar="NAME", help="the model to fit (listed "
+                   "below): its parameters, perturbation and events")
+    f.add_argument("--free", action="append", required=True, metavar="NAME=LOW:HIGH[:log]",
+                   help=_free_help())
+    f.add_argument("--fixed", action="append", metavar="NAME=VALUE", help=SET_HELP.replace(
+        "override a parameter", "hold a parameter at a value"))
+    f.add_argument("--hours", type=_positive(float), help="fit the first H plant hours of the "
+                   "track (default: all of it)")
+    f.add_argument("--time-offset", type=float, default=0.0, metavar="S",
+                   help="seconds added to the track's times (its plant time 0 = the model's)")
+    f.add_argument("--time-shift", metavar="LOW:HIGH", help="also fit a time shift in [LOW, "
+                   "HIGH] s (model time = track time + shift)")
+    f.add_argument("--top-view", action="store_true", help="fit x and y only (the default "
+                   "when the track has no z)")
+    f.add_argument("--loss", default="linear", choices=LOSSES, help="least_squares loss "
+                   "(default linear; soft_l1 or huber for outliers)")
+    f.add_argument("--f-scale", type=_positive(float), metavar="M", help="noise scale of a "
+                   "robust loss in m (default 5e-4)")
+    f.add_argument("--design", default="sobol", choices=("sobol", "lhs"),
+                   help="global design (default sobol: scrambled Sobol points)")
+    f.add_argument("--global", dest="n_global", type=_positive(int), metavar="N",
+                   help="global design points (default 8 per free parameter)")
+    f.add_argument("--starts", type=_positive(int), default=2, metavar="K",
+                   help="local least-squares polishes from the best design points (default 2)")
+    f.add_argument("--max-nfev", type=_positive(int), default=30, metavar="N",
+                   help="evaluations per local polish (default 30)")
+    f.add_argument("--seed", type=int, default=0, help="seed of the design (default 0)")
+    f.add_argument("--n-elements", type=_positive(int), help="rod elements (default: the "
+                   "scenario's)")
+    f.add_argument("--out", metavar="DIR", help="write fit.json, fit.csv, fit.png here and keep "
+                   "every simulated point (a rerun resumes from them)")
+    f.add_argument("--no-figure", action="store_true", help="do not write fit.png")
+    _engine_arguments(f)
+
+
+def fit_command(args) -> int:
+    """Run ``morphorod fit``; bad input raises :class:`~morphorod_core.cli.UsageError`."""
+    from .cli import UsageError, _checked, _writable_dir, parse_assignment
+    from . import fit as F
+    from . import sweep
+
+    _checked(sweep.check_dependencies, "dask", "distributed")
+    track = _checked(F.read_track, args.track, time_offset=args.time_offset,
+                     top_view=args.top_view)
+    free = [_checked(F.parse_free, text) for text in args.free]
+    fixed = dict(_checked(parse_assignment, text) for text in (args.fixed or ()))
+    shift = None
+    if args.time_shift:
+        parts = args.time_shift.split(":")
+        try:
+            shift = (float(parts[0]), float(parts[1]))
+            if len(parts) != 2:
+                raise ValueError
+        except (ValueError, IndexError):
+            raise UsageError(f"--time-shift: expected LOW:HIGH in s, got {args.time_shift!r}") \
+                from None
+    out = None if args.out is None else Path(args.out)
+    if out is not None:
+        _writable_dir("--out", out)
+    bar = sweep.ProgressBar(args.progress or sys.stderr.isatty(), label="design points")
+    start = time.perf_counter()
+    result = _checked(F.fit, track, args.scenario, free, fixed=fixed, hours=args.hours,
+                      n_elements=args.n_elements, time_shift=shift, loss=args.loss,
+                      f_scale=args.f_scale, design=args.design, n_global=args.n_global,
+                      n_starts=args.starts, seed=args.seed, max_nfev=args.max_nfev,
+                      scheduler=args.scheduler, workers=args.workers, out=out, progress=bar,
+                      note=lambda text: print(text, file=sys.stderr))
+    print("\n".join(result.summary()))
+    if out is not None:
+        files = F.write_fit(result, out, figure=not args.no_figure)
+        print(f"wrote {', '.join(files)} to {out} ({time.perf_counter() - start:.1f} s)")
+    lost = sum(1 for r in result.points if r["status"] == "lost")
+    return 1 if lost else 0
