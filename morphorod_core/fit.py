@@ -107,6 +107,9 @@ class Track:
         if pos.shape[1] == 2:
             pos = np.column_stack([pos, np.full(t.size, np.nan)])
         top = bool(self.top_view) or bool(np.isnan(pos[:, 2]).any())
+        if top:  # a top view has no z (whatever was given)
+            pos = pos.copy()
+            pos[:, 2] = np.nan
         if t.size < 3:
             raise TrackError(f"{self._where}a track needs at least 3 samples, got {t.size}")
         if not np.isfinite(t).all() or not np.isfinite(pos[:, :2]).all():
@@ -795,13 +798,14 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
                 raise FitError(f"free parameter '{f.name}': {' '.join(str(exc).split())}") \
                     from None
     objective = _Objective(track, loss, f_scale, time_shift)
-    duration = objective.t_end + 1.0
     sample = float(params0["time_step"])
     period_low = (next((f.low for f in free if f.name == "oscillator.period"), None)
                   or params0["oscillator.period"])
     if params0["oscillator.sensitivity"] > 0 or any(f.name == "oscillator.sensitivity"
                                                      for f in free):
-        sample = min(sample, period_low / 16.0)
+        sample = min(sample, period_low / 16.0)  # a smooth interpolant of the loops
+    # whole sample intervals: the steps are those of a `simulate` run sampled the same way
+    duration = max(1, math.ceil(objective.t_end / sample - 1e-9)) * sample
     ev = _events(events, duration)
     p = len(free)
     shifted = time_shift is not None

@@ -30,11 +30,13 @@ def _write(tmp_path, text, name="track.csv"):
 def test_columns_in_common_namings_are_mapped_to_si(tmp_path, header, scale_t, scale_x):
     sep = ";" if ";" in header else "\t" if "\t" in header else ","
     lead = ["7"] if header.startswith("frame") else []
-    rows = [sep.join(lead + [f"{k}", f"{k + 1}", f"{2 * k}", f"{3 * k}"]) for k in range(4)]
+    mm = 1e-3 / scale_x  # 1 mm in the column's unit
+    rows = [sep.join(lead + [f"{k}", f"{(k + 1) * mm:g}", f"{2 * k * mm:g}", f"{3 * k * mm:g}"])
+            for k in range(4)]
     track = F.read_track(_write(tmp_path, "\n".join([header, *rows]) + "\n"))
     assert track.t == pytest.approx(np.arange(4) * scale_t)
-    assert track.positions[:, 0] == pytest.approx((np.arange(4) + 1) * scale_x)
-    assert track.positions[:, 2] == pytest.approx(3 * np.arange(4) * scale_x)
+    assert track.positions[:, 0] == pytest.approx((np.arange(4) + 1) * 1e-3)
+    assert track.positions[:, 2] == pytest.approx(3 * np.arange(4) * 1e-3)
     assert not track.top_view and track.axes == (0, 1, 2)
 
 
