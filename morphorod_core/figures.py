@@ -458,9 +458,10 @@ def fit_figure(result, path) -> None:
         y = np.array([r[names[1]] for r in glob], float)
         sc = ax.scatter(x[ok], y[ok], c=np.log10(rms[ok]), cmap="viridis_r", s=30)
         ax.scatter(x[~ok], y[~ok], marker="x", color="k", s=25, label="failed")
-        local = [r for r in result.points if r["stage"] == "local"]
-        ax.plot([r[names[0]] for r in local], [r[names[1]] for r in local], ".-", color="C3",
-                ms=3, lw=0.6, label="local polish")
+        for k in sorted({r["start"] for r in result.points if r["stage"] == "local"}):
+            local = [r for r in result.points if r["stage"] == "local" and r["start"] == k]
+            ax.plot([r[names[0]] for r in local], [r[names[1]] for r in local], ".-",
+                    color="C3", ms=3, lw=0.6, label=None if k else "local polish")
         ax.plot(result.best[names[0]], result.best[names[1]], "*", color="C3", ms=13,
                 mec="k", label="best")
         fig.colorbar(sc, ax=ax, label="log10 RMS misfit [mm]")
