@@ -744,8 +744,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         time_shift: tuple[float, float] | None = None, loss: str = "linear",
         f_scale: float | None = None, design: str = "sobol", n_global: int | None = None,
         n_starts: int = 2, seed: int = 0, diff_step: float = 1e-3, max_nfev: int = 30,
-        x_scale: float | str = 1.0, client=None, scheduler: str | None = None,
-        workers: int | None = None, out=None,
+        x_scale: float | str = 1.0, speculative: bool = True, client=None,
+        scheduler: str | None = None, workers: int | None = None, out=None,
         progress: Callable[[int, int], None] | None = None,
         note: Callable[[str], None] | None = None) -> FitResult:
     """Fit the ``free`` parameters of ``base`` (a scenario name with its events, or a
@@ -756,7 +756,9 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
     high)`` s of a fitted shift (model time = track time + shift). ``loss``/``f_scale``: see
     :data:`LOSSES`. ``design``: ``sobol`` or ``lhs``, ``n_global`` points (default 8 per free
     parameter, a power of 2 for Sobol); ``n_starts`` local polishes from the best of them, each
-    at most ``max_nfev`` evaluations with Jacobian steps ``diff_step`` on the unit axes.
+    at most ``max_nfev`` evaluations with Jacobian steps ``diff_step`` on the unit axes;
+    ``speculative``: simulate a trial point's Jacobian points with it, in parallel (one round of
+    tasks per accepted step instead of two; the probes of a rejected step are wasted).
     ``client``/``scheduler``/``workers``: the engine (:func:`morphorod_core.sweep.engine`;
     ``scheduler="synchronous"`` runs in this process without Dask). ``out``: the directory of
     the resumable point store. ``progress(done, total)`` over the global design; ``note(text)``
@@ -890,23 +892,23 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
 
         state = {"stage": "local", "start": 0}
 
-        def models_at(us: Sequence[np.ndarray], stage: str):
+        seen: set = set()  # (start, point): each point is one row of fit.csv per polish
+
+        def models_at(us: Sequence[np.ndarray], stages: Sequence[str]):
             results = evaluate(us)
             out_ = []
-            for u, (result, computed) in zip(us, results):
+            for u, stage, (result, computed) in zip(us, stages, results):
                 model = _Model(result) if result["status"] in ("ok", "stopped") else None
                 sh = shift_of(u)
                 r = objective.residuals(model, sh) if model is not None \
                     else np.full(objective.size, PENALTY_M)
-                record(stage, state["start"], u, result, computed, sh, r)
+                if (state["start"], u.tobytes()) not in seen:
+                    seen.add((state["start"], u.tobytes()))
+                    record(stage, state["start"], u, result, computed, sh, r)
                 out_.append((model, r))
             return out_
 
-        def fun(u):
-            return models_at([np.asarray(u, float)], state["stage"])[0][1]
-
-        def jac(u):
-            u = np.asarray(u, float)
+        def probes_of(u: np.ndarray):
             steps, probes = [], []
             for j in range(p):
                 h = diff_step if u[j] + diff_step <= 1.0 else -diff_step
@@ -914,7 +916,19 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
                 v[j] += h
                 steps.append(h)
                 probes.append(v)
-            evaluated = models_at([u, *probes], "jacobian")
+            return steps, probes
+
+        def fun(u):
+            u = np.asarray(u, float)
+            if speculative and state["stage"] == "local":  # the Jacobian's points alongside
+                probes = probes_of(u)[1]
+                return models_at([u, *probes], [state["stage"]] + ["jacobian"] * p)[0][1]
+            return models_at([u], [state["stage"]])[0][1]
+
+        def jac(u):
+            u = np.asarray(u, float)
+            steps, probes = probes_of(u)
+            evaluated = models_at([u, *probes], ["jacobian"] * (p + 1))
             (model0, r0), rest = evaluated[0], evaluated[1:]
             J = np.empty((r0.size, n_x))
             for j, (h, (_, rj)) in enumerate(zip(steps, rest)):
@@ -956,7 +970,7 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         # -- uncertainty and identifiability at the optimum -----------------------------------
         state.update(stage="final", start=-1)
         J = jac(x_best)
-        model_best, r = models_at([x_best], "final")[0]
+        model_best, r = models_at([x_best], ["final"])[0]
         stats = _uncertainty(free, x_best, J, r, objective, shifted, time_shift)
         computed, read_back = pts.computed, pts.read_back
 
@@ -967,8 +981,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
     options = {"hours": hours, "n_elements": n_el, "time_shift": list(time_shift) if shifted
                else None, "loss": loss, "f_scale_m": f_scale, "design": design,
                "n_global": int(len(u_design)), "n_starts": len(chosen), "seed": seed,
-               "diff_step": diff_step, "max_nfev": max_nfev, "sample_interval_s": sample,
-               "duration_s": duration}
+               "diff_step": diff_step, "max_nfev": max_nfev, "speculative": speculative,
+               "sample_interval_s": sample, "duration_s": duration}
     return FitResult(
         base=name, free=free, fixed={k: _json_default(v) if isinstance(v, tuple) else v
                                      for k, v in fixed.items()},

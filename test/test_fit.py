@@ -24,9 +24,9 @@ def client():
         yield c
 
 
-def _track(name, truth, hours, every, seed, fixed=(), top_view=False, sample=90.0):
+def _track(name, truth, hours, every, seed, fixed=(), top_view=False, sample=90.0, n=N):
     p = scenario_params(name, **dict(fixed), **truth)
-    rec = simulate(p, hours * HOUR, N, sample, hours * HOUR)
+    rec = simulate(p, hours * HOUR, n, sample, hours * HOUR)
     rec.scenario = name
     return F.track_from_record(rec, every, noise=NOISE, seed=seed, top_view=top_view)
 
@@ -106,7 +106,7 @@ SMALL = dict(fixed={"time_step": 600.0}, n_elements=6, n_global=4, n_starts=1, m
 @pytest.fixture(scope="module")
 def small_track():
     return _track("graviceptive", {"gravitropism.sensitivity": 0.8}, 3.0, 10 * MINUTE, 4,
-                  {"time_step": 600.0}, sample=600.0)
+                  {"time_step": 600.0}, sample=600.0, n=SMALL["n_elements"])
 
 
 def test_a_killed_fit_restarts_where_it_stopped(small_track, tmp_path):
@@ -179,15 +179,21 @@ def test_a_free_time_shift_is_found(small_track):
 
 
 def test_robust_loss_shrugs_off_outliers(small_track):
+    """Two 1 cm tracking glitches: least squares is pulled off the clean track's estimate,
+    soft_l1 (noise scale 0.5 mm) stays on it."""
+    free = {"gravitropism.sensitivity": (0.4, 1.6)}
+    options = {**SMALL, "max_nfev": 10}
+    clean = F.fit(small_track, "graviceptive", free, **options)
     bad = small_track.positions.copy()
-    bad[[3, 9], 0] += 0.01  # two 1 cm tracking glitches
+    bad[[3, 9], 0] += 0.01
     track = F.Track(small_track.t, bad)
-    plain = F.fit(track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6)},
-                  **{**SMALL, "max_nfev": 10})
-    robust = F.fit(track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6)},
-                   loss="soft_l1", f_scale=5e-4, **{**SMALL, "max_nfev": 10})
-    err = [abs(r.best["gravitropism.sensitivity"] - 0.8) for r in (plain, robust)]
-    assert err[1] < err[0] and err[1] < 0.01
+    plain = F.fit(track, "graviceptive", free, **options)
+    robust = F.fit(track, "graviceptive", free, loss="soft_l1", f_scale=5e-4, **options)
+    ref, s = clean.best["gravitropism.sensitivity"], clean.uncertainty["gravitropism.sensitivity"]
+    assert ref == pytest.approx(0.8, abs=3 * s)
+    assert abs(plain.best["gravitropism.sensitivity"] - ref) > 2 * s
+    assert abs(robust.best["gravitropism.sensitivity"] - ref) < s
+    assert plain.uncertainty["gravitropism.sensitivity"] > 5 * s  # the glitches inflate s
 
 
 def test_cli_fit_on_a_run_directory_writes_and_resumes(tmp_path, capsys):
