@@ -971,7 +971,7 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         state.update(stage="final", start=-1)
         J = jac(x_best)
         model_best, r = models_at([x_best], ["final"])[0]
-        stats = _uncertainty(free, x_best, J, r, objective, shifted, time_shift)
+        stats = _uncertainty(free, x_best, J, r, time_shift if shifted else None)
         computed, read_back = pts.computed, pts.read_back
 
     best = {f.name: f.value(float(x_best[j])) for j, f in enumerate(free)}
@@ -1005,10 +1005,12 @@ def _named(free, u, shift_of, shifted) -> dict:
     return d
 
 
-def _uncertainty(free, x, J, r, objective, shifted, time_shift) -> dict:
-    """1σ, correlations, identifiability from the Jacobian ``J`` (unit axes) at ``x``."""
+def _uncertainty(free, x, J, r, time_shift=None) -> dict:
+    """1σ, correlations, identifiability from the Jacobian ``J`` (unit axes; a last column for
+    the time shift over its range ``time_shift``, if given) and the residuals ``r`` at ``x``."""
     p = len(free)
     n_x = J.shape[1]
+    shifted = time_shift is not None
     names = [f.name for f in free] + (["time_shift_s"] if shifted else [])
     dof = max(1, r.size - n_x)
     s2 = float((r * r).sum() / dof)

@@ -11,6 +11,7 @@ shared: a load above the core count lengthens the wall time, the CPU figures say
 machine would do). Target (issue 19): under 2 minutes on 2 cores.
 
     ./dev py scripts/benchmark_fit.py              # about 1-2 minutes on an idle 2-core machine
+    ./dev py scripts/benchmark_fit.py --compare    # and without the speculative Jacobian
     ./dev py scripts/benchmark_fit.py --workers 4 --hours 12
 """
 
@@ -49,16 +50,35 @@ def _warm_worker() -> None:
     run_scenario("paper_constant", hours=1.0, n_elements=N_ELEMENTS)
 
 
+def _report(result, wall: float, workers: int, cpu_sim: float, speculative: bool) -> None:
+    glob = sum(1 for r in result.points if r["stage"] == "global" and r["computed"])
+    print(f"fit ({'speculative' if speculative else 'plain'} Jacobian): {wall:.1f} s wall on "
+          f"{workers} workers, {result.n_simulations} simulations ({glob} global design, "
+          f"{result.n_simulations - glob} local polish); ideal "
+          f"{result.n_simulations * cpu_sim / workers:.1f} s (simulations x CPU s / workers); "
+          "target < 120 s")
+    for line in result.summary():
+        print("  " + line)
+    for name, value in TRUTH.items():
+        best, s = result.best[name], result.uncertainty[name]
+        dev = (best - value) / s if s else float("nan")
+        print(f"  truth {name} = {value:g}: error {100 * (best - value) / value:+.2f} % "
+              f"({dev:+.2f} sigma)")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hours", type=float, default=24.0, help="track length (default 24 h)")
     ap.add_argument("--workers", type=int, default=2, help="local workers (default 2)")
     ap.add_argument("--global", dest="n_global", type=int, default=16)
     ap.add_argument("--starts", type=int, default=1)
+    ap.add_argument("--compare", action="store_true", help="also fit without the speculative "
+                    "Jacobian (each trial point alone, then its Jacobian points), same cluster")
     args = ap.parse_args()
 
     print(f"before: {_uptime()}")
     params = scenario_params("paper_constant", **FIXED, **TRUTH)
+    _warm_worker()  # this process too: the CPU time below is one steady simulation
     cpu = time.process_time()
     rec = simulate(params, args.hours * HOUR, N_ELEMENTS, FIXED["time_step"], args.hours * HOUR)
     cpu_sim = time.process_time() - cpu
@@ -69,22 +89,12 @@ def main() -> int:
           f"time step {FIXED['time_step']:g} s)")
     with sw.engine(workers=args.workers) as client:
         client.run(_warm_worker)  # imports and numba caches, outside the timed fit
-        start = time.perf_counter()
-        result = F.fit(track, "paper_constant", FREE, fixed=FIXED, n_elements=N_ELEMENTS,
-                       n_global=args.n_global, n_starts=args.starts, client=client)
-        wall = time.perf_counter() - start
-    glob = sum(1 for r in result.points if r["stage"] == "global" and r["computed"])
-    print(f"fit: {wall:.1f} s wall on {args.workers} workers, {result.n_simulations} "
-          f"simulations ({glob} global design, {result.n_simulations - glob} local polish); "
-          f"ideal {result.n_simulations * cpu_sim / args.workers:.1f} s "
-          f"(simulations x CPU s / workers); target < 120 s")
-    for line in result.summary():
-        print("  " + line)
-    for name, value in TRUTH.items():
-        best, s = result.best[name], result.uncertainty[name]
-        dev = (best - value) / s if s else float("nan")
-        print(f"  truth {name} = {value:g}: error {100 * (best - value) / value:+.2f} % "
-              f"({dev:+.2f} sigma)")
+        for speculative in (True, False) if args.compare else (True,):
+            start = time.perf_counter()
+            result = F.fit(track, "paper_constant", FREE, fixed=FIXED, n_elements=N_ELEMENTS,
+                           n_global=args.n_global, n_starts=args.starts, client=client,
+                           speculative=speculative)
+            _report(result, time.perf_counter() - start, args.workers, cpu_sim, speculative)
     print(f"after: {_uptime()}")
     return 0
 

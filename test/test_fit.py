@@ -159,7 +159,7 @@ def test_a_near_null_direction_names_the_parameters_it_mixes():
     a, c = rng.normal(size=200), rng.normal(size=200)
     J = np.column_stack([a, -2.0 * a * (1 + 1e-6 * rng.normal(size=200)), c]) * 1e-3
     r = rng.normal(0.0, 2e-4, 200)
-    stats = F._uncertainty(free, np.array([0.3, 0.4, 0.5]), J, r, None, False, None)
+    stats = F._uncertainty(free, np.array([0.3, 0.4, 0.5]), J, r)
     assert stats["identifiable"] == {"gravitropism.sensitivity": False,
                                      "proprioception.sensitivity": False, "length": True}
     assert any("gravitropism.sensitivity and proprioception.sensitivity: a near-null direction"
