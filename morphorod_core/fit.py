@@ -502,7 +502,7 @@ class _Points:
                     result = {"status": "lost", "error": "the task's worker was lost",
                               "t": [], "tips": []}
                 elif self.store is not None:
-                    sweep._save(self.store, key, {"fit_point": True}, result)
+                    sweep._save(self.store, key, todo[key], result)  # self-describing
                 self.cache[key] = result
                 fresh.add(key)
                 done[0] += 1

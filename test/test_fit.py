@@ -46,10 +46,16 @@ def test_gravitropic_flutter_two_free(client, tmp_path):
     truth = {"gravitropism.sensitivity": 0.8, "length": 0.075}
     fixed = {"time_step": 180.0}
     track = _track("graviceptive", truth, 4.0, 5 * MINUTE, 1, fixed, sample=180.0)
-    result = F.fit(track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6),
-                                           "length": (0.070, 0.080)},
-                   fixed=fixed, n_elements=N, n_global=16, client=client, out=tmp_path)
+    from distributed import get_task_stream
+
+    with get_task_stream(client) as stream:
+        result = F.fit(track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6),
+                                               "length": (0.070, 0.080)},
+                       fixed=fixed, n_elements=N, n_global=16, client=client, out=tmp_path)
     _recovered(result, truth)
+    # the design and the Jacobian points ran as tasks on both workers
+    tasks = [t for t in stream.data if str(t["key"]).startswith("morphorod-fit-")]
+    assert len(tasks) == result.n_simulations and len({t["worker"] for t in tasks}) == 2
     assert result.noise_m == pytest.approx(NOISE, rel=0.3)
     assert not result.warnings
     files = F.write_fit(result, tmp_path)
