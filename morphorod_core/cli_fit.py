@@ -24,11 +24,15 @@ def _free_help() -> str:
 
     from .parameters import HOUR, MINUTE
 
+    def readable(v):  # a duration in its natural unit, for reading the SI bounds
+        for unit, k in (("h", HOUR), ("min", MINUTE)):
+            if v >= k:
+                return f"{v / k:g} {unit}"
+        return f"{v:g} s"
+
     def text(name, lo, hi):
-        if name.endswith(("_time", "period")):  # times also in minutes or hours, for reading
-            for u, k in (("h", HOUR), ("min", MINUTE)):
-                if hi >= 2 * k:
-                    return f"{name}={lo:g}:{hi:g} ({lo / k:g}-{hi / k:g} {u})"
+        if name.endswith(("_time", "period")):
+            return f"{name}={lo:g}:{hi:g} ({readable(lo)} to {readable(hi)})"
         return f"{name}={lo:g}:{hi:g}"
 
     return ("free parameter with bounds in SI units, repeatable: NAME=LOW:HIGH, NAME=LOW:HIGH:log "
@@ -51,7 +55,7 @@ def add_fit_parser(sub, listed: dict) -> None:
                    help=_free_help())
     f.add_argument("--fixed", action="append", metavar="NAME=VALUE", help=SET_HELP.replace(
         "override a parameter", "hold a parameter at a value"))
-    f.add_argument("--hours", type=_positive(float), help="fit the first H plant hours of the "
+    f.add_argument("--hours", type=_positive(float), metavar="H", help="fit the first H plant hours of the "
                    "track (default: all of it)")
     f.add_argument("--time-offset", type=float, default=0.0, metavar="S",
                    help="seconds added to the track's times (its plant time 0 = the model's)")
@@ -72,7 +76,7 @@ def add_fit_parser(sub, listed: dict) -> None:
     f.add_argument("--max-nfev", type=_positive(int), default=30, metavar="N",
                    help="evaluations per local polish (default 30)")
     f.add_argument("--seed", type=int, default=0, help="seed of the design (default 0)")
-    f.add_argument("--n-elements", type=_positive(int), help="rod elements (default: the "
+    f.add_argument("--n-elements", type=_positive(int), metavar="N", help="rod elements (default: the "
                    "scenario's)")
     f.add_argument("--out", metavar="DIR", help="write fit.json, fit.csv, fit.png here and keep "
                    "every simulated point (a rerun resumes from them)")
