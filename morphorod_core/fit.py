@@ -808,40 +808,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         sample = min(sample, period_low / 16.0)  # a smooth interpolant of the loops
     # whole sample intervals: the steps are those of a `simulate` run sampled the same way
     duration = max(1, math.ceil(objective.t_end / sample - 1e-9)) * sample
-    ev = _events(events, duration)
-    p = len(free)
-    shifted = time_shift is not None
-    n_x = p + int(shifted)
-
-    def task_of(u: np.ndarray) -> dict | None:
-        try:
-            q = params0
-            for f, ui in zip(free, u[:p]):
-                q = _set(q, f.name, f.value(float(np.clip(ui, 0.0, 1.0))))
-        except ValueError:
-            return None
-        return {"params": {k: _json_default(v) if isinstance(v, tuple) else v
-                           for k, v in q.items()},
-                "duration": duration, "n_elements": n_el, "sample_interval": sample,
-                "events": ev}
-
-    def shift_of(u) -> float:
-        return time_shift[0] + float(u[p]) * (time_shift[1] - time_shift[0]) if shifted else 0.0
-
-    rows: list[dict] = []
-
-    def record(stage: str, start: int, u, result, computed: bool, shift: float, r) -> None:
-        row = {"stage": stage, "start": start}
-        row.update({f.name: f.value(float(np.clip(ui, 0, 1))) for f, ui in zip(free, u[:p])})
-        if shifted:
-            row["time_shift_s"] = shift
-        row.update(rms_m=objective.rms(r) if result["status"] == "ok" else math.nan,
-                   cost=objective.cost(r) if result["status"] == "ok" else math.nan,
-                   status=result["status"], computed=computed,
-                   error=" ".join(str(result.get("error", "")).split()))
-        rows.append(row)
-
-    invalid = {"status": "invalid", "error": "parameters rejected", "t": [], "tips": []}
+    common = {"duration": duration, "n_elements": n_el, "sample_interval": sample,
+              "events": _events(events, duration)}
     store = None
     if out is not None:
         store = Path(out) / "points"
@@ -851,158 +819,210 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
             raise FitError(f"{out}: cannot create the point store ({exc.strerror})") from None
 
     with contextlib.ExitStack() as stack:
-        pts = _Points(stack, client, scheduler, workers, store)
-
-        def evaluate(us: Sequence[np.ndarray], progress_=None):
-            tasks = [task_of(u) for u in us]
-            valid = [t for t in tasks if t is not None]
-            got = iter(pts.run(valid, progress_)) if valid else iter(())
-            return [(invalid, False) if t is None else next(got) for t in tasks]
-
-        # -- global stage: one batch over a scrambled Sobol / Latin-hypercube design ----------
-        from scipy.stats import qmc
-
-        n = n_global or max(8, 8 * p)
-        if design == "sobol":
-            m = max(1, math.ceil(math.log2(n)))
-            u_design = qmc.Sobol(d=p, scramble=True, seed=seed).random_base2(m)
-        else:
-            u_design = qmc.LatinHypercube(d=p, seed=seed).random(n)
-        design_results = evaluate(list(u_design), progress)
-        global_rows = []
-        for u, (result, computed) in zip(u_design, design_results):
-            model = _Model(result) if result["status"] == "ok" else None
-            s = objective.best_shift(model) if model is not None else 0.0
-            r = objective.residuals(model, s) if model is not None \
-                else np.full(objective.size, PENALTY_M)
-            record("global", -1, u, result, computed, s, r)
-            uu = np.append(u, (s - time_shift[0]) / (time_shift[1] - time_shift[0])) \
-                if shifted else np.array(u)
-            global_rows.append((objective.cost(r) if model is not None and
-                                model.covers(objective.t_end) else math.inf, uu))
-        order = sorted(range(len(global_rows)), key=lambda i: global_rows[i][0])
-        finite = [i for i in order if math.isfinite(global_rows[i][0])]
-        if not finite:
-            errors = sorted({r["error"] for r in rows if r["error"]})
-            raise FitError(f"no point of the global design could be simulated over the track "
-                           f"({'; '.join(errors[:2]) or 'every run stopped early'})")
-
-        # -- local stage: least_squares from the best design points ----------------------------
-        from scipy.optimize import least_squares
-
-        state = {"stage": "local", "start": 0}
-
-        seen: set = set()  # (start, point): each point is one row of fit.csv per polish
-
-        def models_at(us: Sequence[np.ndarray], stages: Sequence[str]):
-            results = evaluate(us)
-            out_ = []
-            for u, stage, (result, computed) in zip(us, stages, results):
-                model = _Model(result) if result["status"] in ("ok", "stopped") else None
-                sh = shift_of(u)
-                r = objective.residuals(model, sh) if model is not None \
-                    else np.full(objective.size, PENALTY_M)
-                if (state["start"], u.tobytes()) not in seen:
-                    seen.add((state["start"], u.tobytes()))
-                    record(stage, state["start"], u, result, computed, sh, r)
-                out_.append((model, r))
-            return out_
-
-        def probes_of(u: np.ndarray):
-            steps, probes = [], []
-            for j in range(p):
-                h = diff_step if u[j] + diff_step <= 1.0 else -diff_step
-                v = u.copy()
-                v[j] += h
-                steps.append(h)
-                probes.append(v)
-            return steps, probes
-
-        def fun(u):
-            u = np.asarray(u, float)
-            if speculative and state["stage"] == "local":  # the Jacobian's points alongside
-                probes = probes_of(u)[1]
-                return models_at([u, *probes], [state["stage"]] + ["jacobian"] * p)[0][1]
-            return models_at([u], [state["stage"]])[0][1]
-
-        def jac(u):
-            u = np.asarray(u, float)
-            steps, probes = probes_of(u)
-            evaluated = models_at([u, *probes], ["jacobian"] * (p + 1))
-            (model0, r0), rest = evaluated[0], evaluated[1:]
-            J = np.empty((r0.size, n_x))
-            for j, (h, (_, rj)) in enumerate(zip(steps, rest)):
-                J[:, j] = (rj - r0) / h
-            if shifted:
-                J[:, p] = (objective.shift_column(model0, shift_of(u))
-                           * (time_shift[1] - time_shift[0])) if model0 is not None else 0.0
-            return J
-
-        starts, results = [], []
-        chosen: list[np.ndarray] = []
-        for i in finite:
-            u0 = global_rows[i][1]
-            if any(np.max(np.abs(u0 - c)) < 0.05 for c in chosen):
-                continue
-            chosen.append(u0)
+        run = _Run(free, params0, common, objective,
+                   _Points(stack, client, scheduler, workers, store), diff_step, speculative)
+        ranked = run.design(design, n_global or max(8, 8 * len(free)), seed, progress)
+        chosen: list[np.ndarray] = []  # the best design points, 5 % of the cube apart
+        for _, u0 in ranked:
+            if not any(np.max(np.abs(u0 - c)) < 0.05 for c in chosen):
+                chosen.append(u0)
             if len(chosen) >= max(1, int(n_starts)):
                 break
+        starts = []
         for k, u0 in enumerate(chosen):
-            state.update(stage="local", start=k)
-            res = least_squares(fun, u0, jac=jac, bounds=(0.0, 1.0), method="trf", loss=loss,
-                                f_scale=f_scale, x_scale=x_scale, max_nfev=max_nfev,
-                                xtol=1e-6, ftol=1e-8, gtol=1e-8)
-            r = fun(res.x)
-            c = objective.cost(r)
-            starts.append({"start": k, "from": _named(free, u0, shift_of, shifted),
-                           "to": _named(free, res.x, shift_of, shifted), "cost": c,
-                           "rms_m": objective.rms(r), "nfev": int(res.nfev),
-                           "njev": int(res.njev or 0), "status": int(res.status),
-                           "message": str(res.message)})
-            results.append((c, res.x))
+            starts.append(run.polish(k, u0, loss, f_scale, x_scale, max_nfev))
             if note:
-                note(f"local polish {k + 1}/{len(chosen)}: RMS {objective.rms(r) * 1e3:.4g} mm "
-                     f"after {res.nfev} evaluations ({pts.computed} simulations so far)")
-        c_best, x_best = min(results, key=lambda cx: cx[0])
-        if global_rows[order[0]][0] < c_best:  # the polish never loses the design's best
-            c_best, x_best = global_rows[order[0]][0], global_rows[order[0]][1]
-
-        # -- uncertainty and identifiability at the optimum -----------------------------------
-        state.update(stage="final", start=-1)
-        J = jac(x_best)
-        model_best, r = models_at([x_best], ["final"])[0]
-        stats = _uncertainty(free, x_best, J, r, time_shift if shifted else None)
-        computed, read_back = pts.computed, pts.read_back
+                note(f"local polish {k + 1}/{len(chosen)}: RMS {starts[-1]['rms_m'] * 1e3:.4g} "
+                     f"mm after {starts[-1]['nfev']} evaluations ({run.points.computed} "
+                     "simulations so far)")
+        c_best, x_best = min(((st["cost"], st["x"]) for st in starts), key=lambda cx: cx[0])
+        if ranked[0][0] < c_best:  # the polish never loses the design's best
+            c_best, x_best = ranked[0]
+        J = run.jacobian(x_best, start=-1)  # uncertainty and identifiability at the optimum
+        model_best, r = run.evaluate([x_best], ["final"], -1)[0]
+        stats = _uncertainty(free, x_best, J, r, time_shift)
 
     best = {f.name: f.value(float(x_best[j])) for j, f in enumerate(free)}
     full = params0
     for f in free:
         full = _set(full, f.name, best[f.name])
-    options = {"hours": hours, "n_elements": n_el, "time_shift": list(time_shift) if shifted
-               else None, "loss": loss, "f_scale_m": f_scale, "design": design,
-               "n_global": int(len(u_design)), "n_starts": len(chosen), "seed": seed,
+    options = {"hours": hours, "n_elements": n_el, "time_shift": None if time_shift is None
+               else list(time_shift), "loss": loss, "f_scale_m": f_scale, "design": design,
+               "n_global": run.n_design, "n_starts": len(chosen), "seed": seed,
                "diff_step": diff_step, "max_nfev": max_nfev, "speculative": speculative,
                "sample_interval_s": sample, "duration_s": duration}
+    for st in starts:
+        del st["x"]
     return FitResult(
         base=name, free=free, fixed={k: _json_default(v) if isinstance(v, tuple) else v
                                      for k, v in fixed.items()},
         best=best, uncertainty=stats["sigma"], correlation=stats["correlation"],
         rms_m=objective.rms(r), noise_m=stats["noise"], cost=objective.cost(r),
-        time_shift_s=shift_of(x_best) if shifted else None,
+        time_shift_s=None if time_shift is None else run.shift(x_best),
         time_shift_sigma_s=stats["shift_sigma"], identifiable=stats["identifiable"],
         warnings=stats["warnings"], sensitivity=stats["sensitivity"],
-        singular_values=stats["singular_values"], n_simulations=computed,
-        n_read_back=read_back, n_points=len(rows), wall_s=time.perf_counter() - started,
-        options=options, starts=starts, points=rows, track=track,
-        model_t=None if model_best is None else model_best.t,
+        singular_values=stats["singular_values"], n_simulations=run.points.computed,
+        n_read_back=run.points.read_back, n_points=len(run.rows),
+        wall_s=time.perf_counter() - started, options=options, starts=starts, points=run.rows,
+        track=track, model_t=None if model_best is None else model_best.t,
         model_tips=None if model_best is None else model_best.tips, params=full)
 
 
-def _named(free, u, shift_of, shifted) -> dict:
-    d = {f.name: f.value(float(np.clip(u[j], 0, 1))) for j, f in enumerate(free)}
-    if shifted:
-        d["time_shift_s"] = shift_of(u)
-    return d
+class _Run:
+    """One fit in progress: points of the unit cube to simulation tasks, residuals and
+    Jacobians, the global design and the local polishes, and the rows of ``fit.csv`` (one per
+    point and stage: the design, each polish, the final check)."""
+
+    INVALID = {"status": "invalid", "error": "parameters rejected", "t": [], "tips": []}
+
+    def __init__(self, free, params0, common, objective: _Objective, points: _Points,
+                 diff_step: float, speculative: bool):
+        self.free, self.params0, self.common = free, params0, common
+        self.objective, self.points = objective, points
+        self.diff_step, self.speculative = diff_step, speculative
+        self.p = len(free)
+        self.shift_range = objective.shift
+        self.n_x = self.p + int(self.shift_range is not None)
+        self.rows: list[dict] = []
+        self.n_design = 0
+        self._seen: set = set()
+
+    # points ------------------------------------------------------------------------------------
+    def task(self, u: np.ndarray) -> dict | None:
+        """The simulation of unit point ``u``; ``None`` if its parameters are rejected."""
+        try:
+            q = self.params0
+            for f, ui in zip(self.free, u[:self.p]):
+                q = _set(q, f.name, f.value(float(np.clip(ui, 0.0, 1.0))))
+        except ValueError:
+            return None
+        return {"params": {k: _json_default(v) if isinstance(v, tuple) else v
+                           for k, v in q.items()}, **self.common}
+
+    def shift(self, u) -> float:
+        if self.shift_range is None:
+            return 0.0
+        lo, hi = self.shift_range
+        return lo + float(u[self.p]) * (hi - lo)
+
+    def _results(self, us, progress=None):
+        tasks = [self.task(u) for u in us]
+        got = iter(self.points.run([t for t in tasks if t is not None], progress))
+        return [(self.INVALID, False) if t is None else next(got) for t in tasks]
+
+    def _record(self, stage: str, start: int, u, result, computed: bool, r) -> None:
+        if (start, u.tobytes()) in self._seen:
+            return
+        self._seen.add((start, u.tobytes()))
+        ok = result["status"] == "ok"
+        row = {"stage": stage, "start": start}
+        row.update({f.name: f.value(float(np.clip(ui, 0, 1)))
+                    for f, ui in zip(self.free, u[:self.p])})
+        if self.shift_range is not None:
+            row["time_shift_s"] = self.shift(u)
+        row.update(rms_m=self.objective.rms(r) if ok else math.nan,
+                   cost=self.objective.cost(r) if ok else math.nan, status=result["status"],
+                   computed=computed, error=" ".join(str(result.get("error", "")).split()))
+        self.rows.append(row)
+
+    def evaluate(self, us: Sequence[np.ndarray], stages: Sequence[str], start: int):
+        """``[(model or None, residuals), ...]`` of the unit points ``us`` (with their shifts),
+        simulated as one batch."""
+        out = []
+        for u, stage, (result, computed) in zip(us, stages, self._results(us)):
+            model = _Model(result) if result["status"] in ("ok", "stopped") else None
+            r = self.objective.residuals(model, self.shift(u)) if model is not None \
+                else np.full(self.objective.size, PENALTY_M)
+            self._record(stage, start, u, result, computed, r)
+            out.append((model, r))
+        return out
+
+    # the global stage ---------------------------------------------------------------------------
+    def design(self, kind: str, n: int, seed: int, progress) -> list[tuple[float, np.ndarray]]:
+        """Simulate a scrambled Sobol (``kind="sobol"``, ``n`` rounded up to a power of 2) or
+        Latin-hypercube design as one batch; ``[(cost, u), ...]`` of the points that cover the
+        track, best first (with a free shift, each point's best shift appended to ``u``)."""
+        from scipy.stats import qmc
+
+        if kind == "sobol":
+            m = max(1, math.ceil(math.log2(n)))
+            u_design = qmc.Sobol(d=self.p, scramble=True, seed=seed).random_base2(m)
+        else:
+            u_design = qmc.LatinHypercube(d=self.p, seed=seed).random(n)
+        self.n_design = len(u_design)
+        ranked = []
+        for u, (result, computed) in zip(u_design, self._results(list(u_design), progress)):
+            model = _Model(result) if result["status"] == "ok" else None
+            covered = model is not None and model.covers(self.objective.t_end)
+            s = self.objective.best_shift(model) if covered else 0.0
+            if self.shift_range is not None:
+                lo, hi = self.shift_range
+                u = np.append(u, (s - lo) / (hi - lo))
+            r = self.objective.residuals(model, s) if covered \
+                else np.full(self.objective.size, PENALTY_M)
+            self._record("global", -1, u, result, computed, r)
+            if covered:
+                ranked.append((self.objective.cost(r), u))
+        if not ranked:
+            errors = sorted({row["error"] for row in self.rows if row["error"]})
+            raise FitError(f"no point of the global design could be simulated over the track "
+                           f"({'; '.join(errors[:2]) or 'every run stopped early'})")
+        return sorted(ranked, key=lambda cu: cu[0])
+
+    # the local stage ----------------------------------------------------------------------------
+    def _probes(self, u: np.ndarray):
+        """Forward-difference points of the free parameters (backward at the upper bound)."""
+        steps, probes = [], []
+        for j in range(self.p):
+            h = self.diff_step if u[j] + self.diff_step <= 1.0 else -self.diff_step
+            v = u.copy()
+            v[j] += h
+            steps.append(h)
+            probes.append(v)
+        return steps, probes
+
+    def residuals(self, u, start: int) -> np.ndarray:
+        u = np.asarray(u, float)
+        if self.speculative:  # the Jacobian's points alongside, in the same batch
+            probes = self._probes(u)[1]
+            return self.evaluate([u, *probes], ["local"] + ["jacobian"] * self.p, start)[0][1]
+        return self.evaluate([u], ["local"], start)[0][1]
+
+    def jacobian(self, u, start: int) -> np.ndarray:
+        """d residuals / d u: the free parameters' columns from parallel simulations, the
+        shift's from the model's tip velocity."""
+        u = np.asarray(u, float)
+        steps, probes = self._probes(u)
+        (model0, r0), *rest = self.evaluate([u, *probes], ["jacobian"] * (self.p + 1), start)
+        J = np.empty((r0.size, self.n_x))
+        for j, (h, (_, rj)) in enumerate(zip(steps, rest)):
+            J[:, j] = (rj - r0) / h
+        if self.shift_range is not None:
+            lo, hi = self.shift_range
+            J[:, self.p] = 0.0 if model0 is None else \
+                self.objective.shift_column(model0, self.shift(u)) * (hi - lo)
+        return J
+
+    def polish(self, k: int, u0: np.ndarray, loss: str, f_scale: float, x_scale,
+               max_nfev: int) -> dict:
+        """``least_squares`` from ``u0`` on the unit cube; a summary with the end point ``x``."""
+        from scipy.optimize import least_squares
+
+        res = least_squares(lambda u: self.residuals(u, k), u0,
+                            jac=lambda u: self.jacobian(u, k), bounds=(0.0, 1.0),
+                            method="trf", loss=loss, f_scale=f_scale, x_scale=x_scale,
+                            max_nfev=max_nfev, xtol=1e-6, ftol=1e-8, gtol=1e-8)
+        r = self.residuals(res.x, k)
+        return {"start": k, "from": self.named(u0), "to": self.named(res.x),
+                "cost": self.objective.cost(r), "rms_m": self.objective.rms(r),
+                "nfev": int(res.nfev), "njev": int(res.njev or 0), "status": int(res.status),
+                "message": str(res.message), "x": res.x}
+
+    def named(self, u) -> dict:
+        d = {f.name: f.value(float(np.clip(u[j], 0, 1))) for j, f in enumerate(self.free)}
+        if self.shift_range is not None:
+            d["time_shift_s"] = self.shift(u)
+        return d
 
 
 def _uncertainty(free, x, J, r, time_shift=None) -> dict:
