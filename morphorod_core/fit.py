@@ -758,8 +758,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
     parameter, a power of 2 for Sobol); ``n_starts`` local polishes from the best of them, each
     at most ``max_nfev`` evaluations with Jacobian steps ``diff_step`` on the unit axes;
     ``speculative``: simulate a trial point's Jacobian points with it, in parallel (one round of
-    tasks per accepted step instead of two; the probes of a rejected step are wasted).
-    ``client``/``scheduler``/``workers``: the engine (:func:`morphorod_core.sweep.engine`;
+    tasks per accepted step instead of two; the probes of a rejected step are wasted);
+    ``x_scale``: ``least_squares``' scale of the unit axes. ``client``/``scheduler``/``workers``: the engine (:func:`morphorod_core.sweep.engine`;
     ``scheduler="synchronous"`` runs in this process without Dask). ``out``: the directory of
     the resumable point store. ``progress(done, total)`` over the global design; ``note(text)``
     after each local polish. :class:`FitError` (a ``ValueError``) for bad input.
@@ -788,6 +788,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
             raise FitError(f"time shift range must be LOW < HIGH (s), got {lo:g}:{hi:g}")
         time_shift = (lo, hi)
+    if not (isinstance(max_nfev, int) and max_nfev >= 1):
+        raise FitError(f"max_nfev must be a positive integer, got {max_nfev!r}")
     if not (0 < diff_step < 0.5):
         raise FitError(f"diff_step must be in (0, 0.5) of the unit axis, got {diff_step!r}")
     params0, events, n0, name = _base(base, fixed)
