@@ -218,3 +218,21 @@ def test_cli_fit_on_a_run_directory_writes_and_resumes(tmp_path, capsys):
     assert data["track"]["source"].endswith("tip.csv") and data["best"]
     assert cli.main(args) == 0
     assert "0 simulations (" in capsys.readouterr().out
+
+
+def test_hours_fits_the_first_hours_and_bad_options_are_one_line(small_track):
+    result = F.fit(small_track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6)},
+                   hours=2.0, **{**SMALL, "max_nfev": 2})
+    assert result.track.t[-1] == 2 * HOUR and result.to_dict()["track"]["samples"] == 13
+    assert result.options["duration_s"] == 2 * HOUR  # the simulations stop there too
+    free = {"length": (0.07, 0.08)}
+    for kwargs, message in [({"loss": "l3"}, "unknown loss 'l3'"),
+                            ({"f_scale": -1.0}, "f_scale must be a positive length"),
+                            ({"time_shift": (5.0, 1.0)}, "LOW < HIGH"),
+                            ({"max_nfev": 0}, "max_nfev must be a positive integer"),
+                            ({"fixed": {"length": 0.07}}, "both free and fixed"),
+                            ({"design": "grid"}, "unknown design 'grid'")]:
+        with pytest.raises(F.FitError, match=message):
+            F.fit(small_track, "graviceptive", free, **{**SMALL, **kwargs})
+    with pytest.raises(F.FitError, match="youngs_modulus"):  # a corner breaks E0 <= E1
+        F.fit(small_track, "graviceptive", {"youngs_modulus": (1e6, 5e9)}, **SMALL)
