@@ -254,13 +254,19 @@ def read_track(source, *, time_offset: float = 0.0, top_view: bool = False) -> T
             except ValueError:
                 raise TrackError(f"{path}: line {lineno}, column '{header[j]}': not a number: "
                                  f"{cell!r}") from None
-        if any(math.isnan(v) for v in values[:3]) or (use_z and math.isnan(values[3])):
+        if any(math.isnan(v) for v in values[:3]):
             dropped += 1
             continue
         t.append(values[0] + float(time_offset))
         pos.append(values[1:] if use_z else values[1:] + [math.nan])
-    return Track(np.array(t), np.array(pos).reshape(-1, 3), top_view=not use_z,
-                 source=str(path), dropped=dropped)
+    t_arr, p_arr = np.array(t), np.array(pos).reshape(-1, 3)
+    if use_z and np.isnan(p_arr[:, 2]).all():  # an empty z column: a top view
+        use_z = False
+    elif use_z:  # a 3D track: rows without z are drop-outs too
+        keep = ~np.isnan(p_arr[:, 2])
+        dropped += int((~keep).sum())
+        t_arr, p_arr = t_arr[keep], p_arr[keep]
+    return Track(t_arr, p_arr, top_view=not use_z, source=str(path), dropped=dropped)
 
 
 def track_from_record(record, interval: float, noise: float = 0.0, seed: int = 0,

@@ -50,6 +50,11 @@ def test_top_view_offset_comments_and_dropouts(tmp_path):
     with_z = F.read_track(_write(tmp_path, "t,x,y,z\n0,0,0,1\n1,0,0,1\n2,0,0,1\n", "z.csv"),
                           top_view=True)
     assert with_z.top_view and np.isnan(with_z.positions[:, 2]).all()
+    empty_z = F.read_track(_write(tmp_path, "t,x,y,z\n0,0,0,\n1,0,0,\n2,0,0,\n", "e.csv"))
+    assert empty_z.top_view and empty_z.t.size == 3 and empty_z.dropped == 0
+    some_z = F.read_track(_write(tmp_path, "t,x,y,z\n0,0,0,1\n1,0,0,\n2,0,0,1\n3,0,0,1\n",
+                                 "s.csv"))
+    assert not some_z.top_view and some_z.t.tolist() == [0, 2, 3] and some_z.dropped == 1
 
 
 def test_a_morphorod_run_directory_is_a_track(tmp_path):
