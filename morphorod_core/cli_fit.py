@@ -76,6 +76,9 @@ def add_fit_parser(sub, listed: dict) -> None:
     f.add_argument("--max-nfev", type=_positive(int), default=30, metavar="N",
                    help="evaluations per local polish (default 30)")
     f.add_argument("--seed", type=int, default=0, help="seed of the design (default 0)")
+    f.add_argument("--profile", action="store_true", help="also re-fit with each parameter "
+                   "held at its optimum +-2 sigma: checks the linearised uncertainty (2 small "
+                   "fits per parameter)")
     f.add_argument("--n-elements", type=_positive(int), metavar="N", help="rod elements (default: the "
                    "scenario's)")
     f.add_argument("--out", metavar="DIR", help="write fit.json, fit.csv, fit.png here and keep "
@@ -114,6 +117,7 @@ def fit_command(args) -> int:
                       n_elements=args.n_elements, time_shift=shift, loss=args.loss,
                       f_scale=args.f_scale, design=args.design, n_global=args.n_global,
                       n_starts=args.starts, seed=args.seed, max_nfev=args.max_nfev,
+                      profile=args.profile,
                       scheduler=args.scheduler, workers=args.workers, out=out, progress=bar,
                       note=lambda text: print(text, file=sys.stderr))
     print("\n".join(result.summary()))

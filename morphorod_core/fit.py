@@ -72,6 +72,8 @@ MAX_RELATIVE_UNCERTAINTY = 0.5
 #: a near-null direction; parameters with a component of at least NULL_COMPONENT are named.
 NULL_RATIO = 1e-3
 NULL_COMPONENT = 0.3
+#: A profile's misfit rise at ±2σ outside this range of the linearised one is reported.
+PROFILE_RANGE = (0.5, 2.0)
 #: Bumped when the simulated record changes, so that stored points from older code are redone.
 POINT_VERSION = 1
 
@@ -649,6 +651,7 @@ class FitResult:
     model_t: np.ndarray | None = field(repr=False, default=None)
     model_tips: np.ndarray | None = field(repr=False, default=None)
     params: ShootParams | None = field(repr=False, default=None)
+    profile: dict | None = None  # free parameter -> {minus, plus: {value, ratio}} (profile=True)
 
     def to_dict(self) -> dict:
         tr = self.track
@@ -669,7 +672,7 @@ class FitResult:
             "sensitivity": self.sensitivity, "singular_values": self.singular_values,
             "n_simulations": self.n_simulations, "n_read_back": self.n_read_back,
             "n_points": self.n_points, "wall_s": self.wall_s, "options": self.options,
-            "starts": self.starts,
+            "starts": self.starts, "profile": self.profile,
             "track": None if tr is None else {
                 "source": tr.source, "samples": int(tr.t.size), "t0_s": float(tr.t[0]),
                 "t1_s": float(tr.t[-1]), "top_view": tr.top_view, "dropped_rows": tr.dropped},
@@ -689,6 +692,11 @@ class FitResult:
                 if v else f"± {s:.3g}"
             flag = "" if self.identifiable.get(f.name, False) else "   NOT IDENTIFIED"
             lines.append(f"  {f.name} = {v:.6g} {sig}{flag}")
+        for name, sides in (self.profile or {}).items():
+            if sides:
+                lines.append(f"  profile of {name} at ±2σ: misfit rise " + " / ".join(
+                    f"{sides[k]['ratio']:.3g}" for k in ("minus", "plus") if sides[k])
+                    + " x the linearised one")
         if self.time_shift_s is not None:
             s = self.time_shift_sigma_s
             lines.append(f"  time shift = {self.time_shift_s:.1f} s"
@@ -750,7 +758,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         time_shift: tuple[float, float] | None = None, loss: str = "linear",
         f_scale: float | None = None, design: str = "sobol", n_global: int | None = None,
         n_starts: int = 2, seed: int = 0, diff_step: float = 1e-3, max_nfev: int = 30,
-        x_scale: float | str = 1.0, speculative: bool = True, client=None,
+        x_scale: float | str = 1.0, speculative: bool = True, profile: bool = False,
+        client=None,
         scheduler: str | None = None, workers: int | None = None, out=None,
         progress: Callable[[int, int], None] | None = None,
         note: Callable[[str], None] | None = None) -> FitResult:
@@ -765,7 +774,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
     at most ``max_nfev`` evaluations with Jacobian steps ``diff_step`` on the unit axes;
     ``speculative``: simulate a trial point's Jacobian points with it, in parallel (one round of
     tasks per accepted step instead of two; the probes of a rejected step are wasted);
-    ``x_scale``: ``least_squares``' scale of the unit axes. ``client``/``scheduler``/``workers``: the engine (:func:`morphorod_core.sweep.engine`;
+    ``x_scale``: ``least_squares``' scale of the unit axes. ``profile``: also re-fit with each
+    parameter held at ±2σ (:meth:`_Run.profile`; 2p small fits). ``client``/``scheduler``/``workers``: the engine (:func:`morphorod_core.sweep.engine`;
     ``scheduler="synchronous"`` runs in this process without Dask). ``out``: the directory of
     the resumable point store. ``progress(done, total)`` over the global design; ``note(text)``
     after each local polish. :class:`FitError` (a ``ValueError``) for bad input.
@@ -849,6 +859,26 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         J = run.jacobian(x_best, start=-1)  # uncertainty and identifiability at the optimum
         model_best, r = run.evaluate([x_best], ["final"], -1)[0]
         stats = _uncertainty(free, x_best, J, r, time_shift)
+        profiles = None
+        if profile:
+            profiles = {}
+            for j, f in enumerate(free):
+                sigma = stats["sigma"][f.name]
+                if sigma is None or not sigma > 0:
+                    profiles[f.name] = None
+                    continue
+                profiles[f.name] = run.profile(j, x_best, sigma / f.derivative(x_best[j]),
+                                               float(r @ r), stats["noise"] ** 2, max_nfev)
+                for side in profiles[f.name].values():
+                    if side is not None and not PROFILE_RANGE[0] <= side["ratio"] \
+                            <= PROFILE_RANGE[1]:
+                        stats["warnings"].append(
+                            f"{f.name}: at {side['value']:.4g} (2σ) the misfit rises "
+                            f"{side['ratio']:.2g} times the linearised prediction: its σ is "
+                            "only indicative, the misfit is far from quadratic there")
+                        break
+            if note:
+                note(f"profiles: {run.points.computed} simulations so far")
 
     best = {f.name: f.value(float(x_best[j])) for j, f in enumerate(free)}
     full = params0
@@ -858,6 +888,7 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
                else list(time_shift), "loss": loss, "f_scale_m": f_scale, "design": design,
                "n_global": run.n_design, "n_starts": len(chosen), "seed": seed,
                "diff_step": diff_step, "max_nfev": max_nfev, "speculative": speculative,
+               "profile": profile,
                "sample_interval_s": sample, "duration_s": duration}
     for st in starts:
         del st["x"]
@@ -873,7 +904,8 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         n_read_back=run.points.read_back, n_points=len(run.rows),
         wall_s=time.perf_counter() - started, options=options, starts=starts, points=run.rows,
         track=track, model_t=None if model_best is None else model_best.t,
-        model_tips=None if model_best is None else model_best.tips, params=full)
+        model_tips=None if model_best is None else model_best.tips, params=full,
+        profile=profiles)
 
 
 class _Run:
@@ -919,9 +951,10 @@ class _Run:
         return [(self.INVALID, False) if t is None else next(got) for t in tasks]
 
     def _record(self, stage: str, start: int, u, result, computed: bool, r) -> None:
-        if (start, u.tobytes()) in self._seen:
+        key = (stage == "profile", start, u.tobytes())
+        if key in self._seen:
             return
-        self._seen.add((start, u.tobytes()))
+        self._seen.add(key)
         ok = result["status"] == "ok"
         row = {"stage": stage, "start": start}
         row.update({f.name: f.value(float(np.clip(ui, 0, 1)))
@@ -978,34 +1011,40 @@ class _Run:
         return sorted(ranked, key=lambda cu: cu[0])
 
     # the local stage ----------------------------------------------------------------------------
-    def _probes(self, u: np.ndarray):
-        """Forward-difference points of the free parameters (backward at the upper bound)."""
+    def _probes(self, u: np.ndarray, held: int | None = None):
+        """Forward-difference points of the free parameters (backward at the upper bound),
+        but for the ``held`` one."""
         steps, probes = [], []
         for j in range(self.p):
+            if j == held:
+                continue
             h = self.diff_step if u[j] + self.diff_step <= 1.0 else -self.diff_step
             v = u.copy()
             v[j] += h
-            steps.append(h)
+            steps.append((j, h))
             probes.append(v)
         return steps, probes
 
-    def residuals(self, u, start: int) -> np.ndarray:
+    def residuals(self, u, start: int, stage: str = "local", held: int | None = None):
         u = np.asarray(u, float)
         if self.speculative:  # the Jacobian's points alongside, in the same batch
-            probes = self._probes(u)[1]
-            return self.evaluate([u, *probes], ["local"] + ["jacobian"] * self.p, start)[0][1]
-        return self.evaluate([u], ["local"], start)[0][1]
+            probes = self._probes(u, held)[1]
+            probe_stage = "jacobian" if stage == "local" else stage
+            return self.evaluate([u, *probes], [stage] + [probe_stage] * len(probes),
+                                 start)[0][1]
+        return self.evaluate([u], [stage], start)[0][1]
 
-    def jacobian(self, u, start: int) -> np.ndarray:
+    def jacobian(self, u, start: int, held: int | None = None,
+                 stage: str = "jacobian") -> np.ndarray:
         """d residuals / d u: the free parameters' columns from parallel simulations, the
-        shift's from the model's tip velocity."""
+        shift's from the model's tip velocity (the ``held`` parameter's column zero)."""
         u = np.asarray(u, float)
-        steps, probes = self._probes(u)
-        (model0, r0), *rest = self.evaluate([u, *probes], ["jacobian"] * (self.p + 1), start)
-        J = np.empty((r0.size, self.n_x))
-        for j, (h, (_, rj)) in enumerate(zip(steps, rest)):
+        steps, probes = self._probes(u, held)
+        (model0, r0), *rest = self.evaluate([u, *probes], [stage] * (len(probes) + 1), start)
+        J = np.zeros((r0.size, self.n_x))
+        for (j, h), (_, rj) in zip(steps, rest):
             J[:, j] = (rj - r0) / h
-        if self.shift_range is not None:
+        if self.shift_range is not None and held != self.p:
             lo, hi = self.shift_range
             J[:, self.p] = 0.0 if model0 is None else \
                 self.objective.shift_column(model0, self.shift(u)) * (hi - lo)
@@ -1025,6 +1064,41 @@ class _Run:
                 "cost": self.objective.cost(r), "rms_m": self.objective.rms(r),
                 "nfev": int(res.nfev), "njev": int(res.njev or 0), "status": int(res.status),
                 "message": str(res.message), "x": res.x}
+
+    def profile(self, j: int, x: np.ndarray, sigma_u: float, ssr: float, s2: float,
+                max_nfev: int) -> dict:
+        """Free parameter ``j`` held at its optimum ±2σ (clipped to its range), the others
+        re-fitted (least squares, from the optimum): the rise of Σr² over the linearised
+        prediction (δ/σ)² s², 1 where the quadratic model of the misfit holds."""
+        from scipy.optimize import least_squares
+
+        f = self.free[j]
+        others = [i for i in range(self.n_x) if i != j]
+        out = {}
+        for side, sign in (("minus", -1.0), ("plus", 1.0)):
+            uj = float(np.clip(x[j] + sign * 2.0 * sigma_u, 0.0, 1.0))
+            if abs(uj - x[j]) < 0.5 * sigma_u:  # against its bound: no room for a profile
+                out[side] = None
+                continue
+
+            def full(v, uj=uj):
+                u = x.copy()
+                u[others] = v
+                u[j] = uj
+                return u
+
+            v = x[others]
+            if others:
+                res = least_squares(
+                    lambda v: self.residuals(full(v), j, "profile", held=j), v,
+                    jac=lambda v: self.jacobian(full(v), j, j, "profile")[:, others],
+                    bounds=(0.0, 1.0), method="trf", max_nfev=max_nfev, xtol=1e-6)
+                v = res.x
+            r = self.residuals(full(v), j, "profile", held=j)
+            delta = (uj - x[j]) / sigma_u
+            out[side] = {"value": f.value(uj), "ratio": float((float(r @ r) - ssr)
+                                                               / (delta * delta * s2))}
+        return out
 
     def named(self, u) -> dict:
         d = {f.name: f.value(float(np.clip(u[j], 0, 1))) for j, f in enumerate(self.free)}

@@ -236,3 +236,21 @@ def test_hours_fits_the_first_hours_and_bad_options_are_one_line(small_track):
             F.fit(small_track, "graviceptive", free, **{**SMALL, **kwargs})
     with pytest.raises(F.FitError, match="youngs_modulus"):  # a corner breaks E0 <= E1
         F.fit(small_track, "graviceptive", {"youngs_modulus": (1e6, 5e9)}, **SMALL)
+
+
+def test_a_profile_checks_the_linearised_uncertainty(small_track):
+    """β held at ±2σ (ℓ re-fitted) and ℓ too: the misfit rises as the linearisation says."""
+    result = F.fit(small_track, "graviceptive", {"gravitropism.sensitivity": (0.4, 1.6),
+                                                 "length": (0.07, 0.08)},
+                   profile=True, **{**SMALL, "max_nfev": 10})
+    beta = result.profile["gravitropism.sensitivity"]
+    s = result.uncertainty["gravitropism.sensitivity"]
+    assert beta["minus"]["value"] == pytest.approx(result.best["gravitropism.sensitivity"] - 2 * s)
+    for side in ("minus", "plus"):
+        for name in result.profile:
+            assert 0.8 < result.profile[name][side]["ratio"] < 1.25, (name, side)
+    rows = [r for r in result.points if r["stage"] == "profile"]
+    assert {r["start"] for r in rows} == {0, 1}
+    assert any(line.startswith("  profile of gravitropism.sensitivity at ±2σ")
+               for line in result.summary())
+    assert json.loads(json.dumps(result.to_dict(), allow_nan=False))["profile"]
