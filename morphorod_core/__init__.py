@@ -11,4 +11,4 @@ from .shoot import Shoot
 
 __all__ = ["PARAMETERS", "Shoot", "ShootParams", "Spec", "SolveInfo", "SolverError",
            "MorphorodError", "StateFileError", "StepError", "load_run"]
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402

@@ -294,14 +294,14 @@ class Record:
     def to_dataframe(self):
         """The tip samples as a ``pandas.DataFrame``, units in ``attrs``
         (:func:`morphorod_core.export.record_dataframe`)."""
-        from .analysis.export import record_dataframe
+        from .export import record_dataframe
 
         return record_dataframe(self)
 
     def to_dataset(self):
         """Tip samples and shapes as an ``xarray.Dataset`` with ``units`` on every variable
         (:func:`morphorod_core.export.record_dataset`)."""
-        from .analysis.export import record_dataset
+        from .export import record_dataset
 
         return record_dataset(self)
 

@@ -705,7 +705,7 @@ def to_dataset(table):
     check_dependencies("xarray")
     import xarray as xr
 
-    from .export import identifier
+    from ..export import identifier
 
     grid = table.attrs["grid"]
     names = list(grid)
