@@ -26,7 +26,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core.analysis import fit as F  # noqa: E402
-from morphorod_core import sweep as sw  # noqa: E402
+from morphorod_core.analysis import sweep as sw  # noqa: E402
 from morphorod_core.parameters import HOUR, MINUTE  # noqa: E402
 from morphorod_core.scenarios import scenario_params, simulate  # noqa: E402
 

@@ -10,7 +10,7 @@ import pytest
 
 from morphorod_core import cli
 from morphorod_core.analysis import fit as F
-from morphorod_core import sweep as sw
+from morphorod_core.analysis import sweep as sw
 from morphorod_core.parameters import HOUR, MINUTE
 from morphorod_core.scenarios import scenario_params, simulate
 
