@@ -31,7 +31,7 @@ import numpy as np
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
 from morphorod_core import Shoot, ShootParams, kernels  # noqa: E402
-from morphorod_core.mechanics import equilibrium  # noqa: E402
+from morphorod_core.mechanics import equilibrium as equilibrium_mod  # noqa: E402
 from morphorod_core.step import grow, remodel, sense  # noqa: E402
 from morphorod_core.biology import history  # noqa: E402
 from morphorod_core.mechanics import rod  # noqa: E402
@@ -174,7 +174,7 @@ def breakdown(n: int, hours: float, compiled: bool) -> tuple[dict, float, int]:
             b.wrap(statoliths, "relax_statoliths_moving", "statoliths (§7)")
             b.wrap(statoliths, "relax_statoliths", "statoliths (§7)")
             b.wrap(sense, "stimuli", "stimuli (§6)")
-            b.wrap(equilibrium, "guess", "warm start")
+            b.wrap(equilibrium_mod, "guess", "warm start")
             b.wrap(grow, "refresh_geometry", "geometry (centreline)")
             b.wrap(Shoot, "step", "total", inclusive=True)
             steps0 = shoot.steps
