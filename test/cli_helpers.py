@@ -9,6 +9,13 @@ import time
 from pathlib import Path
 
 
+def _default_stop_signals():
+    """In the child: SIGINT and SIGTERM at their defaults, as a terminal starts a command (an
+    ignored SIGINT is inherited across exec, and Python then installs no KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
 def interrupt(argv, ready, sig=signal.SIGINT, group=False, timeout=240.0, log=None):
     """Start ``python -m morphorod_core.cli *argv``, wait until ``ready(stderr_text)`` is true
     (polled, with a deadline), send ``sig`` (to its whole process group if ``group``, as a
@@ -18,7 +25,8 @@ def interrupt(argv, ready, sig=signal.SIGINT, group=False, timeout=240.0, log=No
     with open(log, "w") as fh:
         proc = subprocess.Popen([sys.executable, "-m", "morphorod_core.cli", *argv],
                                 stdout=subprocess.DEVNULL, stderr=fh, start_new_session=True,
-                                env=dict(os.environ, MPLBACKEND="Agg"))
+                                env=dict(os.environ, MPLBACKEND="Agg"),
+                                preexec_fn=_default_stop_signals)
     try:
         deadline = time.monotonic() + timeout
         while not ready(log.read_text()):

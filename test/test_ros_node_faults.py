@@ -436,10 +436,9 @@ def test_a_fifo_as_state_file_is_refused_at_once_and_the_node_keeps_answering(gr
     load = tester.create_client(Trigger, f"{fq}/load_state")
     graph.spin_until(load.service_is_ready, 20, "load_state")
     _unblock_fifo_after(fifo, 5.0)
-    response, took = timed_call(graph, load, Trigger.Request())
+    response = answer(graph, load, Trigger.Request())
     assert not response.success and "is a FIFO" in response.message, response.message
     assert response.message.count(str(fifo)) == 1, response.message  # the path named once
-    assert took < ANSWER
     (rate,) = get_parameters(graph, tester, fq, ["rate"])
     assert rate.double_value == node.loop.rate
     response = graph.call(tester.create_client(Trigger, f"{fq}/save_state"), Trigger.Request())
@@ -470,10 +469,10 @@ def test_a_slow_load_runs_off_the_executor_and_parameters_keep_answering(graph, 
     graph.spin_until(lambda: load.service_is_ready() and get.service_is_ready(), 20, "services")
     pending = load.call_async(Trigger.Request())
     graph.spin_until(lambda: node._loading is not None, 10, "the load to start")
-    _, took = timed_call(graph, get, GetParameters.Request(names=["rate", "growth_time"]))
-    assert took < ANSWER and not pending.done()
-    again, took = timed_call(graph, load, Trigger.Request())
-    assert not again.success and "still in progress" in again.message and took < ANSWER
+    answer(graph, get, GetParameters.Request(names=["rate", "growth_time"]))
+    assert not pending.done()  # parameters answered while the load still runs
+    again = answer(graph, load, Trigger.Request())
+    assert not again.success and "still in progress" in again.message
     graph.spin_until(pending.done, 20, "the slow load's answer")
     assert pending.result().success, pending.result().message
     assert f"from {path}" in pending.result().message
@@ -510,8 +509,8 @@ def test_sigterm_during_a_slow_load_ends_the_node_at_once(tmp_path):
             pending = load.call_async(Trigger.Request())
             graph.spin_until(lambda: (tmp_path / "s.npz.started").exists(), 10,
                              "the load to start")
-            _, took = timed_call(graph, get, GetParameters.Request(names=["rate"]))
-            assert took < ANSWER and not pending.done()
+            answer(graph, get, GetParameters.Request(names=["rate"]))
+            assert not pending.done()
             start_time = time.monotonic()
             code = node.stop(signal.SIGTERM, timeout=10.0)
             assert code == 0 and time.monotonic() - start_time < 5.0, node.output()

@@ -354,6 +354,18 @@ def _axis(name: str, short: bool = False) -> tuple[float, str]:
     return scale, text if unit in ("", "-") else f"{text} [{unit}]"
 
 
+def _label(name: str) -> str:
+    """A parameter's table name with its SI unit, for axes that plot raw SI values (the fit)."""
+    from .stability import PSEUDO_PARAMETERS
+
+    if name in PSEUDO_PARAMETERS:
+        return f"{name} [1/s]"
+    from ..parameters import spec
+
+    unit = spec(name).unit
+    return name if unit in ("", "-") else f"{name} [{unit}]"
+
+
 def phase_diagram_figure(table, path, log_axes: Sequence[str] = ()) -> None:
     """Phase diagram of a sweep (:func:`morphorod_core.sweep.sweep`): amplitude and period (of the
     points that still oscillate: not ``decaying`` or ``static``) over a 1-D or 2-D grid, failed

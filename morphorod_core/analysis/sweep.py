@@ -686,7 +686,8 @@ def _save(store: Path, key: str, point: Mapping[str, Any], result: Mapping[str, 
 # ------------------------------------------------------------------------------------------------
 #: Units of the numeric result columns (``1``: dimensionless), the ``units`` of sweep.nc.
 UNITS = {"period_h": "h", "amplitude_m": "m", "offset_m": "m", "axis_ratio": "1", "sense": "1",
-         "sigma": "1/s", "sigma_linear": "1/s", "simulated_h": "h", "wall_s": "s", "cpu_s": "s"}
+         "sigma": "1/s", "sigma_end": "1/s", "sigma_linear": "1/s", "sigma_linear_mode": "1/s",
+         "simulated_h": "h", "wall_s": "s", "cpu_s": "s"}
 
 
 def _axis_units(name: str) -> str:
