@@ -11,7 +11,7 @@
     rate: 10.0
     # plant seconds per wall-clock second: each tick advances plant time by time_scale/rate, in equal sub-steps no longer than time_step; (0, 1e+06]
     time_scale: 600.0
-    # frame of every published message and of light_direction (z up); non-empty string
+    # frame of every published message and of light_direction (z up); non-empty string of at most 256 characters
     frame_id: "world"
     # publish plant time on /clock so that other nodes can run with use_sim_time; true/false; read-only
     publish_clock: false
@@ -19,11 +19,11 @@
     n_elements: 128
     # parameter preset: a name of `morphorod scenarios` (paper bases, scenarios of docs/model.md §9; default = paper_growing, the table): replaces the table defaults; a -p value still wins, and so does a params-file value that is not the table default; {paper_constant, paper_growing, graviceptive, microgravity, proprio_graviceptive, proprio_graviceptive_planar, endogenous_subcritical, endogenous, endogenous_reversed, endogenous_growing, led_steering, default, growing}; read-only
     preset: "default"
-    # file written by ~/save_state and read by ~/load_state (relative to the working directory, ~ expanded); non-empty string
+    # file written by ~/save_state and read by ~/load_state (relative to the working directory, ~ expanded); non-empty string of at most 4096 characters
     state_file: "shoot_state.npz"
     # TCP port of the Foxglove WebSocket server (the live 3D view without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server; [0, 65535]; read-only
     foxglove_port: 0
-    # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string; read-only
+    # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string of at most 253 characters; read-only
     foxglove_host: "127.0.0.1"
     # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only
     length: 0.068
@@ -62,11 +62,11 @@
     # elements longer than this are split (growth refinement, §4); a run stops with StepError beyond 100000 elements [m]; [1e-05, 1]
     max_element_length: 0.001
     leds:
-      # fixed LED array (docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit [m]; list of numbers in [-1e+06, 1e+06]
+      # fixed LED array (docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit [m]; list of at most 3069 numbers in [-1e+06, 1e+06]
       positions: [0.06, 0.0, 0.06, 0.042426407, 0.042426407, 0.06, 0.0, 0.06, 0.06, -0.042426407, 0.042426407, 0.06, -0.06, 0.0, 0.06, -0.042426407, -0.042426407, 0.06, 0.0, -0.06, 0.06, 0.042426407, -0.042426407, 0.06]
-      # intensity I of each LED (irradiance I/d² at distance d), one per LED or one for all [W/sr]; list of numbers in [0, 1e+12]
+      # intensity I of each LED (irradiance I/d² at distance d), one per LED or one for all [W/sr]; list of at most 1023 numbers in [0, 1e+12]
       intensities: [0.01]
-      # which LEDs are lit, one per LED (switch them at runtime; all off = the far light alone); list of true/false
+      # which LEDs are lit, one per LED (switch them at runtime; all off = the far light alone); list of at most 1023 true/false
       lit: [false, false, false, false, false, false, false, false]
     lamp:
       # intensity of the movable lamp placed by the light_position topic (off until the first message; 0 = off) [W/sr]; [0, 1e+12]

@@ -8,7 +8,9 @@ from it, and ``config/shoot.yaml`` and the README's parameter table are generate
 from __future__ import annotations
 
 import math
+import reprlib
 import sys
+from collections.abc import Mapping as _AnyMapping
 from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, Iterable, Mapping
@@ -24,8 +26,47 @@ MAX_TIME = 10 * 365 * DAY  # plant time, s (also keeps ROS stamps far inside int
 FLOAT, INT, BOOL, STR, VECTOR3 = "float", "int", "bool", "str", "vector3"
 #: Variable-length lists (the node's LED array): numbers, each within low/high; booleans.
 FLOATS, BOOLS = "floats", "bools"
-#: Longest accepted list parameter.
+#: Longest accepted list parameter (when its spec gives no ``size``).
 MAX_LIST = 4096
+#: Longest accepted string parameter (when its spec gives no ``size``).
+MAX_STRING = 256
+#: Longest excerpt of a value quoted in a refusal (characters).
+EXCERPT = 80
+
+_REPR = reprlib.Repr()
+_REPR.maxlist = _REPR.maxtuple = _REPR.maxarray = _REPR.maxdict = _REPR.maxset = 12
+_REPR.maxstring = _REPR.maxother = EXCERPT
+_REPR.maxlevel = 2
+
+
+def excerpt(value: Any) -> str:
+    """A short ``repr`` of ``value`` for a refusal: at most ``EXCERPT`` characters, then
+    ``… (N items)`` or ``… (N characters)``, so a huge value never makes a huge reason."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = _REPR.repr(value)
+    except Exception:  # a hostile __repr__
+        text = f"<{type(value).__name__}>"
+    try:
+        size = len(value)
+    except Exception:
+        size = None
+    unit = "characters" if isinstance(value, (str, bytes)) else "items"
+    if len(text) <= EXCERPT and "..." not in text:
+        return text
+    return text[:EXCERPT] + "…" + (f" ({size} {unit})" if size is not None else "")
+
+
+def _is_sequence(value: Any) -> bool:
+    """A list-like value: list, tuple, ``array.array``, 1-D numpy array; not a string, a
+    mapping, a set, a ``range`` or an iterator (whose 'components' would be guessed)."""
+    if isinstance(value, (str, bytes, bytearray, range, _AnyMapping)):
+        return False
+    if type(value).__name__ == "ndarray":
+        return getattr(value, "ndim", 0) == 1
+    import collections.abc
+    return isinstance(value, collections.abc.Sequence)
 
 
 @dataclass(frozen=True)
@@ -51,6 +92,21 @@ class Spec:
     runtime: bool = True
     nonzero: bool = False  # vectors only: the zero vector is not allowed
     floor: float | None = None  # smallest non-degenerate value of a positive quantity
+    size: int | None = None  # longest value: characters of a string, entries of a list
+
+    @property
+    def max_size(self) -> int | None:
+        """Longest accepted value (characters of a string, entries of a list; ``None`` for a
+        scalar): a longer one is refused before anything else is done with it."""
+        if self.kind == VECTOR3:
+            return 3
+        if self.kind == STR:
+            if self.size is not None:
+                return self.size
+            return max(len(c) for c in self.choices) if self.choices else MAX_STRING
+        if self.kind in (FLOATS, BOOLS):
+            return self.size if self.size is not None else MAX_LIST
+        return None
 
     @property
     def group(self) -> str:
@@ -63,15 +119,15 @@ class Spec:
         if self.kind == BOOL:
             return "true/false"
         if self.kind == STR:
-            return "any string"
+            return f"any string of at most {self.max_size} characters"
         if self.kind == VECTOR3:
             return ("3 finite numbers, norm <= 1e+150" + (", not all zero" if self.nonzero else ""))
         if self.kind == BOOLS:
-            return "list of true/false"
+            return f"list of at most {self.max_size} true/false"
         if self.kind == FLOATS:
             lo = "-inf" if self.low is None else _fmt(self.low)
             hi = "inf" if self.high is None else _fmt(self.high)
-            return f"list of numbers in [{lo}, {hi}]"
+            return f"list of at most {self.max_size} numbers in [{lo}, {hi}]"
         if self.low is None and self.high is None:
             return "any finite"
         if self.floor is not None:
@@ -82,30 +138,47 @@ class Spec:
         right = ")" if self.high is None else "]"
         return f"{left}{lo}, {hi}{right}"
 
+    def oversize(self, value: Any) -> str | None:
+        """The refusal of a value longer than ``max_size`` (``None`` if it is not): checked
+        first, in O(1), so an oversize value costs nothing but its excerpt."""
+        limit = self.max_size
+        if limit is None or not isinstance(value, (str, bytes)) and not _is_sequence(value):
+            return None
+        n = len(value)
+        if n <= limit:
+            return None
+        unit = "characters" if self.kind == STR else "entries"
+        return (f"parameter '{self.name}': too long, at most {limit} {unit}, got {n}: "
+                f"{excerpt(value)}")
+
     def validate(self, value: Any) -> Any:
         """Return ``value`` converted to the canonical type, or raise ``ValueError`` saying why."""
         where = f"parameter '{self.name}'"
+        too_long = self.oversize(value)
+        if too_long is not None:
+            raise ValueError(too_long)
         if self.kind == BOOL:
             if isinstance(value, bool):
                 return value
-            raise ValueError(f"{where}: expected true/false, got {value!r}")
+            raise ValueError(f"{where}: expected true/false, got {excerpt(value)}")
         if self.kind == STR:
             if not isinstance(value, str):
-                raise ValueError(f"{where}: expected a string, got {value!r}")
+                raise ValueError(f"{where}: expected a string, got {excerpt(value)}")
             if self.choices and value not in self.choices:
-                raise ValueError(f"{where}: must be one of {self.range_text()}, got {value!r}")
+                raise ValueError(f"{where}: must be one of {self.range_text()}, got "
+                                 f"{excerpt(value)}")
             return value
         if self.kind == VECTOR3:
-            try:
-                seq = [v for v in value]
-            except TypeError:
-                raise ValueError(f"{where}: expected 3 numbers, got {value!r}") from None
-            if len(seq) != 3 or any(isinstance(v, (bool, str)) for v in seq):
-                raise ValueError(f"{where}: expected 3 numbers, got {value!r}")
+            if not _is_sequence(value):
+                raise ValueError(f"{where}: expected 3 numbers (a list, tuple or array), got "
+                                 f"{excerpt(value)}")
+            seq = list(value)
+            if len(seq) != 3 or any(isinstance(v, (bool, str)) or _is_bool(v) for v in seq):
+                raise ValueError(f"{where}: expected 3 numbers, got {excerpt(value)}")
             try:
                 vec = tuple(float(v) for v in seq)
             except (TypeError, ValueError):
-                raise ValueError(f"{where}: expected 3 numbers, got {value!r}") from None
+                raise ValueError(f"{where}: expected 3 numbers, got {excerpt(value)}") from None
             if not all(math.isfinite(v) for v in vec):
                 raise ValueError(f"{where}: components must be finite, got {vec}")
             if any(_subnormal(v) for v in vec):
@@ -121,14 +194,15 @@ class Spec:
             return self._validate_list(value, where)
         # numbers
         if isinstance(value, bool) or not isinstance(value, (int, float)) and not _is_np_number(value):
-            raise ValueError(f"{where}: expected a number in {self.unit or 'no unit'}, got {value!r}")
+            raise ValueError(f"{where}: expected a number in {self.unit or 'no unit'}, got "
+                             f"{excerpt(value)}")
         try:
             as_float = float(value)
         except OverflowError:
-            raise ValueError(f"{where}: {value!r} is out of the float range") from None
+            raise ValueError(f"{where}: {excerpt(value)} is out of the float range") from None
         if self.kind == INT:
             if not math.isfinite(as_float) or as_float != int(value):
-                raise ValueError(f"{where}: expected an integer, got {value!r}")
+                raise ValueError(f"{where}: expected an integer, got {excerpt(value)}")
             number: Any = int(value)
         else:
             number = as_float
@@ -156,21 +230,16 @@ class Spec:
 
 
     def _validate_list(self, value: Any, where: str) -> tuple:
-        if isinstance(value, (str, bytes)):
-            raise ValueError(f"{where}: expected a list, got {value!r}")
-        try:
-            seq = list(value)
-        except TypeError:
-            raise ValueError(f"{where}: expected a list, got {value!r}") from None
-        if len(seq) > MAX_LIST:
-            raise ValueError(f"{where}: at most {MAX_LIST} entries, got {len(seq)}")
+        if not _is_sequence(value):
+            raise ValueError(f"{where}: expected a list, got {excerpt(value)}")
+        seq = list(value)
         if self.kind == BOOLS:
             if not all(_is_bool(v) for v in seq):
-                raise ValueError(f"{where}: expected a list of true/false, got {value!r}")
+                raise ValueError(f"{where}: expected a list of true/false, got {excerpt(value)}")
             return tuple(bool(v) for v in seq)
         if not all(isinstance(v, (int, float)) or _is_np_number(v) for v in seq) \
                 or any(_is_bool(v) for v in seq):
-            raise ValueError(f"{where}: expected a list of numbers, got {value!r}")
+            raise ValueError(f"{where}: expected a list of numbers, got {excerpt(value)}")
         out = tuple(float(v) for v in seq)
         for x in out:
             if not math.isfinite(x) or _subnormal(x):

@@ -23,8 +23,8 @@ def normalize_light(direction):
 
     ``None`` (darkness) → ``None``. Raises ``ValueError`` with a specific message for: anything
     that is not 3 real numbers ("light direction must be 3 real numbers ..."), NaN/inf ("light
-    direction must be finite ..."), and the zero vector ("zero light vector: pass None for
-    darkness"). Tiny and huge vectors are normalized without under/overflow.
+    direction must be finite ..."), a subnormal component (as for every parameter) and the zero
+    vector ("zero light vector: pass None for darkness"). Tiny and huge vectors are normalized without under/overflow.
     """
     if direction is None:
         return None
@@ -43,10 +43,15 @@ def normalize_light(direction):
     v = raw.astype(float)
     if not np.all(np.isfinite(v)):
         raise ValueError(f"light direction must be finite, got {tuple(v.tolist())}")
+    tiny = (v != 0.0) & (np.abs(v) < np.finfo(float).tiny)
+    if np.any(tiny):  # as for every parameter: a subnormal has lost its digits
+        raise ValueError(f"light direction components must be 0 or normal floats (|x| >= "
+                         f"{np.finfo(float).tiny:.4g}), got {tuple(v.tolist())}")
     big = np.max(np.abs(v))
     if big == 0:
         raise ValueError("zero light vector: pass None for darkness")
     v = v / big  # largest component ±1: the norm neither underflows nor overflows
+    v[np.abs(v) < np.finfo(float).tiny] = 0.0  # a ratio below 2e-308 is no direction
     return v / np.linalg.norm(v)
 
 

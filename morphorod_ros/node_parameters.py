@@ -15,8 +15,8 @@ from typing import Any, Iterable, Iterator, Mapping
 import numpy as np
 
 from morphorod_core.parameters import (BOOL, BOOLS, DEFAULTS, FLOAT, FLOATS, INT, PARAMETERS, STR,
-                                       VECTOR3, Spec)
-from morphorod_core.phototropism import normalize_lamps
+                                       VECTOR3, Spec, excerpt)
+from morphorod_core.phototropism import MAX_LAMPS, normalize_lamps
 from morphorod_core.scenarios import LED_RING, NAMES, scenario_params
 
 #: Parameter presets: the one list of ``morphorod_core.scenarios`` (the paper's two bases, every
@@ -25,6 +25,13 @@ from morphorod_core.scenarios import LED_RING, NAMES, scenario_params
 #: the node's own.
 PRESETS: tuple[str, ...] = NAMES
 
+#: Most LEDs of the array: the core's lamp limit, less the movable lamp.
+MAX_LEDS = MAX_LAMPS - 1
+#: Longest frame id, host name and path (characters): a longer value is refused unread.
+MAX_FRAME_ID = 256
+MAX_HOST = 253  # a DNS name
+MAX_PATH = 4096  # Linux PATH_MAX
+
 NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("rate", 10.0, "Hz", "simulation ticks per wall-clock second (steady clock); every tick "
          "publishes centerline, tip and marker", low=0.0, high=1000.0, low_open=True),
@@ -32,7 +39,7 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          "time by time_scale/rate, in equal sub-steps no longer than time_step",
          low=0.0, high=1e6, low_open=True),
     Spec("frame_id", "world", "-", "frame of every published message and of light_direction "
-         "(z up)", kind=STR),
+         "(z up)", kind=STR, size=MAX_FRAME_ID),
     Spec("publish_clock", False, "-", "publish plant time on /clock so that other nodes can run "
          "with use_sim_time", kind=BOOL, runtime=False),
     Spec("n_elements", 128, "-", "initial number of rod elements (growth refinement may add more)",
@@ -43,22 +50,24 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
          "table default",
          kind=STR, choices=PRESETS, runtime=False),
     Spec("state_file", "shoot_state.npz", "-", "file written by ~/save_state and read by "
-         "~/load_state (relative to the working directory, ~ expanded)", kind=STR),
+         "~/load_state (relative to the working directory, ~ expanded)", kind=STR, size=MAX_PATH),
     Spec("foxglove_port", 0, "-", "TCP port of the Foxglove WebSocket server (the live 3D view "
          "without ROS: scene, tip, diagnostics; needs foxglove-sdk); 0 = no server",
          kind=INT, low=0, high=65535, runtime=False),
     Spec("leds.positions", tuple(c for led in LED_RING for c in led), "m", "fixed LED array "
          "(docs/model.md §6 point lamps): x, y, z of each LED in frame_id, flattened (3 per LED; "
          "default: a ring of 8, radius 6 cm, 6 cm up); change its length together with leds.lit",
-         kind=FLOATS, low=-1e6, high=1e6),
+         kind=FLOATS, low=-1e6, high=1e6, size=3 * MAX_LEDS),
     Spec("leds.intensities", (0.01,), "W/sr", "intensity I of each LED (irradiance I/d² at "
-         "distance d), one per LED or one for all", kind=FLOATS, low=0.0, high=1e12),
+         "distance d), one per LED or one for all", kind=FLOATS, low=0.0, high=1e12,
+         size=MAX_LEDS),
     Spec("leds.lit", (False,) * len(LED_RING), "-", "which LEDs are lit, one per LED (switch them "
-         "at runtime; all off = the far light alone)", kind=BOOLS),
+         "at runtime; all off = the far light alone)", kind=BOOLS, size=MAX_LEDS),
     Spec("lamp.intensity", 0.01, "W/sr", "intensity of the movable lamp placed by the "
          "light_position topic (off until the first message; 0 = off)", low=0.0, high=1e12),
     Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
-         "every interface, reachable from other machines)", kind=STR, runtime=False),
+         "every interface, reachable from other machines)", kind=STR, runtime=False,
+         size=MAX_HOST),
 )
 
 NODE_SPECS: Mapping[str, Spec] = MappingProxyType({s.name: s for s in NODE_PARAMETERS})
@@ -82,10 +91,44 @@ _NON_EMPTY = ("frame_id", "state_file", "foxglove_host")
 
 
 def range_text(spec: Spec) -> str:
-    """``spec.range_text()``, except for strings (the table's text says 'any finite' for them)."""
-    if spec.kind == STR and not spec.choices:
-        return "non-empty string" if spec.name in _NON_EMPTY else "any string"
+    """``spec.range_text()``, saying which strings must not be empty."""
+    if spec.kind == STR and not spec.choices and spec.name in _NON_EMPTY:
+        return f"non-empty string of at most {spec.max_size} characters"
     return spec.range_text()
+
+
+#: Longest string accepted for a number (``ros2 param set`` sends ``1e-3`` as a string).
+_NUMBER_TEXT = 64
+
+
+def oversize(spec: Spec, value: Any) -> str | None:
+    """The refusal of a ROS value too large for ``spec`` (``None`` if not), checked first of
+    all, in O(1) (a length), so a huge request is refused before any conversion, copy or
+    ``repr`` of it: strings beyond the spec's ``max_size`` (or, for a number or list given as
+    text, beyond what its text can take), arrays beyond its ``max_size`` entries (one for a
+    scalar), string arrays beyond the spec's characters in all."""
+    if isinstance(value, str):
+        if spec.kind == STR:
+            limit = spec.max_size
+        else:
+            limit = _NUMBER_TEXT * (spec.max_size or 1) + 2
+        if len(value) > limit:
+            return (f"parameter '{spec.name}': too long, at most {limit} characters, got "
+                    f"{len(value)}: {excerpt(value)}")
+        return None
+    try:
+        n = len(value)
+    except TypeError:
+        return None
+    limit = spec.max_size if spec.kind in (VECTOR3, FLOATS, BOOLS) else 1
+    if n > limit:
+        return (f"parameter '{spec.name}': too long, at most {limit} "
+                f"{'entries' if limit > 1 else 'value'}, got {n}: {excerpt(value)}")
+    if n and isinstance(value[0], (str, bytes)):
+        chars = sum(len(v) for v in value)
+        if chars > (spec.max_size if spec.kind == STR else _NUMBER_TEXT * limit):
+            return f"parameter '{spec.name}': too long, {chars} characters: {excerpt(value)}"
+    return None
 
 
 _TINY = sys.float_info.min  # the smallest normal double
@@ -102,7 +145,7 @@ def validate_value(spec: Spec, value: Any) -> Any:
         # a NUL would be cut off by the C string of the ROS message: what you set is not what
         # you get back
         raise ValueError(f"parameter '{spec.name}': must not contain control characters, got "
-                         f"{value!r}")
+                         f"{excerpt(value)}")
     if spec.kind in (FLOAT, VECTOR3, FLOATS):
         for x in (value if spec.kind != FLOAT else (value,)):
             if x != 0.0 and abs(x) < _TINY:
@@ -111,7 +154,8 @@ def validate_value(spec: Spec, value: Any) -> Any:
     if spec.name in _NON_EMPTY and not value.strip():
         raise ValueError(f"parameter '{spec.name}': must not be empty")
     if spec.name == "frame_id" and any(c.isspace() for c in value):
-        raise ValueError(f"parameter 'frame_id': must not contain white space, got {value!r}")
+        raise ValueError(f"parameter 'frame_id': must not contain white space, got "
+                         f"{excerpt(value)}")
     return value
 
 
@@ -176,4 +220,4 @@ def initial_values(preset: str, given: Mapping[str, Any],
 
 __all__ = ["NODE_PARAMETERS", "NODE_SPECS", "CORE_SPECS", "PRESETS", "all_specs", "find_spec",
            "preset_values", "initial_values", "validate_value", "range_text", "led_array",
-           "LED_PARAMETERS"]
+           "LED_PARAMETERS", "oversize", "MAX_LEDS"]

@@ -1,10 +1,16 @@
-"""The node's six standard parameter services, with ``set_parameters`` all or nothing.
+"""The node's six standard parameter services, with rclpy's semantics and the table's reasons.
 
-rclpy's own ``ParameterService`` applies a ``set_parameters`` request one parameter at a time,
-so two parameters tied by a rule (``youngs_modulus_mature >= youngs_modulus``) sent together are
-judged each against the other's old value: one refused, the other applied. Here a request is
-validated as a whole by the node's ``check`` (with the table's reasons), then applied with the
-public ``Node.set_parameters_atomically``: every parameter of it is applied, or none.
+``set_parameters`` answers each parameter on its own, as rclpy's ``ParameterService`` does: the
+valid writable ones are applied, every other one fails with its own reason (so ``ros2 param
+load`` of a dump applies what it can). Unlike rclpy's one-by-one loop, the valid ones are
+applied together, so two parameters tied by a rule (``youngs_modulus_mature >=
+youngs_modulus``) may be raised in one request; where the valid ones break a rule together, the
+parameter the rule names is refused and the rest applied. ``set_parameters_atomically`` is
+all or nothing. In both, a read-only parameter sent with its current value (as a dump holds
+it) is answered successful and left alone; any other read-only value is refused.
+
+Every value is first screened for size (``screen``, O(1)), before it is converted or quoted,
+and every reason is cut to :data:`MAX_REASON` characters: a huge request costs its excerpt.
 
 Same service names, types and QoS as rclpy's (``ros2 param`` cannot tell the difference); built
 only on the public ``Node`` API, so a changed rclpy cannot break it silently.
@@ -12,9 +18,9 @@ only on the public ``Node`` API, so a changed rclpy cannot break it silently.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
-from rcl_interfaces.msg import ListParametersResult, SetParametersResult
+from rcl_interfaces.msg import ListParametersResult, ParameterType, SetParametersResult
 from rcl_interfaces.srv import DescribeParameters, GetParameters, GetParameterTypes, \
     ListParameters, SetParameters, SetParametersAtomically
 from rclpy.exceptions import ParameterNotDeclaredException, ParameterUninitializedException
@@ -24,14 +30,52 @@ from rclpy.qos import qos_profile_parameters
 #: ``check(parameters)`` → ``None`` if the request may be applied, else ``(name, reason)`` of
 #: the first parameter refused.
 Check = Callable[[Sequence[Parameter]], "tuple[str, str] | None"]
+#: ``screen(name, raw value)`` → the refusal of an oversize value, else ``None`` (O(1)).
+Screen = Callable[[str, Any], "str | None"]
+#: ``unchanged(parameter)`` → True for a read-only parameter sent with its current value.
+Unchanged = Callable[[Parameter], bool]
+
+#: Longest reason of a refusal (characters); values in it are already excerpts.
+MAX_REASON = 1000
+
+_MEMBERS = {ParameterType.PARAMETER_BOOL: "bool_value",
+            ParameterType.PARAMETER_INTEGER: "integer_value",
+            ParameterType.PARAMETER_DOUBLE: "double_value",
+            ParameterType.PARAMETER_STRING: "string_value",
+            ParameterType.PARAMETER_BYTE_ARRAY: "byte_array_value",
+            ParameterType.PARAMETER_BOOL_ARRAY: "bool_array_value",
+            ParameterType.PARAMETER_INTEGER_ARRAY: "integer_array_value",
+            ParameterType.PARAMETER_DOUBLE_ARRAY: "double_array_value",
+            ParameterType.PARAMETER_STRING_ARRAY: "string_array_value"}
+
+
+def _raw_value(msg) -> Any:
+    """The value member of a ``rcl_interfaces/Parameter`` message, not copied."""
+    member = _MEMBERS.get(msg.value.type)
+    return None if member is None else getattr(msg.value, member)
+
+
+def _short(reason: str) -> str:
+    return reason if len(reason) <= MAX_REASON else reason[:MAX_REASON - 1] + "…"
+
+
+def _refused(reason: str) -> SetParametersResult:
+    return SetParametersResult(successful=False, reason=_short(reason))
 
 
 class AtomicParameterServices:
     """Create ``<node>/describe_parameters`` … ``<node>/set_parameters_atomically``."""
 
-    def __init__(self, node, check: Check):
+    def __init__(self, node, check: Check, screen: Screen | None = None,
+                 unchanged: Unchanged | None = None,
+                 check_value: Callable[[Parameter], "tuple[str, str] | None"] | None = None):
+        """``check_value(parameter)``: the checks of one value alone (no rule between
+        parameters), ``check`` by default."""
         self._node = node
         self._check = check
+        self._check_value = check_value or (lambda parameter: check([parameter]))
+        self._screen = screen or (lambda name, value: None)
+        self._unchanged = unchanged or (lambda parameter: False)
         name = node.get_name()
         for srv_type, suffix, callback in [
                 (DescribeParameters, "describe_parameters", self._describe),
@@ -77,49 +121,72 @@ class AtomicParameterServices:
     # the setters
     def apply(self, parameters: list[Parameter]) -> tuple[SetParametersResult, str | None]:
         """Check the whole request, then set it atomically: the one result for all of it, and
-        the name of the parameter that was refused (``None`` if none or not known)."""
-        if not parameters:
-            return SetParametersResult(successful=True), None
+        the name of the parameter that was refused (``None`` if none or not known). Read-only
+        parameters sent with their current value are left out (nothing to apply)."""
         try:
+            parameters = [p for p in parameters if not self._unchanged(p)]
+            if not parameters:
+                return SetParametersResult(successful=True), None
             refused = self._check(parameters)
             if refused is not None:
-                return SetParametersResult(successful=False, reason=refused[1]), refused[0]
-            return self._node.set_parameters_atomically(parameters), None
+                return _refused(refused[1]), refused[0]
+            result = self._node.set_parameters_atomically(parameters)
+            if not result.successful:
+                result = _refused(result.reason)
+            return result, None
         except ParameterNotDeclaredException as exc:
-            return SetParametersResult(successful=False, reason=str(exc)), None
+            return _refused(str(exc)), None
         except Exception as exc:  # a bad request must never take the node down
-            return SetParametersResult(successful=False,
-                                       reason=f"{type(exc).__name__}: {exc}"), None
+            return _refused(f"{type(exc).__name__}: {exc}"), None
 
-    @staticmethod
-    def _parameters(messages) -> list[Parameter]:
-        return [Parameter.from_parameter_msg(p) for p in messages]
+    def _read(self, messages) -> list[Parameter | SetParametersResult]:
+        """Each message as a ``Parameter``, or the refusal of an oversize or malformed one."""
+        out: list[Parameter | SetParametersResult] = []
+        for msg in messages:
+            try:
+                reason = self._screen(msg.name, _raw_value(msg))
+                out.append(_refused(reason) if reason is not None
+                           else Parameter.from_parameter_msg(msg))
+            except Exception as exc:
+                out.append(_refused(f"parameter '{msg.name[:80]}': malformed: "
+                                    f"{type(exc).__name__}: {exc}"))
+        return out
 
     def _set(self, request, response):
-        try:
-            parameters = self._parameters(request.parameters)
-        except Exception as exc:
-            result = SetParametersResult(successful=False, reason=f"malformed request: {exc}")
-            response.results = [result] * len(request.parameters)
-            return response
-        result, refused = self.apply(parameters)
-        if result.successful or len(parameters) == 1:
-            response.results = [result] * len(parameters)
-            return response
-        response.results = [
-            result if p.name == refused else SetParametersResult(successful=False, reason=(
-                f"parameter '{p.name}' not applied: a request is all or nothing, and "
-                f"{result.reason}")) for p in parameters]
+        """Each parameter on its own (rclpy's semantics): see the module docstring."""
+        items = self._read(request.parameters)
+        results: list[SetParametersResult | None] = [
+            item if isinstance(item, SetParametersResult) else None for item in items]
+        pending = {i: item for i, item in enumerate(items) if results[i] is None}
+        for i, parameter in list(pending.items()):  # each judged alone first
+            if self._unchanged(parameter):
+                results[i] = SetParametersResult(successful=True)
+                del pending[i]
+                continue
+            try:
+                refused = self._check_value(parameter)
+            except Exception as exc:
+                refused = (parameter.name, f"{type(exc).__name__}: {exc}")
+            if refused is not None:
+                results[i] = _refused(refused[1])
+                del pending[i]
+        while pending:  # then the valid ones together, less any one a rule between them names
+            group = list(pending.values())
+            result, name = self.apply(group)
+            index = next((i for i, p in pending.items() if p.name == name), None)
+            if result.successful or index is None or len(group) == 1:
+                for i in pending:
+                    results[i] = result
+                break
+            results[index] = result
+            del pending[index]
+        response.results = results
         return response
 
     def _set_atomically(self, request, response):
-        try:
-            parameters = self._parameters(request.parameters)
-        except Exception as exc:
-            response.result = SetParametersResult(successful=False,
-                                                  reason=f"malformed request: {exc}")
-            return response
-        response.result = self.apply(parameters)[0]
+        items = self._read(request.parameters)
+        bad = next((item for item in items if isinstance(item, SetParametersResult)), None)
+        response.result = bad if bad is not None else self.apply(items)[0]
         return response
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
@@ -23,7 +24,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker
 
-from morphorod_core.parameters import BOOL, BOOLS, FLOAT, FLOATS, INT, STR, VECTOR3, Spec
+from morphorod_core.parameters import BOOL, BOOLS, FLOAT, FLOATS, INT, STR, VECTOR3, Spec, excerpt
 
 from .node_parameters import range_text
 
@@ -249,7 +250,8 @@ def same_frame(a: str, b: str) -> bool:
 def normalize_direction(vector: Iterable[float]) -> np.ndarray | None:
     """Unit vector along ``vector``; ``None`` for the zero vector (darkness).
 
-    ``LightRejected`` if a component is NaN or infinite or the vector is not 3D. Tiny and huge
+    ``LightRejected`` if a component is NaN, infinite or subnormal (as every parameter) or the
+    vector is not 3D. Tiny and huge
     vectors are scaled before normalizing, so no under- or overflow turns them into darkness.
     """
     v = np.asarray(list(vector), dtype=float)
@@ -257,10 +259,14 @@ def normalize_direction(vector: Iterable[float]) -> np.ndarray | None:
         raise LightRejected(f"light direction must have 3 components, got {v.shape}")
     if not np.all(np.isfinite(v)):
         raise LightRejected(f"light direction has non-finite components {tuple(v.tolist())}")
+    if np.any((v != 0.0) & (np.abs(v) < sys.float_info.min)):
+        raise LightRejected(f"light direction has subnormal components {tuple(v.tolist())}: use "
+                            f"0 or normal numbers (|x| >= {sys.float_info.min:.4g})")
     scale = float(np.max(np.abs(v)))
     if scale == 0.0:
         return None
     v = v / scale
+    v[np.abs(v) < sys.float_info.min] = 0.0  # the core refuses subnormal components
     return v / np.linalg.norm(v)
 
 
@@ -358,9 +364,10 @@ def spec_to_descriptor(spec: Spec) -> ParameterDescriptor:
     """The ``rcl_interfaces/ParameterDescriptor`` of a table entry.
 
     Description with the unit, ``additional_constraints`` with the allowed range (and the
-    read-only note), a numeric range where the table bounds a number, ``read_only`` where a
-    change needs a restart. Open bounds (``> 0``) cannot be expressed by a ROS range: the node's
-    own validation rejects the bound itself.
+    read-only note), a numeric range where the table bounds a number (from its real minimum,
+    :func:`range_minimum`: ``radius`` from 1e-6 m, not 0), ``read_only`` where a change needs a
+    restart. An open bound (``> 0``) cannot be expressed by a ROS range: the range starts at the
+    smallest accepted value and ``additional_constraints`` says so.
     """
     unit = unit_suffix(spec)
     description = spec.description + (f" [{unit}]" if unit else "")
@@ -375,13 +382,34 @@ def spec_to_descriptor(spec: Spec) -> ParameterDescriptor:
         name=spec.name, type=ROS_TYPES[spec.kind], description=description,
         additional_constraints=constraints, read_only=not spec.runtime, dynamic_typing=False)
     if spec.kind == FLOAT and spec.low is not None and spec.high is not None:
+        low = range_minimum(spec)
         descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high), step=0.0)]
+            FloatingPointRange(from_value=low, to_value=float(spec.high), step=0.0)]
+        if spec.floor is None and spec.low_open:
+            descriptor.additional_constraints += (
+                f"; the bound {_fmt(spec.low)} itself is refused, which a ROS range cannot say: "
+                f"its minimum is the smallest accepted value, {low!r}")
     elif spec.kind == INT:
         int_range = _integer_range(spec)
         if int_range is not None:
             descriptor.integer_range = [int_range]
     return descriptor
+
+
+def range_minimum(spec: Spec) -> float:
+    """The smallest value the node accepts for a bounded float: the spec's floor (a positive
+    quantity's smallest non-degenerate value), else its low bound, or just above it where the
+    bound is open (0 excluded: the smallest normal double, since subnormals are refused)."""
+    if spec.floor is not None:
+        return float(spec.floor)
+    low = float(spec.low)
+    if not spec.low_open:
+        return low
+    return sys.float_info.min if low == 0.0 else math.nextafter(low, math.inf)
+
+
+def _fmt(x: float) -> str:
+    return f"{x:g}"
 
 
 def _integer_range(spec: Spec) -> IntegerRange | None:
@@ -475,7 +503,7 @@ def ros_value_to_core(spec: Spec, ros_type: int, value: Any) -> Any:
     want = ROS_TYPES[spec.kind]
     if ros_type != want:
         raise ValueError(f"parameter '{spec.name}': expected {ROS_TYPE_NAMES[want]}, got "
-                         f"{ROS_TYPE_NAMES.get(ros_type, ros_type)} {value!r}")
+                         f"{ROS_TYPE_NAMES.get(ros_type, ros_type)} {excerpt(value)}")
     if spec.kind in (VECTOR3, FLOATS, BOOLS):
         value = list(value)
     return spec.validate(value)

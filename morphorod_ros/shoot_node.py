@@ -44,7 +44,7 @@ from std_srvs.srv import SetBool, Trigger
 from visualization_msgs.msg import Marker
 
 from morphorod_core import SolverError
-from morphorod_core.parameters import ShootParams
+from morphorod_core.parameters import ShootParams, excerpt
 from morphorod_core.shoot import Shoot
 from morphorod_core.phototropism import normalize_light
 
@@ -54,7 +54,7 @@ from ._signals import RosArgumentsError, ros_session
 from .foxglove import FoxgloveError, FoxgloveSink
 from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, LED_PARAMETERS, NODE_SPECS, all_specs, find_spec, \
-    initial_values, led_array, validate_value
+    initial_values, led_array, oversize, validate_value
 from .sim_loop import SimulationLoop, tick_plan
 
 #: Parameters rclpy itself declares or that apply to every node of a params file (``/**``).
@@ -144,7 +144,10 @@ class ShootNode(Node):
         self.add_pre_set_parameters_callback(self._coerce_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         if services:
-            AtomicParameterServices(self, self._check_request)
+            AtomicParameterServices(
+                self, self._check_request, screen=self._screen,
+                unchanged=self._unchanged_read_only,
+                check_value=lambda p: self._check_request([p], rules=False))
 
         self._loop = SimulationLoop(shoot, values["rate"], values["time_scale"],
                                     self._publish_state, self.get_logger())
@@ -289,7 +292,7 @@ class ShootNode(Node):
         out = []
         for param in parameters:
             spec = find_spec(param.name)
-            if spec is not None:
+            if spec is not None and oversize(spec, param.value) is None:
                 ros_type, value = conv.coerce_ros_value(spec, param.type_.value, param.value)
                 if ros_type != param.type_.value:
                     param = Parameter(param.name, Parameter.Type(ros_type), value)
@@ -310,6 +313,9 @@ class ShootNode(Node):
             spec = find_spec(param.name)
             if spec is None:
                 continue
+            too_large = oversize(spec, param.value)
+            if too_large is not None:
+                return SetParametersResult(successful=False, reason=too_large)
             try:
                 value = validate_value(spec, conv.ros_value_to_core(spec, param.type_.value,
                                                                     param.value))
@@ -366,9 +372,37 @@ class ShootNode(Node):
                                f"{changes}{later}")
         return SetParametersResult(successful=True)
 
-    def _check_request(self, parameters: list[Parameter]) -> tuple[str, str] | None:
+    def _screen(self, name: str, value: Any) -> str | None:
+        """The refusal of a value too large for the parameter ``name`` (before anything else)."""
+        spec = find_spec(name)
+        if spec is None:
+            if len(name) > 256:
+                return f"parameter name of {len(name)} characters is not declared by this node"
+            return None
+        return oversize(spec, value)
+
+    def _unchanged_read_only(self, param: Parameter) -> bool:
+        """A read-only parameter sent with its current value (``ros2 param load`` of a dump)."""
+        name = param.name
+        if not self.has_parameter(name) or not self.describe_parameter(name).read_only:
+            return False
+        current = self.get_parameter(name)
+        spec = find_spec(name)
+        if spec is None:
+            return param.type_ == current.type_ and param.value == current.value
+        if oversize(spec, param.value) is not None:
+            return False
+        try:
+            return (conv.ros_value_to_core(spec, param.type_.value, param.value)
+                    == conv.ros_value_to_core(spec, current.type_.value, current.value))
+        except ValueError:
+            return False
+
+    def _check_request(self, parameters: list[Parameter],
+                       rules: bool = True) -> tuple[str, str] | None:
         """A whole ``set_parameters`` request judged with the table's reasons, before rclpy's own
-        descriptor checks (whose messages are generic): ``(name, reason)`` of the first refusal."""
+        descriptor checks (whose messages are generic): ``(name, reason)`` of the first refusal.
+        ``rules=False``: each value alone, without the rules between parameters."""
         core_changes: dict[str, Any] = {}
         rates = dict(self._node_values)
         led_values = dict(self._led_values)
@@ -383,13 +417,17 @@ class ShootNode(Node):
                         return name, (f"Wrong parameter type: parameter '{name}': expected "
                                       f"{conv.ROS_TYPE_NAMES.get(want.value, want.name)}, got "
                                       f"{conv.ROS_TYPE_NAMES.get(param.type_.value, '?')} "
-                                      f"{param.value!r}")
+                                      f"{excerpt(param.value)}")
                     continue
                 import difflib
                 close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)
                 hint = f" (did you mean {', '.join(close)}?)" if close else ""
-                return name, f"parameter '{name}' is not declared by this node{hint}"
+                return name, (f"parameter '{excerpt(name)}' is not declared by this "
+                              f"node{hint}")
             names.append(name)
+            too_large = oversize(spec, param.value)
+            if too_large is not None:
+                return name, too_large
             if not spec.runtime:
                 return name, (f"Trying to set a read-only parameter: {name} fixes the initial "
                               f"configuration; restart the node with it (-p {name}:=... or a "
@@ -410,6 +448,8 @@ class ShootNode(Node):
                 rates[name] = value
             elif name in led_values:
                 led_values[name] = value
+        if not rules:
+            return None
         try:
             params = self._params.replace(**core_changes)
         except ValueError as exc:

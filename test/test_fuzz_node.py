@@ -1,9 +1,9 @@
 """Property-based fuzzing of the live node through its parameter services and light_direction.
 
-Requests mix valid, boundary, subnormal, huge, NaN and infinite values, wrong types, read-only
-and unknown names. Properties: the node answers within a second and never dies; a request is
-all or nothing; every refusal names a parameter of the request and says why; a refusal changes
-nothing; an accepted value reads back as sent (after the documented coercions); nothing
+Requests mix valid, boundary, subnormal, huge, NaN and infinite values, oversize arrays and
+strings, wrong types, read-only and unknown names. Properties: the node answers within a second
+and never dies; an atomic request is all or nothing, a plain one answers each parameter on its
+own; every refusal names its parameter and says why in under 1 kB; a refusal changes nothing; an accepted value reads back as sent (after the documented coercions); nothing
 non-finite is ever published. The CI budget is about a minute; ``MORPHOROD_FUZZ_EXAMPLES=1000``
 runs 1000 requests and 1000 light messages.
 """
@@ -17,7 +17,7 @@ import pytest
 from geometry_msgs.msg import PointStamped, PoseArray, Vector3Stamped
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
 from rclpy.parameter import Parameter
 from std_srvs.srv import SetBool
 
@@ -49,6 +49,8 @@ class Rig:
         self.tester = self.graph.node()
         fq, ns = self.node.get_fully_qualified_name(), self.node.get_namespace()
         self.set_client = self.tester.create_client(SetParameters, f"{fq}/set_parameters")
+        self.atomic_client = self.tester.create_client(SetParametersAtomically,
+                                                       f"{fq}/set_parameters_atomically")
         self.pause_client = self.tester.create_client(SetBool, f"{fq}/pause")
         self.light_pub = self.tester.create_publisher(Vector3Stamped, f"{ns}/light_direction", 10)
         self.numbers = []
@@ -57,18 +59,21 @@ class Rig:
         self.tester.create_subscription(PoseArray, f"{ns}/centerline", lambda m: self.numbers.append(
             tuple(v for p in m.poses for v in (p.position.x, p.position.y, p.position.z,
                                                p.orientation.w))), 50)
-        for client in (self.set_client, self.pause_client):
+        for client in (self.set_client, self.atomic_client, self.pause_client):
             self.graph.spin_until(client.service_is_ready, 20, client.srv_name)
         self.graph.spin_until(lambda: self.light_pub.get_subscription_count() > 0, 20, "light")
         self.original = {n: self.node.get_parameter(n).value
                          for n in [s.name for s in SPECS] + ["use_sim_time"]}
 
-    def set(self, parameters):
-        request = SetParameters.Request(parameters=[p.to_parameter_msg() for p in parameters])
+    def set(self, parameters, atomic=False):
+        kind = SetParametersAtomically if atomic else SetParameters
+        request = kind.Request(parameters=[p.to_parameter_msg() for p in parameters])
         start = time.monotonic()
-        future = self.set_client.call_async(request)
+        future = (self.atomic_client if atomic else self.set_client).call_async(request)
         self.graph.spin_until(future.done, 10, "set_parameters")
-        return list(future.result().results), time.monotonic() - start
+        response = future.result()
+        results = [response.result] * len(parameters) if atomic else list(response.results)
+        return results, time.monotonic() - start
 
     def check_published(self):
         self.graph.executor.spin_once(timeout_sec=0.0)
@@ -110,7 +115,10 @@ def floats_for(spec):
     return st.one_of(*out)
 
 
-WRONG = st.one_of(st.text(max_size=8), st.booleans(), st.integers(-2**63, 2**63 - 1),
+#: Oversize values (issue 17 item 1): refused unread, with a short reason.
+HUGE = st.sampled_from([[0.0] * 5000, [1] * 4000, "x" * 5000, ["y" * 300] * 20, [True] * 2000,
+                        "[" + "0.0, " * 2000 + "1.0]"])
+WRONG = st.one_of(HUGE, st.text(max_size=8), st.booleans(), st.integers(-2**63, 2**63 - 1),
                   st.sampled_from(["1e-3", "nan", "inf", " 2 ", "[0, 1, 0]", "", "abc"]),
                   st.lists(st.booleans(), min_size=1, max_size=3),
                   st.lists(st.text(max_size=3), min_size=1, max_size=3), st.none())
@@ -178,30 +186,34 @@ def names_of(reason, names):
 
 
 @FUZZ
-@given(request=requests())
-def test_parameter_requests(rig, request):
+@given(request=requests(), atomic=st.booleans())
+def test_parameter_requests(rig, request, atomic):
     node = rig.node
     names = [p.name for p in request]
     before = {n: node.get_parameter(n).value for n in names if node.has_parameter(n)}
     params_before = node._params
-    results, took = rig.set(request)
+    results, took = rig.set(request, atomic)
     assert took < ANSWER, (took, request)
     assert len(results) == len(request)
     ok = [r.successful for r in results]
-    assert all(ok) or not any(ok), [r.reason for r in results]  # all or nothing
+    if atomic:  # all or nothing; otherwise each parameter on its own
+        assert all(ok) or not any(ok), [r.reason for r in results]
     try:
-        if all(ok):
-            for p in request:
-                spec = find_spec(p.name)
-                if spec is None:
-                    continue
+        for p, r in zip(request, results):
+            spec = find_spec(p.name)
+            if r.successful and spec is not None:
                 got = node.get_parameter(p.name)
                 sent = p.value.split("\x00")[0] if isinstance(p.value, str) else p.value
                 want = conv.ros_value_to_core(spec, p.type_.value, sent)  # DDS strings end at NUL
                 assert conv.ros_value_to_core(spec, got.type_.value, got.value) == want, p.name
-        else:
-            for r in results:
+            elif not r.successful:
+                assert len(r.reason) < 1000, len(r.reason)  # values are quoted as excerpts
                 assert r.reason and names_of(r.reason, names), (r.reason, names)
+                if not atomic:
+                    assert names_of(r.reason, [p.name]), (r.reason, p.name)
+                    if p.name in before:
+                        assert node.get_parameter(p.name).value == before[p.name], p.name
+        if not any(ok):
             assert {n: node.get_parameter(n).value for n in before} == before
             assert node._params is params_before
         assert node.loop.alive
@@ -217,6 +229,7 @@ def test_parameter_requests(rig, request):
        frame=st.sampled_from(["world", "", "/world", "map", "world "]))
 def test_light_messages(rig, vector, frame):
     node = rig.node
+    assert node.loop.call(lambda loop: None, 60).done.is_set()  # a reset or load requested before
     rejections, received = node._light_rejections, node.light_messages
     light_before = node.shoot.light
     msg = Vector3Stamped()
@@ -228,7 +241,8 @@ def test_light_messages(rig, vector, frame):
     assert time.monotonic() - start < ANSWER
     assert node.loop.call(lambda loop: None, 5).done.is_set()  # the worker applied it
     v = np.array(vector, dtype=float)
-    refused = frame not in ("world", "", "/world") or not np.all(np.isfinite(v))
+    refused = frame not in ("world", "", "/world") or not np.all(np.isfinite(v)) \
+        or np.any((v != 0) & (np.abs(v) < 2.2250738585072014e-308))  # subnormal: issue 17.11
     if refused:
         assert node._light_rejections == rejections + 1
         light = node.shoot.light
@@ -270,6 +284,11 @@ class ControlMachine(RuleBasedStateMachine):
             for client in self.clients.values():
                 self.rig.graph.spin_until(client.service_is_ready, 20, client.srv_name)
 
+    def settle(self):
+        """Wait until the worker ran every command posted so far (a pause, reset or load that
+        answered 'after the step in progress'), so the state read next is the one in force."""
+        assert self.rig.node.loop.call(lambda loop: None, 60).done.is_set()
+
     def call(self, name, request):
         start = time.monotonic()
         future = self.clients[name].call_async(request)
@@ -290,6 +309,7 @@ class ControlMachine(RuleBasedStateMachine):
     @rule()
     def step(self):
         node = self.rig.node
+        self.settle()
         paused, t0 = node.paused, node.shoot.t
         response = self.call("step", Trigger.Request())
         if not paused:
@@ -299,6 +319,7 @@ class ControlMachine(RuleBasedStateMachine):
 
     @rule()
     def reset(self):
+        self.settle()
         paused = self.rig.node.paused
         response = self.call("reset", Trigger.Request())
         assert response.success, response.message
@@ -320,7 +341,7 @@ class ControlMachine(RuleBasedStateMachine):
     def parameters(self, request):
         request = [p for p in request if p.name != "state_file"]
         if request:
-            test_parameter_requests.hypothesis.inner_test(self.rig, request)
+            test_parameter_requests.hypothesis.inner_test(self.rig, request, False)
 
     @rule(vector=st.lists(st.one_of(st.sampled_from(SPECIAL), st.floats(-1e3, 1e3)),
                           min_size=3, max_size=3))

@@ -183,6 +183,12 @@ def test_non_finite_light_is_refused(bad):
         conv.light_from_msg(_light(*bad), "world")
 
 
+@pytest.mark.parametrize("bad", [(1e-320, 0.0, 0.0), (0.0, -5e-324, 1.0)])
+def test_subnormal_light_is_refused_like_a_subnormal_parameter(bad):
+    with pytest.raises(conv.LightRejected, match="subnormal"):
+        conv.light_from_msg(_light(*bad), "world")
+
+
 # ------------------------------------------------------------------------------------ parameters
 @pytest.mark.parametrize("spec", list(all_specs()), ids=lambda s: s.name)
 def test_descriptor_of_every_parameter(spec):
@@ -198,7 +204,11 @@ def test_descriptor_of_every_parameter(spec):
         assert "read-only" in d.additional_constraints
     if spec.kind == FLOAT and spec.low is not None and spec.high is not None:
         (r,) = d.floating_point_range
-        assert (r.from_value, r.to_value) == (spec.low, spec.high)
+        assert r.to_value == spec.high
+        # the range starts at the smallest accepted value (issue 15 item 24: radius 1e-6 m)
+        validate_value(spec, r.from_value)
+        with pytest.raises(ValueError):
+            validate_value(spec, math.nextafter(r.from_value, -math.inf))
     if spec.kind == INT:
         (r,) = d.integer_range
         assert r.from_value <= spec.default <= r.to_value

@@ -239,7 +239,7 @@ def set_many(graph, tester, node, values, atomic=False):
     return [response.result] if atomic else list(response.results)
 
 
-def test_a_parameter_request_is_all_or_nothing(graph):
+def test_a_parameter_request_is_judged_as_a_whole_where_atomic(graph):
     from morphorod_core.parameters import DEFAULTS
     node = start(graph)
     tester = graph.node()
@@ -251,25 +251,24 @@ def test_a_parameter_request_is_all_or_nothing(graph):
     assert (node.get_parameter("youngs_modulus").value,
             node.get_parameter("youngs_modulus_mature").value) == (3 * e1, 4 * e1)
     graph.spin_until(lambda: node.shoot.params["youngs_modulus"] == 3 * e1, 10, "applied")
-    # invalid together: both refused, with the reason; nothing changes
+    # invalid together, atomically: refused with the reason; nothing changes
     before = node.shoot.params
-    for atomic in (False, True):
-        results = set_many(graph, tester, node, {"growth_time": 1234.0,
-                                                 "youngs_modulus": 2 * e0,
-                                                 "youngs_modulus_mature": e0}, atomic)
-        assert not any(r.successful for r in results)
-        assert all("youngs_modulus" in r.reason for r in results), [r.reason for r in results]
-        if not atomic:
-            assert "not applied: a request is all or nothing" in results[0].reason
+    results = set_many(graph, tester, node, {"growth_time": 1234.0, "youngs_modulus": 2 * e0,
+                                             "youngs_modulus_mature": e0}, True)
+    assert not any(r.successful for r in results)
+    assert all("youngs_modulus" in r.reason for r in results), [r.reason for r in results]
     assert node.shoot.params == before
     assert node.get_parameter("growth_time").value == before["growth_time"]
-    # an unknown or read-only name refuses the whole request too
-    for bad in ({"growth_tim": 1.0}, {"length": 0.05}):
-        results = set_many(graph, tester, node, {"growth_time": 1234.0, **bad})
-        assert not any(r.successful for r in results)
-        name = next(iter(bad))
-        assert name in results[1].reason, results[1].reason
-    assert node.get_parameter("growth_time").value == before["growth_time"]
+    # an unknown or read-only name refuses the whole atomic request, only itself otherwise
+    for growth_time, bad in ((1234.0, {"growth_tim": 1.0}), (4321.0, {"length": 0.05})):
+        old = node.get_parameter("growth_time").value
+        (result,) = set_many(graph, tester, node, {"growth_time": growth_time, **bad}, True)
+        assert not result.successful and next(iter(bad)) in result.reason, result.reason
+        assert node.get_parameter("growth_time").value == old
+        results = set_many(graph, tester, node, {"growth_time": growth_time, **bad})
+        assert [r.successful for r in results] == [True, False]
+        assert next(iter(bad)) in results[1].reason, results[1].reason
+        assert node.get_parameter("growth_time").value == growth_time
 
 
 def test_an_explicit_value_wins_over_the_preset_even_if_it_is_the_default(graph):

@@ -87,7 +87,7 @@ def test_normalize_light_accepts_and_normalizes():
     assert normalize_light(None) is None
     np.testing.assert_allclose(normalize_light([3.0, 0.0, 4.0]), [0.6, 0.0, 0.8], rtol=1e-15)
     np.testing.assert_allclose(normalize_light((0, 2, 0)), [0.0, 1.0, 0.0])
-    np.testing.assert_allclose(normalize_light(np.array([1e-320, 0.0, 0.0])), [1.0, 0.0, 0.0])
+    np.testing.assert_allclose(normalize_light(np.array([1e-300, 0.0, 0.0])), [1.0, 0.0, 0.0])
     np.testing.assert_allclose(normalize_light([1e308, 1e308, 0.0]),
                                [2 ** -0.5, 2 ** -0.5, 0.0], rtol=1e-15)
 
@@ -97,6 +97,7 @@ def test_normalize_light_accepts_and_normalizes():
     ([0.0, np.inf, 1.0], "light direction must be finite"),
     ([0.0, 0.0, -np.inf], "light direction must be finite"),
     ([0.0, 0.0, 0.0], "zero light vector: pass None for darkness"),
+    ([1e-320, 0.0, 0.0], "0 or normal floats"),  # subnormal, as parameters (issue 17.11)
     (np.zeros(3), "zero light vector: pass None for darkness"),
     ([1.0, 2.0], r"light direction must be 3 real numbers \(shape \(3,\)\), got shape \(2,\)"),
     ([[1.0, 2.0, 3.0]], r"got shape \(1, 3\)"),
