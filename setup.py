@@ -27,7 +27,7 @@ setup(
     license="BSD-3-Clause",
     entry_points={
         "console_scripts": [
-            "shoot_node = morphorod_ros.shoot_node:main",
+            "shoot_node = morphorod_ros._entry:shoot_node",
             "shoot_watch = morphorod_ros.watch:main",
             "shoot_ctl = morphorod_ros.ctl:main",
             "light_steer = morphorod_ros.light_steer:main",

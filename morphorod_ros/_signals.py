@@ -1,23 +1,49 @@
 """Signal handling and clean shutdown shared by the executables (rclpy imported lazily)."""
 
+from __future__ import annotations
+
 import contextlib
 import re
 import signal
 import types
 
 
-class _SigintGuard:
-    """Python-level SIGINT handler under rclpy's: Ctrl-C only lets rclpy shut the context down
-    (spin then ends with ExternalShutdownException), instead of a KeyboardInterrupt landing at
-    an arbitrary line (half-way through building an rclpy Task, or inside ``destroy_node`` when
-    ``ros2 launch`` forwards a second SIGINT). Shutdown is bounded (the physics worker is not
-    waited for), so a repeated Ctrl-C has nothing to interrupt: it is only counted."""
+class _StopRecorder:
+    """Python-level SIGINT/SIGTERM handler: a stop signal is only recorded.
+
+    Installed first thing at start-up (:func:`defer_stop_signals`, before the slow imports) and
+    kept under rclpy's handlers, which chain to it: so a signal never lands as a
+    KeyboardInterrupt at an arbitrary line (an import, half-way through building an rclpy Task,
+    ``destroy_node`` when ``ros2 launch`` forwards a second SIGINT) and never kills the process
+    with -15, and one that came before rclpy took over is replayed by :func:`ros_session` as
+    the shutdown rclpy would have done (never swallowed). Shutdown is bounded (the physics
+    worker is not waited for), so a repeated signal has nothing to interrupt: it is counted."""
 
     def __init__(self):
         self.count = 0
 
     def __call__(self, signum, frame):
         self.count += 1
+
+
+#: The recorder of this process, once installed.
+_recorder: _StopRecorder | None = None
+
+
+def defer_stop_signals() -> _StopRecorder:
+    """Record SIGINT and SIGTERM from now on instead of raising or dying (see
+    :class:`_StopRecorder`); call it before anything slow. Idempotent."""
+    global _recorder
+    if _recorder is None:
+        _recorder = _StopRecorder()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _recorder)
+    return _recorder
+
+
+def stop_requested() -> bool:
+    """True once a SIGINT or SIGTERM was recorded."""
+    return _recorder is not None and _recorder.count > 0
 
 
 def ignore_stop_signals() -> None:
@@ -36,8 +62,8 @@ def ignore_stop_signals() -> None:
 
 
 def install_sigint_guard() -> None:
-    """Install :class:`_SigintGuard` as the Python SIGINT handler; call before ``rclpy.init``."""
-    signal.signal(signal.SIGINT, _SigintGuard())
+    """Install the stop recorder (SIGINT and SIGTERM); call before ``rclpy.init``."""
+    defer_stop_signals()
 
 
 class RosArgumentsError(ValueError):
@@ -59,14 +85,16 @@ def ros_session(args=None):
     (``holder.node``, set it) and an executor to spin it with (``holder.executor``).
 
     SIGINT/SIGTERM end the body quietly (``KeyboardInterrupt``, ``ExternalShutdownException``,
-    or any error raised because a signal shut the context down mid-callback); on exit further
+    or any error raised because a signal shut the context down mid-callback), also one recorded
+    before ``rclpy.init`` (the context is shut down at once, so the body ends as it would
+    have); on exit further
     signals are ignored, the node is destroyed and rclpy shut down, so repeated signals cannot
     break the shutdown. Errors while rclpy is still running propagate.
     """
     import rclpy
     from rclpy.executors import ExternalShutdownException
 
-    install_sigint_guard()  # before rclpy.init, which chains its handler to this one
+    install_sigint_guard()  # before rclpy.init, which chains its handlers to this one
     try:
         rclpy.init(args=args)
     except Exception as exc:  # UnknownROSArgsError, RCLError (a params file rcl cannot read)
@@ -76,6 +104,8 @@ def ros_session(args=None):
         # built at once (rclpy.spin_once & co use this global one too): an executor built after
         # a signal shut the context down fails half-way and its __del__ prints a traceback
         holder.executor = rclpy.get_global_executor()
+        if stop_requested():  # came before rclpy's handlers: do what they would have done
+            rclpy.get_default_context().try_shutdown()
         yield holder
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -21,6 +21,10 @@ solver is doing.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # python -m: record stop signals before the slow imports (_entry.py)
+    from morphorod_ros._signals import defer_stop_signals
+    defer_stop_signals()
+
 import copy
 import glob
 import math
@@ -50,7 +54,7 @@ from morphorod_core.phototropism import normalize_light
 
 from . import ros_args
 from . import ros_conversions as conv
-from ._signals import RosArgumentsError, ros_session
+from ._signals import RosArgumentsError, ros_session, stop_requested
 from .foxglove import FoxgloveError, FoxgloveSink
 from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, LED_PARAMETERS, NODE_SPECS, all_specs, find_spec, \
@@ -926,6 +930,8 @@ def main(args: list[str] | None = None) -> int:
     """Entry point of ``shoot_node``: spin until SIGINT/SIGTERM, then exit 0; exit 2 with one
     line for a bad command line or start-up parameter."""
     argv = list(sys.argv if args is None else args)
+    if stop_requested():  # Ctrl-C or SIGTERM during the imports (_entry.py): nothing to stop
+        return 0
     try:
         ros_args.check_files(argv)  # before rclpy.init, whose errors are tracebacks
         with ros_session(argv) as session:

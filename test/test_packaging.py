@@ -46,7 +46,7 @@ def test_setup_installs_the_ament_layout():
     assert cfg["develop"]["script_dir"] == f"$base/lib/{PACKAGE}"
     assert cfg["install"]["install_scripts"] == f"$base/lib/{PACKAGE}"
     setup = (ROOT / "setup.py").read_text()
-    for script in ("shoot_node = morphorod_ros.shoot_node:main",
+    for script in ("shoot_node = morphorod_ros._entry:shoot_node",  # signals first (17.9)
                    "shoot_watch = morphorod_ros.watch:main",
                    "shoot_ctl = morphorod_ros.ctl:main"):
         assert script in setup

@@ -1,0 +1,62 @@
+"""Stop signals during the node's start-up and shutdown (issue 17 items 9 and 10): exit 0, no
+traceback, never swallowed; a stop logs no error."""
+
+import functools
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from ros_helpers import ROOT, fresh_domain, ros_env
+
+#: Generous: an answer at all, not a timing bound (a loaded machine imports slowly).
+DEADLINE = 60.0
+PYTHON = str(ROOT / ".venv" / "bin" / "python") if (ROOT / ".venv").exists() else sys.executable
+
+
+@functools.lru_cache(maxsize=1)
+def interpreter_start() -> float:
+    """Wall time until the first line of a morphorod module runs in a fresh interpreter (the
+    ROS wheels' bootstrapper re-execs Python once). A signal before that belongs to the
+    interpreter's own start (site imports), which no Python code can handle."""
+    start = time.monotonic()
+    subprocess.run([PYTHON, "-c", "import morphorod_ros._signals"], env=ros_env(fresh_domain()),
+                   check=True, capture_output=True, timeout=DEADLINE)
+    return time.monotonic() - start
+
+
+def node_argv(entry: str) -> list[str]:
+    ros = ["--ros-args", "-p", "n_elements:=16"]
+    if entry == "module":
+        return [PYTHON, "-m", "morphorod_ros.shoot_node", *ros]
+    return [PYTHON, "-c", "import sys; from morphorod_ros._entry import shoot_node; "
+            "sys.exit(shoot_node())", "shoot_node", *ros]  # what the console script runs
+
+
+def signal_during_start(sig, delay, entry):
+    """Start a node, signal it ``delay`` s after its interpreter reached our code → (exit code
+    or 'still running', the end of stderr)."""
+    offset = 1.5 * interpreter_start()
+    proc = subprocess.Popen(node_argv(entry), cwd=ROOT, env=ros_env(fresh_domain()),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    time.sleep(offset + delay)
+    proc.send_signal(sig)
+    try:
+        _, err = proc.communicate(timeout=DEADLINE)
+    except subprocess.TimeoutExpired:  # swallowed: the node ran on
+        proc.kill()
+        return "still running", proc.communicate()[1][-500:]
+    return proc.returncode, err[-500:]
+
+
+CASES = [("console_script", signal.SIGINT, d) for d in (0.05, 0.2, 0.5, 1.0, 2.0)] \
+    + [("console_script", signal.SIGTERM, d) for d in (0.05, 1.5)] \
+    + [("module", signal.SIGINT, 0.3), ("module", signal.SIGTERM, 1.0)]
+
+
+@pytest.mark.parametrize("entry, sig, delay", CASES, ids=lambda v: getattr(v, "name", str(v)))
+def test_a_stop_signal_during_start_up_exits_0_without_a_traceback(entry, sig, delay):
+    code, err = signal_during_start(sig, delay, entry)
+    assert code == 0 and "Traceback" not in err and "KeyboardInterrupt" not in err, (code, err)
