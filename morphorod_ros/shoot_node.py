@@ -522,8 +522,13 @@ class ShootNode(Node):
                 return
             if again and shoot is not self._loop.stable:
                 return
-            for publisher, msg in messages:
-                publisher.publish(msg)
+            try:
+                for publisher, msg in messages:
+                    publisher.publish(msg)
+            except Exception:
+                if not self.context.ok():  # a signal shut rclpy down since the check: stopping
+                    return
+                raise
             if self._foxglove is not None:
                 self._foxglove.publish_state(shoot.t, positions, shoot.quaternions,
                                              shoot.curvature, 2.0 * shoot.params["radius"],

@@ -60,3 +60,30 @@ CASES = [("console_script", signal.SIGINT, d) for d in (0.05, 0.2, 0.5, 1.0, 2.0
 def test_a_stop_signal_during_start_up_exits_0_without_a_traceback(entry, sig, delay):
     code, err = signal_during_start(sig, delay, entry)
     assert code == 0 and "Traceback" not in err and "KeyboardInterrupt" not in err, (code, err)
+
+
+def test_a_publish_cut_by_a_shutdown_is_no_error(graph):
+    """A signal shuts the context down between the node's check and its publish (issue 17.10:
+    20,000 elements, 2 of 11 SIGTERMs logged 'simulation paused … cannot publish')."""
+    from test_ros_node import start
+    node = start(graph)
+    errors = []
+    node.loop._log = type("Log", (), {"error": lambda self, m, **k: errors.append(m),
+                                      "warning": lambda self, m, **k: None,
+                                      "info": lambda self, m, **k: None})()
+    cut = []
+    real_publish = node._pub_tip.publish
+
+    def publish(msg):
+        if not cut:
+            cut.append(True)
+            graph.context.shutdown()  # what rclpy's SIGTERM handler does, at the worst moment
+        return real_publish(msg)
+
+    node._pub_tip.publish = publish
+    deadline = time.monotonic() + DEADLINE
+    while not cut and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert cut, "no publish"
+    assert node.loop.call(lambda loop: None, DEADLINE).done.is_set()
+    assert node.loop.failure is None and not errors, (node.loop.failure, errors)
