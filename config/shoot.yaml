@@ -7,7 +7,7 @@
 # (or `shoot_ctl set NAME VALUE` without the ros2 CLI).
 /**:
   ros__parameters:
-    # simulation ticks per wall-clock second (steady clock); every tick publishes centerline, tip and marker [Hz]; (0, 1000]
+    # simulation ticks per wall-clock second (steady clock); every tick publishes centerline, tip and marker. Each tick costs at least one step and a publish, which bounds what a machine reaches: on 2 cores with 128 elements about 137 ticks/s idle, 38 at load 15 (scripts/benchmark_node.py --rate 1000); beyond it the node warns once [Hz]; (0, 1000]
     rate: 10.0
     # plant seconds per wall-clock second: each tick advances plant time by time_scale/rate, in equal sub-steps no longer than time_step; (0, 1e+06]
     time_scale: 600.0

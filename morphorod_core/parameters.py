@@ -22,6 +22,9 @@ DAY = 86400.0
 #: Mesh and clock limits of a run (a step beyond them raises StepError, the state kept).
 MAX_ELEMENTS = 100_000
 MAX_TIME = 10 * 365 * DAY  # plant time, s (also keeps ROS stamps far inside int32 seconds)
+#: Shortest step (s): below it the plant clock loses its digits (at MAX_TIME one ulp of t is
+#: 6e-8 s) and the memory kernels' rates tau/dt overflow (a subnormal step).
+MIN_STEP = 1e-6
 
 FLOAT, INT, BOOL, STR, VECTOR3 = "float", "int", "bool", "str", "vector3"
 #: Variable-length lists (the node's LED array): numbers, each within low/high; booleans.

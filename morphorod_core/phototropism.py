@@ -13,6 +13,7 @@ import numbers
 import numpy as np
 
 from .gravitropism import direction_stimulus
+from .parameters import excerpt
 
 __all__ = ["normalize_light", "light_in_directors", "phototropic_stimulus", "normalize_lamps",
            "light_vector", "point_phototropic_stimulus", "MAX_LAMPS"]
@@ -33,10 +34,14 @@ def normalize_light(direction):
         flat = list(raw.ravel())
         if not all(isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
                    for x in flat):
-            raise ValueError(f"light direction must be 3 real numbers, got {direction!r}")
-        raw = raw.astype(float)
+            raise ValueError(f"light direction must be 3 real numbers, got {excerpt(direction)}")
+        try:
+            raw = raw.astype(float)
+        except OverflowError:  # an int beyond the float range
+            raise ValueError(f"light direction must be 3 real numbers in the float range, got "
+                             f"{excerpt(direction)}") from None
     if raw.dtype.kind not in "iuf":
-        raise ValueError(f"light direction must be 3 real numbers, got {direction!r}")
+        raise ValueError(f"light direction must be 3 real numbers, got {excerpt(direction)}")
     if raw.shape != (3,):
         raise ValueError(
             f"light direction must be 3 real numbers (shape (3,)), got shape {raw.shape}")

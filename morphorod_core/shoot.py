@@ -29,7 +29,7 @@ from .growth import GrowthKinematics
 from .history import DelayHistory
 from .errors import MorphorodError, SolverError, StepError
 from .mesh import coarsen_mature, split_long_elements_sigma
-from .parameters import MAX_ELEMENTS, MAX_TIME, SPECS, ShootParams
+from .parameters import MAX_ELEMENTS, MAX_TIME, MIN_STEP, SPECS, ShootParams
 from .phototropism import (light_vector, normalize_lamps, normalize_light, phototropic_stimulus,
                            point_phototropic_stimulus)
 from .proprioception import proprioceptive_stimulus
@@ -505,6 +505,10 @@ class Shoot:
                 or not math.isfinite(dt) or dt <= 0.0:
             raise ValueError(f"time step must be a positive finite number of seconds, got {dt!r}")
         dt = float(dt)
+        if dt < MIN_STEP:
+            raise StepError(f"step of {dt!r} s is below the shortest meaningful step, "
+                            f"MIN_STEP = {MIN_STEP:g} s (shorter ones lose the plant clock's "
+                            "digits); the state is unchanged")
         if not self._t + dt <= MAX_TIME:
             raise ValueError(f"time step of {dt:g} s would take plant time past the limit of "
                              f"{MAX_TIME:g} s (10 years)")

@@ -34,7 +34,10 @@ MAX_PATH = 4096  # Linux PATH_MAX
 
 NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("rate", 10.0, "Hz", "simulation ticks per wall-clock second (steady clock); every tick "
-         "publishes centerline, tip and marker", low=0.0, high=1000.0, low_open=True),
+         "publishes centerline, tip and marker. Each tick costs at least one step and a publish, "
+         "which bounds what a machine reaches: on 2 cores with 128 elements about 137 ticks/s "
+         "idle, 38 at load 15 (scripts/benchmark_node.py --rate 1000); beyond it the node warns "
+         "once", low=0.0, high=1000.0, low_open=True),
     Spec("time_scale", 600.0, "-", "plant seconds per wall-clock second: each tick advances plant "
          "time by time_scale/rate, in equal sub-steps no longer than time_step",
          low=0.0, high=1e6, low_open=True),

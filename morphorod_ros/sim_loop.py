@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from morphorod_core import SolverError
+from morphorod_core.parameters import MIN_STEP
 from morphorod_core.shoot import Shoot
 
 #: Span (wall seconds) over which the achieved tick rate and real-time factor are measured.
@@ -50,7 +51,7 @@ def tick_plan(time_scale: float, rate: float, time_step: float) -> tuple[float, 
     """Plant time per tick, number of equal sub-steps and sub-step length (<= ``time_step``).
 
     ``ValueError`` with the reason if the combination is degenerate (a tick of infinite or
-    non-normal length, or more than ``MAX_SUBSTEPS`` sub-steps).
+    non-normal length, sub-steps shorter than ``MIN_STEP`` or more than ``MAX_SUBSTEPS`` of them).
     """
     duration = time_scale / rate
     if not (math.isfinite(duration) and duration >= 2.2250738585072014e-308):
@@ -61,6 +62,10 @@ def tick_plan(time_scale: float, rate: float, time_step: float) -> tuple[float, 
         raise ValueError(f"time_scale / rate = {duration:g} s per tick needs more than "
                          f"{MAX_SUBSTEPS:g} sub-steps of at most time_step = {time_step!r} s")
     n_sub = max(1, math.ceil(count - 1e-9))
+    if duration / n_sub < MIN_STEP:
+        raise ValueError(f"time_scale / rate = {time_scale!r} / {rate!r} gives ticks of "
+                         f"{duration:g} s of plant time, below the shortest step MIN_STEP = "
+                         f"{MIN_STEP:g} s")
     return duration, n_sub, duration / n_sub
 
 
@@ -133,6 +138,8 @@ class SimulationLoop:
         self._tick_start = 0.0
         self.busy_since: float | None = None  # wall time (monotonic) the current sub-step began
         self._next_pace_warning = 0.0
+        self._rate_warned: float | None = None  # the rate whose shortfall was logged
+        self._substeps = 1  # sub-steps per tick of the current plan
         self._thread = threading.Thread(target=self._run, name="morphorod-physics", daemon=True)
 
     # ------------------------------------------------------------------ control (any thread)
@@ -257,6 +264,7 @@ class SimulationLoop:
                 self._fail(str(exc))
                 return
             self._plan = [n_sub, sub]
+            self._substeps = n_sub
             self._tick_start = now
             period = 1.0 / self.rate
             # a tick late by a transient (one slow step: a snap-through) is made up by starting
@@ -343,10 +351,23 @@ class SimulationLoop:
                        f"{type(exc).__name__}: {exc}")
 
     def _check_pace(self) -> None:
+        """Warn when the loop falls behind: once per ``rate`` value when the tick rate itself
+        is out of reach (ticks of one sub-step each, yet fewer than asked: each costs at least
+        a step and a publish), else at most every ``PACE_WARNING_PERIOD`` s when the real-time
+        factor falls short (the physics is too slow for time_scale)."""
         rate, rtf, logged = self.achieved_rates()
         now = time.monotonic()
-        if logged >= 3 and self._tick_log[-1][0] - self._tick_log[0][0] >= 2.0 \
-                and rtf < 0.9 * self.time_scale and now >= self._next_pace_warning:
+        if not (logged >= 3 and self._tick_log[-1][0] - self._tick_log[0][0] >= 2.0):
+            return
+        if rate < 0.9 * self.rate and self._substeps == 1:
+            if self._rate_warned != self.rate:
+                self._rate_warned = self.rate
+                self._log.warning(
+                    f"rate {self.rate:g} Hz is out of reach here: {rate:.3g} ticks/s (each tick "
+                    f"costs a step and a publish), so {rtf:.4g}x real time of "
+                    f"{self.time_scale:g}x requested; lower rate (said once per rate)")
+            return
+        if rtf < 0.9 * self.time_scale and now >= self._next_pace_warning:
             self._next_pace_warning = now + PACE_WARNING_PERIOD
             self._log.warning(
                 f"physics cannot keep up: {rtf:.4g}x real time of {self.time_scale:g}x requested "

@@ -1,7 +1,8 @@
 """A minimal Foxglove WebSocket client for the tests, and protobuf decoding from a channel's schema.
 
-The client speaks the protocol as Foxglove does (subprotocol ``foxglove.sdk.v1`` or
-``foxglove.websocket.v1``; JSON control messages; binary ``messageData`` frames: opcode 0x01,
+The client speaks the protocol as Foxglove does (subprotocol ``foxglove.sdk.v1``, the only one
+the foxglove-sdk server accepts: a client offering only the older ``foxglove.websocket.v1`` is
+refused with HTTP 400; JSON control messages; binary ``messageData`` frames: opcode 0x01,
 uint32 subscription id, uint64 log time in ns, payload). Messages are decoded with
 ``google.protobuf`` from the advertised FileDescriptorSet, not with the SDK that encoded them.
 """
@@ -17,7 +18,7 @@ from typing import Any
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
-SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
+SUBPROTOCOLS = ["foxglove.sdk.v1"]
 MESSAGE_DATA, TIME = 0x01, 0x02
 
 

@@ -77,7 +77,7 @@ def test_channels_schemas_and_decoded_messages(sink):
     finally:
         feeder.stop_event.set()
         feeder.join(10)
-    assert client.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
+    assert client.subprotocol == "foxglove.sdk.v1"
     assert "time" in client.server_info["capabilities"]
     channels = client.channels
     assert channels["/lab1/scene"]["schemaName"] == "foxglove.SceneUpdate"
@@ -210,3 +210,19 @@ def test_node_refuses_a_taken_foxglove_port(sink):
                 Parameter("n_elements", value=8), Parameter("foxglove_port", value=sink.port)])
     finally:
         graph.close()
+
+
+def test_only_the_sdk_subprotocol_is_served(sink):
+    """What foxglove_helpers says (issue 17.11): ``foxglove.websocket.v1`` alone gets HTTP 400."""
+    import websockets
+
+    async def offer(subprotocols):
+        try:
+            ws = await websockets.connect(sink.url, subprotocols=subprotocols, open_timeout=20)
+        except websockets.exceptions.InvalidStatus as exc:
+            return exc.response.status_code
+        await ws.close()
+        return ws.subprotocol
+
+    assert asyncio.run(offer(["foxglove.websocket.v1"])) == 400
+    assert asyncio.run(offer(["foxglove.sdk.v1"])) == "foxglove.sdk.v1"

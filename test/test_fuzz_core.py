@@ -17,8 +17,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from morphorod_core import MorphorodError, Shoot, ShootParams
-from morphorod_core.parameters import BOOL, FLOAT, INT, PARAMETERS, STR, VECTOR3
+from morphorod_core import MorphorodError, Shoot, ShootParams, StepError
+from morphorod_core.parameters import BOOL, FLOAT, INT, MIN_STEP, PARAMETERS, STR, VECTOR3
 
 EXAMPLES = int(os.environ.get("MORPHOROD_FUZZ_EXAMPLES", "300"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None,
@@ -28,7 +28,10 @@ UNKNOWN = ["growth_tim", "radius.x", "does_not_exist", "gravitropism", ""]
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 1e-310, 2.2250738585072014e-308, 1e-300, 1e-30, 1.0,
            -1.0, 1e30, 1e150, 1e300, 1.7976931348623157e308, -1.7976931348623157e308,
            math.nan, math.inf, -math.inf]
-WRONG = st.sampled_from(["abc", "", None, True, False, [1.0, 2.0], {"a": 1}, 1 + 2j, b"1"])
+WRONG = st.sampled_from(["abc", "", None, True, False, [1.0, 2.0], {"a": 1}, 1 + 2j, b"1",
+                         # containers that are no 3-vector, oversize values (issue 17.1, 17.11)
+                         {1: 2, 3: 4, 5: 6}, range(3), frozenset({1.0, 2.0, 3.0}),
+                         [0.0] * 100_000, "x" * 100_000, 10 ** 5000])
 
 
 def _number(spec):
@@ -83,6 +86,7 @@ def _finite(shoot):
 
 def _check_refusal(exc, request):
     text = str(exc)
+    assert len(text) < 1000, len(text)  # values are quoted as short excerpts
     assert any(f"'{name}'" in text for name in request), (text, request)
     reason = text.startswith("unknown parameter") or (
         ":" in text and len(text.split(":", 1)[1].strip()) > 3)  # "parameter 'x': why"
@@ -148,3 +152,19 @@ def test_light_is_refused_with_a_reason_or_normalized(light):
         assert np.isclose(np.linalg.norm(shoot.light), 1.0)
     shoot.step(30.0)
     assert _finite(shoot)
+
+
+@FUZZ
+@given(dt=st.one_of(st.sampled_from([5e-324, 1e-320, 1e-310, 2.2250738585072014e-308, 1e-300,
+                                     1e-9]),
+                    st.floats(min_value=5e-324, max_value=MIN_STEP, exclude_max=True)))
+def test_a_step_below_the_shortest_one_is_refused_naming_it(dt):
+    shoot = Shoot(ShootParams.paper_constant(), n_elements=6)
+    before = _snapshot(shoot)
+    try:
+        shoot.step(dt)
+    except StepError as exc:
+        assert "MIN_STEP" in str(exc) and "shortest" in str(exc), str(exc)
+    else:
+        raise AssertionError(f"step({dt!r}) was accepted")
+    assert _unchanged(shoot, before)

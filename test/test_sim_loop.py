@@ -128,6 +128,34 @@ def test_falling_behind_is_logged_with_the_real_time_factor():
     assert "cannot keep up" in msg and "x real time of 1e+06x requested" in msg
 
 
+def test_a_rate_out_of_reach_is_said_once(monkeypatch):
+    """rate 1000 Hz where a tick costs >= 20 ms: one warning naming the rate (issue 17.11),
+    not one every PACE_WARNING_PERIOD."""
+    real = Shoot.step
+
+    def step(self, dt=None):
+        time.sleep(0.02)
+        return real(self, dt)
+
+    monkeypatch.setattr(Shoot, "step", step)
+    monkeypatch.setattr("morphorod_ros.sim_loop.PACE_WARNING_PERIOD", 0.1)
+    loop, published, log = make_loop(rate=1000.0, time_scale=60.0, n=8)  # 0.06 s per tick
+    loop.start()
+    try:
+        wait(lambda: any(level == "warning" for level, _ in log.lines), 20)
+        n = len(published)
+        wait(lambda: len(published) > n + 20, 20)  # more checks of the pace
+    finally:
+        assert loop.stop()
+    warnings = [m for level, m in log.lines if level == "warning"]
+    assert len(warnings) == 1 and "rate 1000 Hz is out of reach" in warnings[0], warnings
+
+
+def test_a_step_below_min_step_is_refused_by_the_tick_plan():
+    with pytest.raises(ValueError, match="MIN_STEP"):
+        tick_plan(1e-9, 1000.0, 90.0)
+
+
 def test_works_with_a_standard_logger():
     loop = SimulationLoop(Shoot(n_elements=4), 10.0, 600.0, lambda s: None,
                           logging.getLogger("morphorod.test"))
