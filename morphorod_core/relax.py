@@ -100,11 +100,37 @@ def lowest_mode(quaternions, h, u_rest, K, loads, band=None):
     n = h.shape[0]
     if band is None:
         band = _banded_hessian(quaternions, h, u_rest, K, loads)
-    w, V = scipy.linalg.eig_banded(band, lower=False, select="i", select_range=(0, 0))
-    lam, vec = float(w[0]), V[:, 0]
+    lam = float(scipy.linalg.eigvals_banded(band, lower=False, select="i",
+                                            select_range=(0, 0))[0])
+    vec = _inverse_iteration(band, lam)
+    if vec is None:  # no clean shift: LAPACK's eigenvector (O(N²) memory and time)
+        w, V = scipy.linalg.eig_banded(band, lower=False, select="i", select_range=(0, 0))
+        lam, vec = float(w[0]), V[:, 0]
     mode = np.zeros((n + 1, 3))
     mode[1:] = vec.reshape(n, 3)
     return lam, mode / max(float(np.max(np.abs(mode))), 1e-300)
+
+
+def _inverse_iteration(band, lam, iterations=4):
+    """The eigenvector of the banded symmetric matrix for its lowest eigenvalue ``lam`` by
+    inverse iteration with a banded Cholesky factor (O(N) per solve, where ``eig_banded``'s
+    eigenvector costs O(N²): 20 s at 1,024 elements); ``None`` if the shift is not positive
+    definite numerically."""
+    size = float(np.max(np.abs(band)))
+    shifted = band.copy()
+    shifted[-1] -= lam - (1e-9 * size + 1e-6 * abs(lam))  # just below lam: positive definite
+    try:
+        factor = scipy.linalg.cholesky_banded(shifted, lower=False)
+    except np.linalg.LinAlgError:
+        return None
+    x = np.random.default_rng(0).standard_normal(band.shape[1])
+    for _ in range(iterations):
+        x = scipy.linalg.cho_solve_banded((factor, False), x)
+        norm = float(np.linalg.norm(x))
+        if not (math.isfinite(norm) and norm > 0.0):
+            return None
+        x /= norm
+    return x
 
 
 def stiffness_scale(h, K) -> float:

@@ -1,5 +1,7 @@
 """Rod statics (docs/model.md §3) against closed forms and independent high-accuracy solutions."""
 
+import functools
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -186,3 +188,50 @@ def test_jacobian_is_exact_against_finite_differences():
         xp = rod.RodState(quat_mul(q, quat_exp(dth)), M + m_ref * dm)
         fd[:, j] = (rod.residual(xp, h, u_rest, K, n_mid, m_ref)[0] - res).reshape(-1) / eps
     assert np.abs(dense - fd).max() < 1e-6 * np.abs(fd).max()
+
+
+# ------------------------------------------------------------------ the stable start at every N
+PASSIVE = {"gravitropism.sensitivity": 0.0, "proprioception.sensitivity": 0.0,
+           "phototropism.sensitivity": 0.0, "oscillator.sensitivity": 0.0,
+           "perturbation.load": (0, 0, 0), "perturbation.tip_force": (0, 0, 0)}
+
+
+@functools.lru_cache(maxsize=None)
+def heavy_cantilever_elastica(length, angle, q=Q):
+    """Every planar equilibrium of a heavy cantilever clamped at ``angle`` above the horizontal
+    (shooting on EI θ'' = q (ℓ − s) cos θ, θ(0) = angle, θ'(ℓ) = 0, roots of θ'(ℓ) bracketed on
+    a grid) → the tip (x, z) of the one of least energy ∫ EI θ'²/2 + q z ds: the stable one."""
+    def rhs(s, y):
+        th, dth, x, z, e = y
+        return [dth, q * (length - s) * np.cos(th) / EI, np.cos(th), np.sin(th),
+                0.5 * EI * dth**2 + q * z]
+
+    def end(a):
+        return solve_ivp(rhs, (0, length), [angle, a, 0.0, 0.0, 0.0], rtol=1e-10,
+                         atol=1e-13).y[:, -1]
+
+    grid = np.linspace(-40.0, 40.0, 41) / length
+    ends = [end(a)[1] for a in grid]
+    roots = [brentq(lambda a: end(a)[1], a0, a1, xtol=1e-14)
+             for a0, a1, f0, f1 in zip(grid, grid[1:], ends, ends[1:]) if f0 * f1 < 0]
+    best = min((end(a) for a in roots), key=lambda y: y[4])
+    return np.array([best[2], best[3]]), len(roots)
+
+
+@pytest.mark.parametrize("n", [512, 2048])
+def test_the_first_equilibrium_is_the_stable_one_at_every_n(n):
+    """Issue 17.13: past 400 elements the start was the curled-back saddle (tip (−0.26, +0.63)ℓ)."""
+    from morphorod_core import Shoot
+    length = 0.136
+    ref, n_roots = heavy_cantilever_elastica(length, np.pi / 4)
+    assert n_roots >= 2  # the stable branch and at least one unstable one exist here
+    shoot = Shoot(ShootParams.paper_constant(length=length, base_direction=(1, 0, 1), **PASSIVE),
+                  n_elements=n)
+    tip = shoot.tip[[0, 2]]
+    assert np.linalg.norm(tip - ref) < 2e-3 * length, (tip / length, ref / length)
+
+
+def test_the_straight_column_just_above_greenhill_is_not_returned():
+    from morphorod_core import Shoot
+    shoot = Shoot(P.replace(length=L_CRIT * 1.0008, **PASSIVE), n_elements=512)
+    assert np.hypot(*shoot.tip[:2]) > 0.03 * L_CRIT  # buckled (≈ 0.09 ℓ), not straight
