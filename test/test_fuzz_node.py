@@ -363,3 +363,16 @@ def test_control_interleaved(rig, tmp_path):
     rig.original["state_file"] = state
     run_state_machine_as_test(ControlMachine, settings=settings(
         FUZZ, max_examples=max(10, EXAMPLES // 10), stateful_step_count=20))
+
+
+# ------------------------------------------------------------------------------ start-up signals
+@settings(FUZZ, max_examples=max(3, EXAMPLES // 50))
+@given(sig=st.sampled_from(["SIGINT", "SIGTERM"]), delay=st.floats(0.0, 2.5),
+       entry=st.sampled_from(["console_script", "module"]))
+def test_a_stop_signal_at_any_instant_of_start_up_exits_0(sig, delay, entry):
+    """Issue 17.9: exit 0, no traceback, never swallowed, wherever in the imports it lands."""
+    import signal
+
+    from test_ros_signals import signal_during_start
+    code, err = signal_during_start(getattr(signal, sig), delay, entry)
+    assert code == 0 and "Traceback" not in err, (code, err)
