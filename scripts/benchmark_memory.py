@@ -4,6 +4,13 @@
     nice ./dev py scripts/benchmark_memory.py --days 10
     nice ./dev py scripts/benchmark_memory.py --days 3 --top 15
 
+Measured here (2 cores at load 8-15, 128 elements, 90 s a plant day with tracemalloc on): in
+10 days RSS 186.0 -> 196.6 MB, after malloc_trim 184.8 -> 188.9 MB (so 6.5 MB of the rise is
+the allocator's retained free pages), traced live objects 0.66 -> 1.52 MB, following the
+element count (94 -> 160, and down on day 5 when the graded mesh merged): no history or cache
+grows with the steps. The ~3 MB of trimmed growth beyond the traced objects is native memory
+(numba/LLVM, LAPACK workspaces) this script does not attribute.
+
 Runs ``paper_growing`` (library, darkness) for ``--days`` plant days and prints one line per
 day: RSS; RSS after glibc's ``malloc_trim(0)`` (what stays once the allocator returns its free
 pages: the rest of RSS is the heap's high-water mark, not growth); the bytes live Python and
@@ -26,6 +33,8 @@ import numpy as np
 from morphorod_core import Shoot, ShootParams
 
 DAY = 86400.0
+#: The measurement's own allocations (snapshots, this script) are left out.
+OURS = [tracemalloc.Filter(False, tracemalloc.__file__), tracemalloc.Filter(False, __file__)]
 
 
 def rss_mb() -> float:
@@ -89,15 +98,15 @@ def main(argv=None) -> int:
               f"{shoot.n_elements:8d}  {held_bytes(shoot) / 2**20:15.2f}  "
               f"{time.perf_counter() - start:6.1f}", flush=True)
         if first is None:
-            first = tracemalloc.take_snapshot()
-    last = tracemalloc.take_snapshot()
+            first = tracemalloc.take_snapshot().filter_traces(OURS)
+    last = tracemalloc.take_snapshot().filter_traces(OURS)
     print(f"\nlive allocations that grew most from day 1 to day {day} (tracemalloc):")
     for stat in last.compare_to(first, "traceback")[:args.top]:
-        frame = stat.traceback[-1] if False else stat.traceback[0]
+        frames = list(stat.traceback)[::-1]  # the allocating line first, then its callers
         print(f"  {stat.size_diff / 2**10:+9.1f} KiB  {stat.count_diff:+7d} blocks  "
-              f"{frame.filename.split('morphorod/')[-1]}:{frame.lineno}")
-        for f in list(stat.traceback)[1:4]:
-            print(f"{'':34}from {f.filename.split('/')[-1]}:{f.lineno}")
+              f"{frames[0].filename.rsplit('/', 1)[-1]}:{frames[0].lineno}")
+        for f in frames[1:4]:
+            print(f"{'':34}from {f.filename.rsplit('/', 1)[-1]}:{f.lineno}")
     return 0
 
 
