@@ -17,7 +17,8 @@ from . import kernels, state_file
 from .biology.phototropism import normalize_lamps, normalize_light
 from .mechanics import equilibrium
 from .mechanics.rod import SolveInfo
-from .parameters import MAX_TIME, SPECS, ShootParams
+from .errors import StepError
+from .parameters import MAX_TIME, MIN_STEP, SPECS, ShootParams
 from .state import TROPISMS, ShootState, refresh_geometry, restore, state_arrays
 from .step import driver, grow
 
@@ -108,6 +109,10 @@ class Shoot:
                 or not math.isfinite(dt) or dt <= 0.0:
             raise ValueError(f"time step must be a positive finite number of seconds, got {dt!r}")
         dt = float(dt)
+        if dt < MIN_STEP:
+            raise StepError(f"step of {dt!r} s is below the shortest meaningful step, "
+                            f"MIN_STEP = {MIN_STEP:g} s (shorter ones lose the plant clock's "
+                            "digits); the state is unchanged")
         if not self._state.t + dt <= MAX_TIME:
             raise ValueError(f"time step of {dt:g} s would take plant time past the limit of "
                              f"{MAX_TIME:g} s (10 years)")

@@ -78,7 +78,7 @@ def test_channels_schemas_and_decoded_messages(sink):
     finally:
         feeder.stop_event.set()
         feeder.join(10)
-    assert client.subprotocol in ("foxglove.sdk.v1", "foxglove.websocket.v1")
+    assert client.subprotocol == "foxglove.sdk.v1"
     assert "time" in client.server_info["capabilities"]
     channels = client.channels
     assert channels["/lab1/scene"]["schemaName"] == "foxglove.SceneUpdate"

@@ -3,7 +3,7 @@
 Every test compares the nonlinear Shoot with an independent number (the linear stability module,
 the table's τe, a run without the ingredient under test) and fails if the claim were false.
 Resolution: 24 elements, time step 120 s (the delays are 720 s); the linear rates of these runs
-agree with morphorod_core.stability to < 1 % (graviceptive) and ~1.5 % (microgravity).
+agree with morphorod_core.analysis.stability to < 1 % (graviceptive) and ~1.5 % (microgravity).
 """
 
 import functools

@@ -13,6 +13,7 @@ import numbers
 import numpy as np
 
 from .gravitropism import direction_stimulus
+from ..parameters import excerpt
 
 __all__ = ["normalize_light", "light_in_directors", "phototropic_stimulus", "normalize_lamps",
            "light_vector", "point_phototropic_stimulus", "MAX_LAMPS"]
@@ -23,8 +24,8 @@ def normalize_light(direction):
 
     ``None`` (darkness) → ``None``. Raises ``ValueError`` with a specific message for: anything
     that is not 3 real numbers ("light direction must be 3 real numbers ..."), NaN/inf ("light
-    direction must be finite ..."), and the zero vector ("zero light vector: pass None for
-    darkness"). Tiny and huge vectors are normalized without under/overflow.
+    direction must be finite ..."), a subnormal component (as for every parameter) and the zero
+    vector ("zero light vector: pass None for darkness"). Tiny and huge vectors are normalized without under/overflow.
     """
     if direction is None:
         return None
@@ -33,20 +34,29 @@ def normalize_light(direction):
         flat = list(raw.ravel())
         if not all(isinstance(x, numbers.Real) and not isinstance(x, (bool, np.bool_))
                    for x in flat):
-            raise ValueError(f"light direction must be 3 real numbers, got {direction!r}")
-        raw = raw.astype(float)
+            raise ValueError(f"light direction must be 3 real numbers, got {excerpt(direction)}")
+        try:
+            raw = raw.astype(float)
+        except OverflowError:  # an int beyond the float range
+            raise ValueError(f"light direction must be 3 real numbers in the float range, got "
+                             f"{excerpt(direction)}") from None
     if raw.dtype.kind not in "iuf":
-        raise ValueError(f"light direction must be 3 real numbers, got {direction!r}")
+        raise ValueError(f"light direction must be 3 real numbers, got {excerpt(direction)}")
     if raw.shape != (3,):
         raise ValueError(
             f"light direction must be 3 real numbers (shape (3,)), got shape {raw.shape}")
     v = raw.astype(float)
     if not np.all(np.isfinite(v)):
         raise ValueError(f"light direction must be finite, got {tuple(v.tolist())}")
+    tiny = (v != 0.0) & (np.abs(v) < np.finfo(float).tiny)
+    if np.any(tiny):  # as for every parameter: a subnormal has lost its digits
+        raise ValueError(f"light direction components must be 0 or normal floats (|x| >= "
+                         f"{np.finfo(float).tiny:.4g}), got {tuple(v.tolist())}")
     big = np.max(np.abs(v))
     if big == 0:
         raise ValueError("zero light vector: pass None for darkness")
     v = v / big  # largest component ±1: the norm neither underflows nor overflows
+    v[np.abs(v) < np.finfo(float).tiny] = 0.0  # a ratio below 2e-308 is no direction
     return v / np.linalg.norm(v)
 
 

@@ -57,7 +57,7 @@ def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootS
     h, K, loads = grow.mechanics_inputs(p, state, state.sigma, 0.0, 0)
     rod, state.last_solve = equilibrium.continuation_solve(
         p, rest_state(state.q0, h, u_rest), h, u_rest.copy(), K, loads)
-    state.rod = equilibrium.stable_start(p, rod, h, K, loads)
+    state.rod = equilibrium.stable_start(p, rod, h, K, loads, u_rest)
     refresh_geometry(state, h)
     e0 = statoliths.vertical_in_directors(state.frames[1])
     if p["statolith_initial"] == "axial":  # h(0) = d3, as the reference code
