@@ -257,8 +257,9 @@ class Spec:
             if not math.isfinite(x) or _subnormal(x):
                 raise ValueError(f"{where}: entries must be finite (0 or normal floats), got {x!r}")
             if (self.low is not None and x < self.low) or (self.high is not None and x > self.high):
-                raise ValueError(f"{where}: entries must be in "
-                                 f"{self.range_text().removeprefix('list of numbers in ')}, got {x!r}")
+                lo = "-inf" if self.low is None else _fmt(self.low)
+                hi = "inf" if self.high is None else _fmt(self.high)
+                raise ValueError(f"{where}: entries must be in [{lo}, {hi}], got {x!r}")
         return out
 
 

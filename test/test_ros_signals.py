@@ -31,8 +31,9 @@ def node_argv(entry: str) -> list[str]:
     ros = ["--ros-args", "-p", "n_elements:=16"]
     if entry == "module":
         return [PYTHON, "-m", "morphorod_ros.shoot_node", *ros]
-    return [PYTHON, "-c", "import sys; from morphorod_ros._entry import shoot_node; "
-            "sys.exit(shoot_node())", "shoot_node", *ros]  # what the console script runs
+    # what the console script runs, with its argv: ['shoot_node', *ros] (not ['-c', ...])
+    return [PYTHON, "-c", "import sys; sys.argv = sys.argv[1:]; from morphorod_ros._entry "
+            "import shoot_node; sys.exit(shoot_node())", "shoot_node", *ros]
 
 
 def signal_during_start(sig, delay, entry):
