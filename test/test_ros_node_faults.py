@@ -17,7 +17,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from morphorod_core import StateFileError
 from morphorod_core.shoot import Shoot
-from morphorod_ros import shoot_node
+from morphorod_ros import node_services, shoot_node
 from morphorod_ros.ros_conversions import diagnostic_values, msg_to_seconds
 from ros_helpers import get_parameters, set_parameter_like_cli
 from test_ros_node import collect, collect_diagnostics, start
@@ -353,7 +353,7 @@ def test_an_unexpected_error_in_a_callback_is_an_answer_not_the_end(graph, monke
     def broken(*args, **kwargs):
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(shoot_node, "save_atomically", broken)
+    monkeypatch.setattr(node_services, "save_atomically", broken)  # ~/save_state's own
     monkeypatch.setattr(shoot_node.conv, "diagnostic_array", broken)
     response = graph.call(tester.create_client(Trigger, f"{node.get_fully_qualified_name()}"
                                                         "/save_state"), Trigger.Request())
