@@ -120,71 +120,22 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
     after each local polish. :class:`FitError` (a ``ValueError``) for bad input.
     """
     started = time.perf_counter()
-    if not isinstance(track, Track):
-        raise FitError(f"track must be a Track (read_track), got {type(track).__name__}")
-    free = _as_free(free)
-    fixed = dict(fixed or {})
-    clash = [f.name for f in free if f.name in fixed]
-    if clash:
-        raise FitError(f"parameter '{clash[0]}' is both free and fixed")
-    if loss not in LOSSES:
-        raise FitError(f"unknown loss {loss!r}; one of {', '.join(LOSSES)}")
-    f_scale = DEFAULT_F_SCALE if f_scale is None else float(f_scale)
-    if not (math.isfinite(f_scale) and f_scale > 0):
-        raise FitError(f"f_scale must be a positive length in m, got {f_scale!r}")
-    if design not in ("sobol", "lhs"):
-        raise FitError(f"unknown design {design!r}; sobol or lhs")
-    if hours is not None:
-        if not (math.isfinite(float(hours)) and hours > 0):
-            raise FitError(f"hours must be a positive number, got {hours!r}")
-        track = track.first_hours(float(hours))
-    if time_shift is not None:
-        lo, hi = (float(v) for v in time_shift)
-        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-            raise FitError(f"time shift range must be LOW < HIGH (s), got {lo:g}:{hi:g}")
-        time_shift = (lo, hi)
-    if not (isinstance(max_nfev, int) and max_nfev >= 1):
-        raise FitError(f"max_nfev must be a positive integer, got {max_nfev!r}")
-    if not (0 < diff_step < 0.5):
-        raise FitError(f"diff_step must be in (0, 0.5) of the unit axis, got {diff_step!r}")
+    track, free, fixed, f_scale, time_shift = _checked(
+        track, free, fixed, loss, f_scale, design, hours, time_shift, max_nfev, diff_step)
     params0, events, n0, name = _base(base, fixed)
     n_el = n0 if n_elements is None else int(n_elements)
-    for f in free:  # the corners are valid parameter sets (cross-parameter rules too)
-        for v in (f.low, f.high):
-            try:
-                _set(params0, f.name, v)
-            except ValueError as exc:
-                raise FitError(f"free parameter '{f.name}': {' '.join(str(exc).split())}") \
-                    from None
+    _check_corners(params0, free)
     objective = _Objective(track, loss, f_scale, time_shift)
-    sample = float(params0["time_step"])
-    period_low = (next((f.low for f in free if f.name == "oscillator.period"), None)
-                  or params0["oscillator.period"])
-    if params0["oscillator.sensitivity"] > 0 or any(f.name == "oscillator.sensitivity"
-                                                     for f in free):
-        sample = min(sample, period_low / 16.0)  # a smooth interpolant of the loops
-    # whole sample intervals: the steps are those of a `simulate` run sampled the same way
-    duration = max(1, math.ceil(objective.t_end / sample - 1e-9)) * sample
+    sample, duration = _sampling(params0, free, objective)
     common = {"duration": duration, "n_elements": n_el, "sample_interval": sample,
               "events": _events(events, duration)}
-    store = None
-    if out is not None:
-        store = Path(out) / "points"
-        try:
-            store.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise FitError(f"{out}: cannot create the point store ({exc.strerror})") from None
+    store = _store(out)
 
     with contextlib.ExitStack() as stack:
         run = _Run(free, params0, common, objective,
                    _Points(stack, client, scheduler, workers, store), diff_step, speculative)
         ranked = run.design(design, n_global or max(8, 8 * len(free)), seed, progress)
-        chosen: list[np.ndarray] = []  # the best design points, 5 % of the cube apart
-        for _, u0 in ranked:
-            if not any(np.max(np.abs(u0 - c)) < 0.05 for c in chosen):
-                chosen.append(u0)
-            if len(chosen) >= max(1, int(n_starts)):
-                break
+        chosen = _chosen(ranked, n_starts)
         starts = []
         for k, u0 in enumerate(chosen):
             starts.append(run.polish(k, u0, loss, f_scale, x_scale, max_nfev))
@@ -198,26 +149,7 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         J = run.jacobian(x_best, start=-1)  # uncertainty and identifiability at the optimum
         model_best, r = run.evaluate([x_best], ["final"], -1)[0]
         stats = _uncertainty(free, x_best, J, r, time_shift)
-        profiles = None
-        if profile:
-            profiles = {}
-            for j, f in enumerate(free):
-                sigma = stats["sigma"][f.name]
-                if sigma is None or not sigma > 0:
-                    profiles[f.name] = None
-                    continue
-                profiles[f.name] = run.profile(j, x_best, sigma / f.derivative(x_best[j]),
-                                               float(r @ r), stats["noise"] ** 2, max_nfev)
-                for side in profiles[f.name].values():
-                    if side is not None and not PROFILE_RANGE[0] <= side["ratio"] \
-                            <= PROFILE_RANGE[1]:
-                        stats["warnings"].append(
-                            f"{f.name}: at {side['value']:.4g} (2σ) the misfit rises "
-                            f"{side['ratio']:.2g} times the linearised prediction: its σ is "
-                            "only indicative, the misfit is far from quadratic there")
-                        break
-            if note:
-                note(f"profiles: {run.points.computed} simulations so far")
+        profiles = _profiles(run, free, x_best, stats, r, max_nfev, note) if profile else None
 
     best = {f.name: f.value(float(x_best[j])) for j, f in enumerate(free)}
     full = params0
@@ -245,6 +177,111 @@ def fit(track: Track, base, free, *, fixed: Mapping[str, Any] | None = None,
         track=track, model_t=None if model_best is None else model_best.t,
         model_tips=None if model_best is None else model_best.tips, params=full,
         profile=profiles)
+
+
+def _checked(track, free, fixed, loss, f_scale, design, hours, time_shift, max_nfev, diff_step):
+    """The inputs of :func:`fit` checked (:class:`FitError` naming the first bad one) and
+    normalised: ``(track, free, fixed, f_scale, time_shift)``."""
+    if not isinstance(track, Track):
+        raise FitError(f"track must be a Track (read_track), got {type(track).__name__}")
+    free = _as_free(free)
+    fixed = dict(fixed or {})
+    clash = [f.name for f in free if f.name in fixed]
+    if clash:
+        raise FitError(f"parameter '{clash[0]}' is both free and fixed")
+    if loss not in LOSSES:
+        raise FitError(f"unknown loss {loss!r}; one of {', '.join(LOSSES)}")
+    f_scale = DEFAULT_F_SCALE if f_scale is None else float(f_scale)
+    if not (math.isfinite(f_scale) and f_scale > 0):
+        raise FitError(f"f_scale must be a positive length in m, got {f_scale!r}")
+    if design not in ("sobol", "lhs"):
+        raise FitError(f"unknown design {design!r}; sobol or lhs")
+    if hours is not None:
+        if not (math.isfinite(float(hours)) and hours > 0):
+            raise FitError(f"hours must be a positive number, got {hours!r}")
+        track = track.first_hours(float(hours))
+    if time_shift is not None:
+        lo, hi = (float(v) for v in time_shift)
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise FitError(f"time shift range must be LOW < HIGH (s), got {lo:g}:{hi:g}")
+        time_shift = (lo, hi)
+    if not (isinstance(max_nfev, int) and max_nfev >= 1):
+        raise FitError(f"max_nfev must be a positive integer, got {max_nfev!r}")
+    if not (0 < diff_step < 0.5):
+        raise FitError(f"diff_step must be in (0, 0.5) of the unit axis, got {diff_step!r}")
+    return track, free, fixed, f_scale, time_shift
+
+
+def _check_corners(params0: ShootParams, free) -> None:
+    """Every corner of the free ranges is a valid parameter set (cross-parameter rules too)."""
+    for f in free:
+        for v in (f.low, f.high):
+            try:
+                _set(params0, f.name, v)
+            except ValueError as exc:
+                raise FitError(f"free parameter '{f.name}': {' '.join(str(exc).split())}") \
+                    from None
+
+
+def _sampling(params0: ShootParams, free, objective: _Objective) -> tuple[float, float]:
+    """``(sample interval, duration)`` s of every simulated point: the time step, or finer for
+    a smooth interpolant of the oscillator's loops; whole intervals over the track's end."""
+    sample = float(params0["time_step"])
+    period_low = (next((f.low for f in free if f.name == "oscillator.period"), None)
+                  or params0["oscillator.period"])
+    if params0["oscillator.sensitivity"] > 0 or any(f.name == "oscillator.sensitivity"
+                                                     for f in free):
+        sample = min(sample, period_low / 16.0)  # a smooth interpolant of the loops
+    # whole sample intervals: the steps are those of a `simulate` run sampled the same way
+    duration = max(1, math.ceil(objective.t_end / sample - 1e-9)) * sample
+    return sample, duration
+
+
+def _store(out):
+    """``out/points`` (created), the resumable point store; ``None`` without ``out``."""
+    store = None
+    if out is not None:
+        store = Path(out) / "points"
+        try:
+            store.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FitError(f"{out}: cannot create the point store ({exc.strerror})") from None
+    return store
+
+
+def _chosen(ranked, n_starts: int) -> list[np.ndarray]:
+    """The starts of the local polishes: the best design points, 5 % of the cube apart."""
+    chosen: list[np.ndarray] = []
+    for _, u0 in ranked:
+        if not any(np.max(np.abs(u0 - c)) < 0.05 for c in chosen):
+            chosen.append(u0)
+        if len(chosen) >= max(1, int(n_starts)):
+            break
+    return chosen
+
+
+def _profiles(run: _Run, free, x_best, stats: dict, r, max_nfev: int, note) -> dict:
+    """Each free parameter's profile at ±2σ (:meth:`_Run.profile`; ``None`` where σ is not
+    determined); a warning in ``stats`` where the misfit is far from quadratic."""
+    profiles = {}
+    for j, f in enumerate(free):
+        sigma = stats["sigma"][f.name]
+        if sigma is None or not sigma > 0:
+            profiles[f.name] = None
+            continue
+        profiles[f.name] = run.profile(j, x_best, sigma / f.derivative(x_best[j]),
+                                       float(r @ r), stats["noise"] ** 2, max_nfev)
+        for side in profiles[f.name].values():
+            if side is not None and not PROFILE_RANGE[0] <= side["ratio"] \
+                    <= PROFILE_RANGE[1]:
+                stats["warnings"].append(
+                    f"{f.name}: at {side['value']:.4g} (2σ) the misfit rises "
+                    f"{side['ratio']:.2g} times the linearised prediction: its σ is "
+                    "only indicative, the misfit is far from quadratic there")
+                break
+    if note:
+        note(f"profiles: {run.points.computed} simulations so far")
+    return profiles
 
 
 class _Run:

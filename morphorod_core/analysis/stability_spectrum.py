@@ -1,4 +1,4 @@
-"""Linear stability of the straight vertical shoot (docs/model.md §10): the linearized operator and its spectrum.
+"""Linear stability of the straight vertical shoot (docs/model.md §10): operator and spectrum.
 
 The reduced model (§4: length fixed, whole organ active, ``E = E0``) is linearized about the
 straight vertical equilibrium. Small deflections in 3D split into two identical planar problems
