@@ -256,6 +256,11 @@ PARAMETERS: tuple[Spec, ...] = (
          low=0.0, high=1e12, low_open=True, floor=1.0),
     Spec("lignification_time", 6 * DAY, "s", "lignification time τℓ (§5)",
          low=0.0, high=10 * 365 * DAY, low_open=True, floor=1.0),
+    Spec("thickening.final_radius", 0.0, "m", "final radius r_f of secondary growth: material "
+         "out of the zone thickens from radius toward it on the time scale thickening.time; "
+         "0 = off, else >= radius (§11)", low=0.0, high=0.1),
+    Spec("thickening.time", 10 * DAY, "s", "time constant τr of secondary growth (§11)",
+         low=0.0, high=10 * 365 * DAY, low_open=True, floor=1.0),
     Spec("poisson_ratio", 0.5, "-", "Poisson's ratio ν; shear modulus E/(2(1+ν)) (§3)",
          low=-0.99, high=0.5),
     Spec("density", 1000.0, "kg/m^3", "tissue density ρ (§3)", low=0.0, high=1e5),
@@ -348,6 +353,15 @@ def _check_consistency(values: Mapping[str, Any], requested=()) -> None:
                              f"({e1:g} Pa), got {e0:g}")
         raise ValueError(f"parameter 'youngs_modulus_mature': must be >= youngs_modulus "
                          f"({e0:g} Pa), got {e1:g}")
+
+
+    r0, rf = values["radius"], values["thickening.final_radius"]
+    if rf != 0.0 and rf < r0:  # secondary growth never thins a stem
+        if "radius" in requested and "thickening.final_radius" not in requested:
+            raise ValueError(f"parameter 'radius': must be <= thickening.final_radius "
+                             f"({rf:g} m) while thickening is on, got {r0:g}")
+        raise ValueError(f"parameter 'thickening.final_radius': must be 0 (off) or >= radius "
+                         f"({r0:g} m), got {rf:g}")
 
 
 class ShootParams(Mapping):

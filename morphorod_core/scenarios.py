@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .parameters import HOUR, MINUTE, SPECS, ShootParams
+from .parameters import DAY, HOUR, MINUTE, SPECS, ShootParams
 from .biology.phototropism import normalize_lamps
 from .errors import RunInterrupted
 from .mechanics.rod import SolverError
@@ -133,6 +133,14 @@ _LIST = (
         "ℓ0 = 6.8 cm, lignification), with the reference code's small loads",
         "paper_growing", {}, hours=72.0, n_elements=64,
         claim="Base of the growing scenarios (§4, §5, §8)"),
+    Scenario(
+        "upright",
+        "paper_growing for 30 days with secondary growth (§11): mature material thickens toward "
+        "r_f = 1 cm on τr = 6 days, so the 2.2 m shoot stays below its self-buckling length "
+        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8",
+        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY},
+        hours=30 * 24.0, n_elements=64,
+        claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
     Scenario(
         "graviceptive",
         "gravitropism only (α = η = 0), ℓ = 7.5 cm above ℓ* ≈ 7.0 cm: flutter; a pendular start "

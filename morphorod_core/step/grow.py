@@ -4,7 +4,8 @@
 lignification and the dead loads at a time; :func:`growth_substeps` splits a step that would
 outgrow the refinement; :func:`adapt_mesh` runs after a committed step: refinement of the zone,
 dropping the biology of mature elements, graded coarsening (``mechanics/mesh.py``). A new
-material law (thickening: a radius that grows) is a change of :func:`mechanics_inputs`.
+material law is a change of :func:`mechanics_inputs`; secondary growth (a radius that grows with
+the age of mature material, ``biology/thickening.py``, §11) is one, off by default.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import math
 
 import numpy as np
 
-from ..biology import lignification
+from ..biology import lignification, thickening
 from ..errors import StepError
 from ..mechanics import equilibrium, mesh, relax
 from ..mechanics.rod import RodLoads, SolveInfo
@@ -45,6 +46,8 @@ def mechanics_inputs(params, state, sigma: np.ndarray, t: float, k: int):
 
 def _mechanics_inputs_at(p, kin, sigma: np.ndarray, t: float, k: int):
     h = kin.element_lengths_sigma(sigma, t)
+    if thickening.enabled(p):
+        return _thickening_inputs(p, kin, sigma, h, t, k)
     if p["reduced_model"]:
         E = np.full(h.shape, p["youngs_modulus"])
     else:
@@ -63,6 +66,32 @@ def _mechanics_inputs_at(p, kin, sigma: np.ndarray, t: float, k: int):
     loads = RodLoads(np.broadcast_to(f, (h.shape[0], 3)),
                      np.asarray(p["perturbation.tip_force"], float))
     return h, K, loads
+
+
+def _thickening_inputs(p, kin, sigma, h, t, k):
+    """As the default path, with the radius of secondary growth (docs/model.md §11): EI = E π r⁴/4
+    at the points where E is taken (midpoints; 3-point Gauss with the harmonic mean of 1/(EI) on
+    mature elements), weight per length ρ g π r² (its Gauss mean on mature elements: ∫ q ds / h)."""
+    law = (p["youngs_modulus"], p["youngs_modulus_mature"], p["lignification_time"])
+    radius = (p["radius"], p["thickening.final_radius"], p["thickening.time"])
+    rho_g = p["density"] * p["gravity"]
+    sigma_mid = 0.5 * (sigma[k:-1] + sigma[k + 1:])
+    t_mid = kin.exit_time_sigma(sigma_mid)
+    r = thickening.radius(t_mid, t, *radius)
+    EI = np.empty(h.shape)
+    q = np.empty(h.shape)
+    EI[k:] = lignification.youngs_modulus(t_mid, t, *law) * (0.25 * math.pi) * r**4
+    q[k:] = rho_g * math.pi * r**2
+    if k:
+        s0 = np.concatenate([[0.0], np.cumsum(h[:k - 1])])
+        t_gauss = kin.mature_exit_time(s0[:, None] + h[:k, None] * GL_NODES[None, :])
+        r_g = thickening.radius(t_gauss, t, *radius)
+        EI_g = lignification.youngs_modulus(t_gauss, t, *law) * (0.25 * math.pi) * r_g**4
+        EI[:k] = 1.0 / ((1.0 / EI_g) @ GL_WEIGHTS)
+        q[:k] = rho_g * math.pi * (r_g**2 @ GL_WEIGHTS)
+    K = np.stack([EI, EI, EI * p.torsion_ratio], axis=1)
+    f = np.asarray(p["perturbation.load"], float)[None, :] - q[:, None] * _Z[None, :]
+    return h, K, RodLoads(f, np.asarray(p["perturbation.tip_force"], float))
 
 
 def graded(params) -> bool:
