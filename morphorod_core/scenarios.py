@@ -134,14 +134,6 @@ _LIST = (
         "paper_growing", {}, hours=72.0, n_elements=64,
         claim="Base of the growing scenarios (§4, §5, §8)"),
     Scenario(
-        "upright",
-        "paper_growing for 30 days with secondary growth (§11): mature material thickens toward "
-        "r_f = 1 cm on τr = 6 days, so the 2.2 m shoot stays below its self-buckling length "
-        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8",
-        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY},
-        hours=30 * 24.0, n_elements=64,
-        claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
-    Scenario(
         "graviceptive",
         "gravitropism only (α = η = 0), ℓ = 7.5 cm above ℓ* ≈ 7.0 cm: flutter; a pendular start "
         "with a 1 % off-plane load turns into a circular orbit",
@@ -223,6 +215,14 @@ _LIST += (
         hours=24.0, n_elements=48,
         events=tuple(_led_on(6 * HOUR * i, 2 * i) for i in range(4)),
         claim="Point lamps: the apex turns toward the lit LED and follows it around the ring"),
+    Scenario(
+        "upright",
+        "paper_growing for 30 days with secondary growth (§11): mature material thickens toward "
+        "r_f = 1 cm on τr = 6 days, so the 2.2 m shoot stays below its self-buckling length "
+        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8",
+        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY},
+        hours=30 * 24.0, n_elements=64,
+        claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
 )
 
 #: The scenarios by name, in documentation order.
