@@ -219,8 +219,10 @@ _LIST += (
         "upright",
         "paper_growing for 30 days with secondary growth (§11): mature material thickens toward "
         "r_f = 1 cm on τr = 6 days, so the 2.2 m shoot stays below its self-buckling length "
-        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8",
-        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY},
+        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8; "
+        "straight mature elements merge up to 16 cm (mesh.max_length)",
+        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY,
+                          "mesh.max_length": 0.16},
         hours=30 * 24.0, n_elements=64,
         claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
 )

@@ -26,11 +26,11 @@ from morphorod_core.scenarios import scenario  # noqa: E402
 
 
 def timed_hour(shoot: Shoot) -> tuple[int, float]:
-    """Element count at the start, ms per step over one plant hour."""
-    n, steps = shoot.n_elements, shoot.steps
+    """Element count at the end of one plant hour, ms per step over it."""
+    steps = shoot.steps
     start = time.perf_counter()
     shoot.advance(HOUR)
-    return n, 1e3 * (time.perf_counter() - start) / max(shoot.steps - steps, 1)
+    return shoot.n_elements, 1e3 * (time.perf_counter() - start) / max(shoot.steps - steps, 1)
 
 
 def run(name: str, params, n_elements: int, days: int) -> dict:
@@ -41,8 +41,8 @@ def run(name: str, params, n_elements: int, days: int) -> dict:
     try:
         for day in range(1, days + 1):
             if day in (1, days):
-                cost[day] = timed_hour(shoot)
                 shoot.advance(DAY - HOUR)
+                cost[day] = timed_hour(shoot)
             else:
                 shoot.advance(DAY)
             heights.append(float(shoot.tip[2]))
