@@ -47,6 +47,8 @@ def run(name: str, params, n_elements: int, days: int) -> dict:
                 shoot.advance(DAY)
             heights.append(float(shoot.tip[2]))
             counts.append(shoot.n_elements)
+            print(f"  {name} day {day}: z = {heights[-1]:.4f} m, {counts[-1]} elements, "
+                  f"{time.perf_counter() - wall:.0f} s", file=sys.stderr, flush=True)
     except MorphorodError as exc:  # keep what was computed
         stopped = f"stopped at day {shoot.t / DAY:.2f}: {exc}"
     return dict(name=name, heights=heights, counts=counts, cost=cost, stopped=stopped,
