@@ -58,7 +58,7 @@ def test_off_by_default_and_a_final_radius_below_the_radius_is_refused_by_name()
 
 @pytest.fixture(scope="module")
 def grown():
-    """A shoot grown 8 growth times (merged mature elements), its mesh and the two parameter sets."""
+    """A shoot grown 8 growth times (merged mature elements) and the two parameter sets."""
     shoot = Shoot(ShootParams.paper_growing(**CHEAP), n_elements=20)
     shoot.advance(8 * 20 * HOUR)
     off = ShootParams.paper_growing(**{**CHEAP, "gravity": 9.81})

@@ -1,4 +1,4 @@
-"""Secondary growth (docs/model.md §11): the radius of a material point vs. time since it left the zone.
+"""Secondary growth (docs/model.md §11): a material point's radius vs. time since it left the zone.
 
 ``r = r0`` while the point grows (t ≤ t*), then ``r_f − (r_f − r0) exp(−(t − t*)/τr)``: closed form
 in the exit time t* of §4 (as lignification, §5), so it needs no state. Off (``r_f = 0``, the
