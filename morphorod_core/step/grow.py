@@ -34,7 +34,8 @@ def mechanics_inputs(params, state, sigma: np.ndarray, t: float, k: int):
     Growing elements take E at their midpoint. A mature element, possibly merged from many
     (mesh.py), takes the law at its own material points: the harmonic mean of E by 3-point
     Gauss in arc length (series springs: the element's compliance ∫ ds / EI), with the exact
-    exit times of mature points ``kin.mature_exit_time(s)``.
+    exit times of mature points ``kin.mature_exit_time(s)``. With secondary growth on (§11),
+    E I and the weight per length take the radius at the same points (:func:`_thickening_inputs`).
     """
     cached = state.cache
     if cached is not None and cached[0] is params and cached[1] is sigma:
