@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .parameters import HOUR, MINUTE, SPECS, ShootParams
+from .parameters import DAY, HOUR, MINUTE, SPECS, ShootParams
 from .biology.phototropism import normalize_lamps
 from .errors import RunInterrupted
 from .mechanics.rod import SolverError
@@ -215,6 +215,16 @@ _LIST += (
         hours=24.0, n_elements=48,
         events=tuple(_led_on(6 * HOUR * i, 2 * i) for i in range(4)),
         claim="Point lamps: the apex turns toward the lit LED and follows it around the ring"),
+    Scenario(
+        "upright",
+        "paper_growing for 30 days with secondary growth (§11): mature material thickens toward "
+        "r_f = 1 cm on τr = 6 days, so the 2.2 m shoot stays below its self-buckling length "
+        "1.986 (EI/q)^(1/3) (3.4 m at r_f) and holds itself up instead of hanging by day 8; "
+        "straight mature elements merge up to 16 cm (mesh.max_length)",
+        "paper_growing", {"thickening.final_radius": 0.01, "thickening.time": 6 * DAY,
+                          "mesh.max_length": 0.16},
+        hours=30 * 24.0, n_elements=64,
+        claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
 )
 
 #: The scenarios by name, in documentation order.

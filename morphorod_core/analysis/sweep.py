@@ -782,7 +782,7 @@ def stability_map(params, x_name: str, x_values, y_name: str, y_values, *, clien
                   progress: Callable[[int, int], None] | None = None, n_s: int | None = None,
                   n_delay: int | None = None, statoliths: bool = True,
                   chunk: int | None = None, cpu_seconds: list | None = None):
-    """:func:`morphorod_core.stability.stability_map` on the sweep engine.
+    """:func:`morphorod_core.analysis.stability.stability_map` on the sweep engine.
 
     Same arguments and result (a :class:`~morphorod_core.stability.StabilityMap`); a point whose
     eigenvalue cannot be computed is ``nan``. Each task takes ``chunk`` points (default: about
