@@ -89,7 +89,7 @@ def add_fit_parser(sub, listed: dict) -> None:
 
 def fit_command(args) -> int:
     """Run ``morphorod fit``; bad input raises :class:`~morphorod_core.cli.UsageError`."""
-    from .cli import UsageError, _checked, _writable_dir, parse_assignment
+    from .cli_common import UsageError, _checked, _writable_dir, parse_assignment
     from .analysis import fit as F
     from .analysis import sweep
 

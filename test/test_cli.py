@@ -269,6 +269,16 @@ def test_console_script_is_declared_and_runs():
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
 
 
+def test_every_command_module_raises_the_one_usage_error_under_python_m(tmp_path):
+    """Under `python -m morphorod_core.cli` the parser is `__main__`; a command module that took
+    UsageError from `.cli` raised a second class, which `main` did not catch (a traceback)."""
+    proc = subprocess.run([sys.executable, "-m", "morphorod_core.cli", "fit",
+                           str(tmp_path / "none.csv"), "--scenario", "graviceptive", "--free",
+                           "length"], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "cannot read the track" in proc.stderr
+
+
 # ------------------------------------------------------------------------------------------------
 # outputs are checked before the computation (issue 7, item 16)
 # ------------------------------------------------------------------------------------------------

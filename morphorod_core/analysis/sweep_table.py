@@ -1,0 +1,69 @@
+"""A sweep's table written out: ``sweep.csv``, ``sweep.nc`` (an ``xarray.Dataset`` on the grid's
+axes, with units) and the phase diagram (:mod:`.figures`). Re-exported from :mod:`.sweep`.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from ..parameters import spec
+from .sweep_grid import check_dependencies
+from .sweep_metrics import METRICS, UNITS
+
+
+def _axis_units(name: str) -> str:
+    from .stability import PSEUDO_PARAMETERS
+
+    if name in PSEUDO_PARAMETERS:
+        return "1/s"  # growth_rate = 1/τg
+    unit = spec(name).unit
+    return "1" if unit in ("", "-") else unit
+
+
+def to_dataset(table):
+    """The table as an ``xarray.Dataset`` on the grid's axes (one dimension per parameter,
+    named as a Python identifier: ``proprioception.sensitivity`` → ``proprioception_sensitivity``,
+    the table name in its ``parameter`` attribute); every numeric variable has ``units``."""
+    check_dependencies("xarray")
+    import xarray as xr
+
+    from ..export import identifier
+
+    grid = table.attrs["grid"]
+    names = list(grid)
+    dims = [identifier(k) for k in names]
+    shape = tuple(len(grid[k]) for k in names)
+    coords = {d: (d, np.asarray(grid[k]), {"parameter": k, "units": _axis_units(k)})
+              for d, k in zip(dims, names)}
+    data = {}
+    for col in METRICS:
+        values = table[col].to_numpy()
+        if values.dtype == object:
+            values = values.astype(str)
+        attrs = {"units": UNITS[col]} if col in UNITS else {}
+        data[col] = (dims, values.reshape(shape), attrs)
+    attrs = {"base": table.attrs["base"], "hours": table.attrs["hours"],
+             "n_elements": table.attrs["n_elements"],
+             "overrides": json.dumps(table.attrs["overrides"], default=list),
+             "description": "morphorod sweep: orbit metrics per grid point (docs/sweeps.md)"}
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def write_results(table, out, figure: bool = True, log_axes: Sequence[str] = ()) -> list[str]:
+    """Write ``sweep.csv``, ``sweep.nc`` (scipy NetCDF backend) and, for 1-D and 2-D grids,
+    ``phase_diagram.png`` into ``out``; returns the file names."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "sweep.csv", index=False)
+    to_dataset(table).to_netcdf(out / "sweep.nc", engine="scipy")
+    files = ["sweep.csv", "sweep.nc"]
+    if figure and 1 <= len(table.attrs["grid"]) <= 2:
+        from .figures import phase_diagram_figure
+
+        phase_diagram_figure(table, out / "phase_diagram.png", log_axes)
+        files.append("phase_diagram.png")
+    return files

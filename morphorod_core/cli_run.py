@@ -1,0 +1,259 @@
+"""``morphorod scenarios``, ``simulate`` and ``analyze``: the commands of one run.
+
+The parser and ``main`` are in :mod:`morphorod_core.cli`; the files are written by
+:mod:`.analysis.recording` and the figures drawn by :mod:`.analysis.figures`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Sequence
+
+from .analysis.figures import PLOTS
+from .cli_common import (PROG, UsageError, _check_out, _checked, _need, _overrides, _remove,
+                         _remove_created, _writable_dir, _writable_file)
+from .parameters import HOUR, ShootParams
+
+
+
+# ------------------------------------------------------------------------------------------------
+# scenarios
+# ------------------------------------------------------------------------------------------------
+def _cmd_scenarios(args) -> int:
+    from . import scenarios as S
+
+    if args.name is None:
+        if args.ros_params or args.set:
+            raise UsageError("--ros-params and --set need a scenario name")
+        width = max(len(n) for n in S.SCENARIOS)
+        for name, text in S.list_scenarios():
+            print(f"{name:<{width}}  {text}")
+        print("aliases: " + ", ".join(f"{a} = {n}" for a, n in S.ALIASES.items()))
+        return 0
+    sc = _checked(S.scenario, args.name)
+    params = _checked(sc.params, **_overrides(args.set))
+    if args.ros_params:
+        from .analysis.recording import ros_params_text
+
+        path = Path(args.ros_params)
+        _writable_file("--ros-params", path, ("yaml", "yml"))
+        path.write_text(ros_params_text(sc.name, sc.description, params, sc.n_elements,
+                                        sc.events, path.name))
+        print(f"wrote {args.ros_params}: ros2 run morphorod_ros shoot_node --ros-args "
+              f"--params-file {args.ros_params}")
+        return 0
+    print(f"{sc.name}: {sc.description}")
+    print(f"  claim (docs/model.md §9): {sc.claim}")
+    print(f"  base preset: {sc.base}; suggested: {sc.hours:g} h, {sc.n_elements} elements")
+    changed = {k: v for k, v in params.items() if v != S.BASES[sc.base]()[k]}
+    for k, v in changed.items():
+        print(f"  {k} = {_fmt_value(v)}")
+    for e in sc.events:
+        changes = ", ".join(f"{k} = {_fmt_value(v)}" for k, v in e.changes.items())
+        if e.lights is not None:
+            lit = [i for i, on in enumerate(e.lights["on"]) if on]
+            changes = ", ".join(filter(None, [changes, f"lamps lit {lit} of "
+                                                       f"{len(e.lights['on'])}"]))
+        print(f"  at {e.time / HOUR:g} h: {changes}")
+    return 0
+
+
+def _fmt_value(v) -> str:
+    if isinstance(v, tuple):
+        return ",".join(f"{x:g}" for x in v)
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------------------
+# simulate
+# ------------------------------------------------------------------------------------------------
+class _Progress:
+    """A plain stderr progress bar of a run in plant hours (no dependency)."""
+
+    def __init__(self, total: float, enabled: bool, width: int = 30):
+        self.total, self.enabled, self.width = total, enabled, width
+        self.start = time.perf_counter()
+        self.last = -1.0
+
+    def __call__(self, fraction: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if fraction < 1.0 and now - self.last < 0.2:
+            return
+        self.last = now
+        filled = int(round(self.width * fraction))
+        elapsed = now - self.start
+        eta = elapsed * (1.0 - fraction) / fraction if fraction > 0 else math.nan
+        eta_text = f" eta {eta:5.0f} s" if math.isfinite(eta) else ""
+        where = f"t = {fraction * self.total:7.2f} / {self.total:g} h"
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {100 * fraction:5.1f}%"
+                         f"  {where}{eta_text}  ")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.last >= 0:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _write_outputs(record, out: Path, bag: bool, figures: bool, prefix: str,
+                   figures_dir: str | None, xy_last: float | None, plots: Sequence[str]) -> dict:
+    """The data files and bag (:mod:`.recording`), the figures (:mod:`.figures`, into
+    ``figures_dir`` if given), then ``run.json`` listing them all."""
+    from .analysis import recording
+
+    summary = {"command": "simulate", **recording.write_run(record, out, bag=bag)}
+    if figures and record.times.size >= 2:
+        from .analysis.figures import run_figures
+
+        fig_dir = out if figures_dir is None else Path(figures_dir)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        names = run_figures(record, fig_dir, prefix, xy_last, plots)
+        summary["files"].update({k: (v if figures_dir is None else str(fig_dir / v))
+                                 for k, v in names.items()})
+    recording.write_summary(out, summary)
+    return summary
+
+
+def default_sample_interval(params: ShootParams) -> float:
+    """The time step, or 1/48 of the oscillator period if that is shorter and the oscillator is
+    on: the endogenous loops are drawn from 48 computed points, not a 16-gon."""
+    dt = params["time_step"]
+    if params["oscillator.sensitivity"] > 0:
+        return min(dt, params["oscillator.period"] / 48.0)
+    return dt
+
+
+
+def _cmd_simulate(args) -> int:
+    from . import scenarios as S
+    from .errors import RunInterrupted
+
+    sc = _checked(S.scenario, args.scenario)
+    params = _checked(sc.params, **_overrides(args.set))  # validates before any work
+    hours = sc.hours if args.hours is None else args.hours
+    n = sc.n_elements if args.n_elements is None else args.n_elements
+    if not 2 <= n <= 100_000:
+        raise UsageError(f"--n-elements must be in [2, 100000], got {n}")
+    out = Path(args.out)
+    plots = tuple(p.strip() for p in args.plots.split(",") if p.strip())
+    unknown = [p for p in plots if p not in PLOTS]
+    if unknown or not plots:
+        raise UsageError(f"--plots: unknown figure(s) {', '.join(unknown) or '(none given)'}; "
+                         f"choose from {', '.join(PLOTS)}")
+    if not args.no_bag:
+        _need("rosbags", "writing the rosbag2", "--no-bag")
+    if not args.no_figures:
+        _need("matplotlib", "drawing the figures", "--no-figures")
+    stale = _check_out(out, "simulate", args.overwrite)
+    created = _writable_dir("--out", out)  # every output checked before hours of work
+    try:
+        if args.figures_dir is not None and not args.no_figures:
+            _writable_dir("--figures-dir", Path(args.figures_dir))
+    except UsageError:
+        _remove_created(created)
+        raise
+    enabled = args.progress or sys.stderr.isatty()
+    bar = _Progress(hours, enabled)
+    events = tuple(e for e in sc.events if e.time < hours * HOUR)
+    sample = args.sample if args.sample is not None else default_sample_interval(params)
+    try:
+        record = S.simulate(params, hours * HOUR, n, sample, hours * HOUR / args.shapes,
+                            events, bar, scenario_name=sc.name)
+        interrupted = False
+    except RunInterrupted as exc:  # Ctrl-C or SIGTERM: keep what was computed
+        record, interrupted = exc.record, True
+    if args.bag_start is not None:
+        record.started = args.bag_start
+    if record.stopped:
+        bar.close()
+        if not interrupted:
+            print(f"{PROG}: warning: {record.stopped}", file=sys.stderr)
+    _remove(stale)  # --overwrite: the previous run's files go, never mixed with this run's
+    summary = _write_outputs(record, out, bag=not args.no_bag, figures=not args.no_figures,
+                             prefix=args.figure_prefix, figures_dir=args.figures_dir,
+                             xy_last=args.xy_last, plots=plots)
+    if interrupted:
+        print(f"{PROG}: {record.stopped}: kept {summary['simulated_hours']:g} h, wrote "
+              f"{', '.join(summary['files'].values())} to {out}", file=sys.stderr)
+        return 130
+    orbit = summary.get("orbit_last_cycles", {})
+    print(f"{sc.name}: {summary['simulated_hours']:g} h simulated in {record.wall_time:.1f} s; "
+          f"wrote {', '.join(summary['files'].values())} to {out}")
+    if orbit:
+        print(_orbit_line(orbit))
+    return 0 if record.stopped is None else 1
+
+
+def _sense(sense: int) -> str:
+    return f"{sense:+d}" if sense else "0"
+
+
+def _orbit_line(orbit: dict) -> str:
+    """simulate's one line about the last cycles (analysis.orbit_summary); "no period" where the
+    tip does not oscillate, and then no trochoid pattern either."""
+    a, b = orbit["window_h"]
+    shape = (f"amplitude {orbit['amplitude_m'] * 100:.3g} cm, minor/major "
+             f"{orbit['axis_ratio']:.3f}, sense {_sense(orbit['winding_sense'])}")
+    if not orbit.get("periods"):
+        return f"no period over the second half of the run; t = {a:.4g} .. {b:.4g} h: {shape}"
+    freqs = ", ".join(f"{f:+.4f}" for f in orbit.get("frequencies_per_h", []))
+    return (f"last {orbit['periods']} periods (t = {a:.4g} .. {b:.4g} h): period "
+            f"{orbit['period_h']:.4g} h, {shape}, {orbit['pattern']} (spectral peaks {freqs} 1/h)")
+
+
+# ------------------------------------------------------------------------------------------------
+# analyze
+# ------------------------------------------------------------------------------------------------
+def _cmd_analyze(args) -> int:
+    from .analysis import metrics as an
+
+    from .analysis.recording import load_run
+
+    for flag, value in (("--from", args.start), ("--to", args.stop)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"{flag}: expected a plant time >= 0 h, got {value:g}")
+    if args.start is not None and args.stop is not None and not args.start < args.stop:
+        raise UsageError(f"--from must be before --to, got --from {args.start:g} --to "
+                         f"{args.stop:g}")
+    record = _checked(load_run, args.run)
+    times, tips, lengths = record.times, record.tips, record.lengths
+    name = record.scenario or "run"
+    start = None if args.start is None else args.start * HOUR
+    stop = None if args.stop is None else args.stop * HOUR
+    t, w = an.select(times, tips, start, stop)
+    if t.size < 16:
+        raise UsageError(f"the window holds {t.size} samples; at least 16 are needed")
+    L = an.select(times, lengths, start, stop)[1]
+    print(f"{name}: t = {t[0] / HOUR:g} .. {t[-1] / HOUR:g} h ({t.size} samples), "
+          f"ℓ = {L[0] * 100:.4g} .. {L[-1] * 100:.4g} cm")
+    o = an.orbit(t, w)
+    if o.periods:
+        print(f"  period (zero crossings) {o.period / HOUR:.5g} h; over the last {o.periods} "
+              f"whole period{'s' if o.periods > 1 else ''} (t = {o.start / HOUR:.4g} .. "
+              f"{o.stop / HOUR:.4g} h):")
+    else:
+        print("  no period (the orbit does not close within the window); over all of it:")
+    print(f"  amplitude (max distance from the orbit centre): {o.amplitude * 100:.4g} cm")
+    print(f"  minor/major axis ratio: {o.axis_ratio:.4f}; winding sense "
+          f"{_sense(o.sense)} (+1 counter-clockwise seen from above, z up; 0 pendular)")
+    peaks = an.spectral_peaks(t, w, args.peaks)
+    print("  spectral peaks of x + iy (1/h, > 0 counter-clockwise): " + ", ".join(
+        f"{p.frequency * HOUR:+.5f} (period {p.period / HOUR:.4g} h, rel. power {p.relative:.2g})"
+        for p in peaks))
+    print(f"  pattern: {an.classify_trochoid(t, w).kind if o.periods else 'none (no period)'}")
+    lam = an.oscillation_rate(t, w, 5)
+    print(f"  damped-exponential fit (linear regime): σ = {lam.real:+.5e} 1/s, ω = "
+          f"{lam.imag:.5e} rad/s")
+    return 0
+
