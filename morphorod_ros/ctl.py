@@ -172,7 +172,7 @@ class ShootCtl(Node):
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="shoot_ctl", description=__doc__.splitlines()[0],
+        prog="shoot_ctl", description=__doc__.splitlines()[0].replace("``", ""),
         epilog="ROS arguments go after --ros-args as usual (e.g. -r __ns:=/lab1 sets the "
                "namespace too).")
     parser.add_argument("--node", default="shoot",

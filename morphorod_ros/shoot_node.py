@@ -368,7 +368,8 @@ def usage_parser():
     import argparse
     return argparse.ArgumentParser(
         prog="shoot_node", formatter_class=argparse.RawDescriptionHelpFormatter,
-        description=__doc__.splitlines()[0],
+        description="The live shoot node: a growing plant shoot (morphorod_core.Shoot) advanced in "
+                    "plant time and streamed on ROS 2 topics.",
         usage="shoot_node [-h] [--ros-args [-p NAME:=VALUE] [--params-file FILE] "
               "[-r __ns:=/NS] ...]",
         epilog="examples:\n"

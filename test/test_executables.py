@@ -32,6 +32,7 @@ def test_help_prints_usage_and_exits_without_a_node(module, flag):
     for word in EXECUTABLES[module]:
         assert word in done.stdout, (word, done.stdout)
     assert "[INFO]" not in done.stdout + done.stderr  # no node logged a start line
+    assert ":class:" not in done.stdout and "``" not in done.stdout  # words, not docstring markup
     print(f"{module} {flag}: {elapsed:.2f} s")
 
 
