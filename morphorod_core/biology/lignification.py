@@ -25,10 +25,17 @@ def youngs_modulus(exit_time, t, E0: float, E1: float, tau_l: float):
     if not (math.isfinite(tau_l) and tau_l > 0):
         raise ValueError(f"youngs_modulus: lignification time must be finite and > 0 s, "
                          f"got {tau_l!r}")
+    return maturing(exit_time, t, E0, E1, tau_l)
+
+
+def maturing(exit_time, t, v0: float, v1: float, tau: float):
+    """``v0 + (v1 − v0)(1 − e^{−age/τ})`` with ``expm1``, age = t − t* (0 before the exit time
+    t*, and for t* = +inf: still in the zone): the first-order approach of a mature material
+    property to its final value (§5 stiffness, §11 radius)."""
     t_star = np.asarray(exit_time, dtype=float)
     t = np.asarray(t, dtype=float)
     with np.errstate(invalid="ignore"):
         age = np.maximum(t - t_star, 0.0)  # t* = +inf → −inf → 0: still young
     age = np.where(np.isnan(age), 0.0, age)
-    E = E0 - (E1 - E0) * np.expm1(-age / tau_l)
-    return E[()] if E.ndim == 0 else E
+    v = v0 - (v1 - v0) * np.expm1(-age / tau)
+    return v[()] if v.ndim == 0 else v

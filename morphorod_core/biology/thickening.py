@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
+from .lignification import maturing
 
 __all__ = ["enabled", "radius"]
 
@@ -32,10 +32,4 @@ def radius(exit_time, t, r0: float, r_final: float, tau_r: float):
     if not (math.isfinite(tau_r) and tau_r > 0):
         raise ValueError(f"thickening radius: time constant must be finite and > 0 s, "
                          f"got {tau_r!r}")
-    t_star = np.asarray(exit_time, dtype=float)
-    t = np.asarray(t, dtype=float)
-    with np.errstate(invalid="ignore"):
-        age = np.maximum(t - t_star, 0.0)  # t* = +inf → −inf → 0: still in the zone
-    age = np.where(np.isnan(age), 0.0, age)
-    r = r0 - (r_final - r0) * np.expm1(-age / tau_r)
-    return r[()] if r.ndim == 0 else r
+    return maturing(exit_time, t, r0, r_final, tau_r)
