@@ -334,6 +334,25 @@ PARAMETERS: tuple[Spec, ...] = (
          "0 = off, else >= radius (§11)", low=0.0, high=0.1),
     Spec("thickening.time", 10 * DAY, "s", "time constant τr of secondary growth (§11)",
          low=0.0, high=10 * 365 * DAY, low_open=True, floor=1.0),
+    # contact (§12)
+    Spec("contact.ground", False, "-", "the ground is solid: the shoot (a tube of its radius) "
+         "rests on the plane z = contact.ground_height instead of passing through it (§12)",
+         kind=BOOL),
+    Spec("contact.ground_height", 0.0, "m", "height of the ground plane (world z); the part of "
+         "the shoot within 2 radii of the clamp is the base's and never touches it (§12)",
+         low=-100.0, high=100.0),
+    Spec("contact.self", False, "-", "self-contact: elements of the shoot do not pass through "
+         "each other (pairs closer than 2 (r_i + r_j) + the reach in arc length are neighbours, "
+         "§12)", kind=BOOL),
+    Spec("contact.capsules", (), "m", "rigid obstacles: 7 numbers each, end A (x, y, z), end B "
+         "(x, y, z) and radius (> 0): a pole, stake or cane of any axis; A = B is a sphere (§12)",
+         kind=FLOATS, low=-100.0, high=100.0, size=7 * 64),
+    Spec("contact.planes", (), "m", "rigid walls: 6 numbers each, a point (x, y, z) and the "
+         "normal (nx, ny, nz) pointing out of the solid into free space (§12)", kind=FLOATS,
+         low=-100.0, high=100.0, size=6 * 16),
+    Spec("contact.reach", 0.2, "-", "reach d̂ of the contact barrier as a fraction of the stem "
+         "radius: the barrier acts on gaps below d̂ and grows without bound as a gap closes "
+         "(§12)", low=0.01, high=1.0),
     Spec("poisson_ratio", 0.5, "-", "Poisson's ratio ν; shear modulus E/(2(1+ν)) (§3)",
          low=-0.99, high=0.5),
     Spec("density", 1000.0, "kg/m^3", "tissue density ρ (§3)", low=0.0, high=1e5),
@@ -437,6 +456,25 @@ def _check_consistency(values: Mapping[str, Any], requested=()) -> None:
                          f"({r0:g} m), got {rf:g}")
 
 
+def _check_obstacles(values: Mapping[str, Any]) -> None:
+    """Capsules come in sevens with a positive radius, planes in sixes with a nonzero normal."""
+    caps, planes = values["contact.capsules"], values["contact.planes"]
+    if len(caps) % 7:
+        raise ValueError(f"parameter 'contact.capsules': needs 7 numbers per capsule (A, B, "
+                         f"radius), got {len(caps)}")
+    for i in range(len(caps) // 7):
+        if not caps[7 * i + 6] > 0.0:
+            raise ValueError(f"parameter 'contact.capsules': capsule {i} needs a radius > 0 m, "
+                             f"got {caps[7 * i + 6]!r}")
+    if len(planes) % 6:
+        raise ValueError(f"parameter 'contact.planes': needs 6 numbers per plane (point, "
+                         f"normal), got {len(planes)}")
+    for i in range(len(planes) // 6):
+        if not math.fsum(x * x for x in planes[6 * i + 3:6 * i + 6]) > 1e-24:
+            raise ValueError(f"parameter 'contact.planes': plane {i} needs a nonzero normal, "
+                             f"got {tuple(planes[6 * i + 3:6 * i + 6])!r}")
+
+
 class ShootParams(Mapping):
     """Immutable, validated set of all parameters, keyed by the table's names.
 
@@ -452,6 +490,7 @@ class ShootParams(Mapping):
             for name, value in source.items():
                 merged[name] = spec(name).validate(value)
         _check_consistency(merged, set(changes) if changes else set(values or {}))
+        _check_obstacles(merged)
         object.__setattr__(self, "_values", MappingProxyType(merged))
 
     # Mapping protocol -------------------------------------------------------------------------

@@ -59,6 +59,11 @@ def energy_gradient(quaternions, h, u_rest, K, loads):
 
 
 def _energy_gradient_numpy(quaternions, h, u_rest, K, loads):
+    return _energy_gradient_numpy_n(quaternions, h, u_rest, K, rod.contact_force_mid(h, loads))
+
+
+def _energy_gradient_numpy_n(quaternions, h, u_rest, K, n_mid):
+    """:func:`energy_gradient` for the force n_mid (N, 3) carried across each element."""
     phi, Rm, _ = rod._element_kinematics(quaternions)
     strain = phi / h[:, None] - u_rest
     Ks = K * strain
@@ -66,7 +71,6 @@ def _energy_gradient_numpy(quaternions, h, u_rest, K, loads):
     c = rod._chord(phi, coef)
     C = rod._chord_jacobian(phi, coef)
     d = h[:, None] * np.einsum("nij,nj->ni", Rm, c)
-    n_mid = rod.contact_force_mid(h, loads)
     E = float(0.5 * np.sum(h[:, None] * Ks * strain) - np.sum(n_mid * d))
     dl, dr, A, B = _derivatives(phi)
     Sc = skew(c)
@@ -80,15 +84,19 @@ def _energy_gradient_numpy(quaternions, h, u_rest, K, loads):
     return E, g
 
 
-def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6):
+def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6, n_mid=None):
     n = h.shape[0]
+    if n_mid is None:
+        n_mid = rod.contact_force_mid(h, loads)
 
     def apply(v):
         v = np.asarray(v, float).reshape(n, 3)
         dv = np.zeros((n + 1, 3))
         dv[1:] = v
-        gp = energy_gradient(quat_mul(quaternions, quat_exp(eps * dv)), h, u_rest, K, loads)[1]
-        gm = energy_gradient(quat_mul(quaternions, quat_exp(-eps * dv)), h, u_rest, K, loads)[1]
+        gp = _energy_gradient_numpy_n(quat_mul(quaternions, quat_exp(eps * dv)), h, u_rest, K,
+                                      n_mid)[1]
+        gm = _energy_gradient_numpy_n(quat_mul(quaternions, quat_exp(-eps * dv)), h, u_rest, K,
+                                      n_mid)[1]
         return ((gp - gm)[1:] / (2.0 * eps)).reshape(-1)
     return apply
 
@@ -286,8 +294,13 @@ def _banded_hessian(quaternions, h, u_rest, K, loads):
 
 
 def _banded_hessian_numpy(quaternions, h, u_rest, K, loads):
+    return _banded_hessian_numpy_n(quaternions, h, u_rest, K, rod.contact_force_mid(h, loads))
+
+
+def _banded_hessian_numpy_n(quaternions, h, u_rest, K, n_mid):
+    """:func:`_banded_hessian` for the force n_mid (N, 3) carried across each element."""
     n = h.shape[0]
-    apply = _hessian_action(quaternions, h, u_rest, K, loads)
+    apply = _hessian_action(quaternions, h, u_rest, K, None, n_mid=n_mid)
     band = np.zeros((6, 3 * n))
     r = np.arange(n)
     for c in range(3):

@@ -41,7 +41,11 @@ class SolveInfo:
     ``snap_through`` (the quasi-static branch ended at a fold and the shoot went down the energy
     to another stable equilibrium, docs/model.md §3). ``energy_minimum``: the state is a stable
     minimum of the discrete energy where the box scheme has no equilibrium nearby (a nearly
-    free valley, §3); ``residual`` is then the box scheme's residual there.
+    free valley, §3); ``residual`` is then the box scheme's residual there. With contact on
+    (§12): ``contacts`` active pairs, ``min_gap`` (m, the smallest gap between the tube and
+    anything near it, inf when nothing is), ``max_contact_force`` (N) and the total force of
+    the obstacles on the shoot ``contact_force`` (N, world); ``residual`` is then the largest
+    moment imbalance of E + B in units of K/length.
     """
 
     iterations: int
@@ -51,6 +55,10 @@ class SolveInfo:
     tip_displacement: float = 0.0
     snap_through: bool = False
     energy_minimum: bool = False
+    contacts: int = 0
+    min_gap: float = math.inf
+    max_contact_force: float = 0.0
+    contact_force: tuple = (0.0, 0.0, 0.0)
 
 
 @dataclass

@@ -1,0 +1,465 @@
+"""Contact in the quasi-static equilibrium (docs/model.md §12): a smooth barrier on the gaps.
+
+The rod is a tube of its radius. Against the ground, walls (planes), rigid capsules (poles,
+stakes; a sphere is a capsule of zero length) and itself, every gap d between the tube and a
+surface stays positive because the potential energy gains the barrier of incremental potential
+contact (Li et al. 2020, "Incremental Potential Contact", ACM TOG 39(4)):
+
+    B = κ Σ_pairs w_c b(d_c),   b(d) = −(d − d̂)² ln(d / d̂) for 0 < d < d̂, 0 beyond,
+
+C² at d̂, unbounded as d → 0, so the equilibrium is a minimum of E + B with every gap in
+(0, d̂): non-penetration is part of the equilibrium, not a correction after it. Below
+d_ε = 1e-3 d̂ the barrier continues as its second-order Taylor polynomial, so a state that
+starts a hair inside (a refined mesh's new node) is pushed out instead of being undefined.
+w_c is the length the pair stands for (m), κ (N/m²) is set from the loads and the stiffness
+(:func:`stiffness`), d̂ = ``contact.reach`` × the radius.
+
+Frictionless. The unknowns stay the node rotations; a node's position depends on every
+rotation below it, so the barrier's Hessian is dense but of low rank: one Gauss–Newton term
+per active pair (the gap's gradient pulled back to the rotations), solved with the rod's
+banded Hessian by the Woodbury identity (:func:`minimize`). No Newton step moves a node by
+more than the smallest radius, so no tube passes through another between iterates (a
+displacement-bounded continuous collision check).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from .. import kernels
+from ..errors import SolverError
+from . import relax
+from .contact_geometry import segment_segment, self_pairs, unit_normals
+from .rod import RodState, SolveInfo, centerline, contact_force_mid, element_frames
+from .rotations import quat_exp, quat_mul, skew
+
+PLANE, CAPSULE, SELF = 0, 1, 2
+KINDS = ("plane", "capsule", "self")
+_EPS = 1e-3  # d_ε / d̂: where the barrier continues as its Taylor polynomial
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class Scene:
+    """What the shoot can touch (§12): planes (P, 6: point, unit outward normal; the ground
+    first when on), capsules (C, 7: end A, end B, radius), self-contact, the element radii
+    (N,), the barrier reach d̂ (m) and the arc length near the clamp that touches nothing."""
+
+    planes: np.ndarray
+    capsules: np.ndarray
+    self_contact: bool
+    radii: np.ndarray
+    reach: float
+    clamp_arc: float
+    names: tuple = ()  # a name per plane then per capsule, for messages
+
+    @property
+    def empty(self) -> bool:
+        return not (self.planes.shape[0] or self.capsules.shape[0] or self.self_contact)
+
+
+def enabled(params) -> bool:
+    """Any contact is on (§12): the ground, self-contact, a plane or a capsule."""
+    return bool(params["contact.ground"] or params["contact.self"] or params["contact.capsules"]
+                or params["contact.planes"])
+
+
+def scene(params, radii: np.ndarray) -> Scene:
+    """The :class:`Scene` of the parameters for elements of radii ``radii`` (m)."""
+    planes, names = [], []
+    if params["contact.ground"]:
+        planes.append([0.0, 0.0, params["contact.ground_height"], 0.0, 0.0, 1.0])
+        names.append("the ground (contact.ground)")
+    raw = np.asarray(params["contact.planes"], float).reshape(-1, 6)
+    for i, row in enumerate(raw):
+        nrm = row[3:] / np.linalg.norm(row[3:])
+        planes.append([*row[:3], *nrm])
+        names.append(f"plane {i} (contact.planes)")
+    caps = np.asarray(params["contact.capsules"], float).reshape(-1, 7)
+    names += [f"capsule {i} (contact.capsules)" for i in range(caps.shape[0])]
+    r0 = float(params["radius"])
+    return Scene(np.asarray(planes, float).reshape(-1, 6), caps, bool(params["contact.self"]),
+                 np.asarray(radii, float), params["contact.reach"] * r0, 2.0 * r0, tuple(names))
+
+
+@dataclass
+class Contacts:
+    """The active pairs (gap < d̂) of a configuration: kind (k,), the obstacle (plane or
+    capsule index, or the other element), the up-to-4 nodes whose positions move the gap with
+    coefficients (k, 4) along the normal (k, 3), the gap (k,), the weight w (k,), the contact
+    point on the rod's surface (k, 3), the rod's element or node (k,); and the smallest gap of
+    any pair looked at (m; inf when nothing was near)."""
+
+    kind: np.ndarray
+    other: np.ndarray
+    nodes: np.ndarray
+    coef: np.ndarray
+    normal: np.ndarray
+    gap: np.ndarray
+    weight: np.ndarray
+    point: np.ndarray
+    where: np.ndarray
+    min_gap: float = math.inf
+    force: np.ndarray = field(default=None)  # (k,) normal force (N), after the solve
+
+    @property
+    def count(self) -> int:
+        return int(self.gap.shape[0])
+
+
+def _node_arc(h: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(h)])
+
+
+def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None,
+         slack: float = 0.0) -> Contacts:
+    """Pairs of positions ``x`` (N+1, 3) with a gap below ``reach`` (default d̂) + ``slack``
+    (the kernel in ``kernels/contact.py`` gives the same distances)."""
+    dhat = scene_.reach if reach is None else reach
+    limit = dhat + slack
+    r = scene_.radii
+    n = h.shape[0]
+    s_node = _node_arc(h)
+    free_node = s_node > scene_.clamp_arc
+    free_elem = s_node[:-1] >= scene_.clamp_arc
+    r_node = np.empty(n + 1)
+    r_node[0], r_node[-1] = r[0], r[-1]
+    r_node[1:-1] = np.maximum(r[:-1], r[1:])
+    tributary = np.zeros(n + 1)
+    tributary[:-1] += 0.5 * h
+    tributary[1:] += 0.5 * h
+    parts, min_gap = [], math.inf
+    # planes: node heights
+    for k, plane in enumerate(scene_.planes):
+        gap = (x - plane[:3]) @ plane[3:] - r_node
+        gap = np.where(free_node, gap, math.inf)
+        min_gap = min(min_gap, float(np.min(gap)))
+        j = np.flatnonzero(gap < limit)
+        if j.size:
+            nrm = np.broadcast_to(plane[3:], (j.size, 3))
+            nodes = np.zeros((j.size, 4), dtype=np.int64)
+            nodes[:, 0] = j
+            coef = np.zeros((j.size, 4))
+            coef[:, 0] = 1.0
+            parts.append((np.full(j.size, PLANE), np.full(j.size, k), nodes, coef, nrm,
+                          gap[j], tributary[j], x[j] - r_node[j, None] * nrm, j))
+    # capsules: segment against axis
+    if scene_.capsules.shape[0]:
+        e = np.flatnonzero(free_elem)
+        for k, cap in enumerate(scene_.capsules):
+            a = np.broadcast_to(cap[:3], (e.size, 3))
+            b = np.broadcast_to(cap[3:6], (e.size, 3))
+            dist, s, t = segment_segment(x[e], x[e + 1], a, b)
+            gap = dist - r[e] - cap[6]
+            if gap.size:
+                min_gap = min(min_gap, float(np.min(gap)))
+            sel = gap < limit
+            if np.any(sel):
+                ee, ss, tt = e[sel], s[sel], t[sel]
+                p = x[ee] + ss[:, None] * (x[ee + 1] - x[ee])
+                q = cap[:3] + tt[:, None] * (cap[3:6] - cap[:3])
+                nrm = unit_normals(p - q, dist[sel], _fallback(x[ee + 1] - x[ee]))
+                nodes = np.stack([ee, ee + 1, ee, ee], axis=1)
+                coef = np.stack([1.0 - ss, ss, 0.0 * ss, 0.0 * ss], axis=1)
+                parts.append((np.full(ee.size, CAPSULE), np.full(ee.size, k), nodes, coef, nrm,
+                              gap[sel], h[ee], p - r[ee, None] * nrm, ee))
+    # self
+    if scene_.self_contact and n >= 3:
+        pad = 2.0 * r + limit
+        exclude = 2.0 * r + 0.5 * dhat  # neighbours along the rod: their sum is 2 (r_i + r_j) + d̂
+        s_mid = 0.5 * (s_node[:-1] + s_node[1:])
+        pairs = self_pairs(x, h, pad, s_mid, exclude)
+        if pairs.shape[0]:
+            i, j = pairs[:, 0], pairs[:, 1]
+            dist, s, t = segment_segment(x[i], x[i + 1], x[j], x[j + 1])
+            gap = dist - r[i] - r[j]
+            min_gap = min(min_gap, float(np.min(gap)))
+            sel = gap < limit
+            if np.any(sel):
+                i, j, s, t = i[sel], j[sel], s[sel], t[sel]
+                p = x[i] + s[:, None] * (x[i + 1] - x[i])
+                q = x[j] + t[:, None] * (x[j + 1] - x[j])
+                nrm = unit_normals(p - q, dist[sel], _fallback(x[i + 1] - x[i]))
+                nodes = np.stack([i, i + 1, j, j + 1], axis=1)
+                coef = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)
+                parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
+                              0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
+    if not parts:
+        z = np.zeros(0)
+        return Contacts(z.astype(np.int64), z.astype(np.int64), np.zeros((0, 4), np.int64),
+                        np.zeros((0, 4)), np.zeros((0, 3)), z, z, np.zeros((0, 3)),
+                        z.astype(np.int64), min_gap)
+    cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
+    return Contacts(*cols, min_gap=min_gap)
+
+
+def _fallback(tangent: np.ndarray) -> np.ndarray:
+    """A unit normal perpendicular to ``tangent`` where the closest points coincide."""
+    trial = np.where(np.abs(tangent[:, 2:3]) < 0.9 * np.linalg.norm(tangent, axis=1,
+                                                                       keepdims=True),
+                     _Z, np.array([1.0, 0.0, 0.0]))
+    v = np.cross(tangent, trial)
+    return v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-300)
+
+
+# ----------------------------------------------------------------------------- the barrier
+def barrier(d: np.ndarray, dhat: float):
+    """b(d), b′(d), b″(d) of §12 (m², m, 1) for gaps d < d̂, with its Taylor continuation
+    below d_ε = 1e-3 d̂."""
+    de = _EPS * dhat
+    dd = np.maximum(d, de)
+    lg = np.log(dd / dhat)
+    u = dd - dhat
+    b = -u * u * lg
+    b1 = -2.0 * u * lg - u * u / dd
+    b2 = -2.0 * lg - 4.0 * u / dd + u * u / (dd * dd)
+    low = d < de
+    if np.any(low):
+        step = d - de
+        b = np.where(low, b + b1 * step + 0.5 * b2 * step * step, b)
+        b1 = np.where(low, b1 + b2 * step, b1)
+    return b, b1, b2
+
+
+def stiffness(h: np.ndarray, K: np.ndarray, loads, dhat: float) -> float:
+    """κ (N/m²): the barrier's force per length at half reach (≈ 1.2 κ d̂) matches the larger of
+    the weight per length and the elastic scale K / ℓ³, so contact neither floats the rod far
+    off the surface nor makes the Newton system needlessly stiff."""
+    length = float(np.sum(h))
+    q = float(np.max(np.linalg.norm(loads.f, axis=1))) if loads.f.size else 0.0
+    q += float(np.linalg.norm(loads.P)) / length
+    return (q + float(np.min(K[:, :2])) / length**3) / dhat
+
+
+# ----------------------------------------------------------------------------- pull-backs
+def chord_derivatives(quaternions: np.ndarray, h: np.ndarray):
+    """∂d_e/∂δ_e and ∂d_e/∂δ_{e+1} (N, 3, 3) of the chords d_e = h R_mid c(φ) (relax.py)."""
+    from . import rod as rod_mod
+
+    phi, Rm, _ = rod_mod._element_kinematics(quaternions)
+    coef = rod_mod._chord_coefficients(phi)
+    c = rod_mod._chord(phi, coef)
+    C = rod_mod._chord_jacobian(phi, coef)
+    dl, dr, A, B = relax._derivatives(phi)
+    Sc = skew(c)
+    HR = h[:, None, None] * Rm
+    return HR @ (-Sc @ A + C @ dl), HR @ (-Sc @ B + C @ dr)
+
+
+def pullback(W: np.ndarray, Dl: np.ndarray, Dr: np.ndarray) -> np.ndarray:
+    """∂(Σ_j W_j · x_j)/∂δ (…, N+1, 3) for node vectors W (…, N+1, 3): the chord of element e
+    moves every node above it, so it sees n_e = Σ_{j>e} W_j (the load trick of relax.py)."""
+    above = np.flip(np.cumsum(np.flip(W[..., 1:, :], -2), axis=-2), -2)  # n_e, e = 0..N-1
+    g = np.zeros(W.shape)
+    g[..., :-1, :] += np.einsum("nji,...nj->...ni", Dl, above)
+    g[..., 1:, :] += np.einsum("nji,...nj->...ni", Dr, above)
+    g[..., 0, :] = 0.0
+    return g
+
+
+def node_gradients(c: Contacts, n_nodes: int, scale: np.ndarray) -> np.ndarray:
+    """Σ_c scale_c ∂d_c/∂x (N+1, 3): the gaps' gradients in node positions, weighted."""
+    G = np.zeros((n_nodes, 3))
+    contrib = (scale[:, None] * c.coef)[:, :, None] * c.normal[:, None, :]
+    np.add.at(G, c.nodes.reshape(-1), contrib.reshape(-1, 3))
+    return G
+
+
+def forces_mid(G: np.ndarray) -> np.ndarray:
+    """The contact forces −G at nodes as the force n carried across each element (N, 3)."""
+    return -np.flip(np.cumsum(np.flip(G[1:], 0), axis=0), 0)
+
+
+# ----------------------------------------------------------------------------- the solve
+class _Problem:
+    """E + B at node rotations for fixed h, u*, K and loads; evaluations cached by iterate."""
+
+    def __init__(self, scene_, h, u_rest, K, loads):
+        self.scene, self.h, self.u_rest, self.K, self.loads = scene_, h, u_rest, K, loads
+        self.dhat = scene_.reach
+        self.kappa = stiffness(h, K, loads, self.dhat)
+        self.n_grav = contact_force_mid(h, loads)
+
+    def evaluate(self, q):
+        """(total energy, positions, contacts, barrier b′ weights)"""
+        x = centerline(q, self.h)
+        c = find(self.scene, x, self.h)
+        e_rod = relax.energy_gradient(q, self.h, self.u_rest, self.K, self.loads)[0]
+        b, b1, b2 = barrier(c.gap, self.dhat)
+        return e_rod + self.kappa * float(np.sum(c.weight * b)), x, c, (b1, b2)
+
+    def gradient(self, q, c, b1):
+        """(g (N+1, 3) of E + B in δ, n_total (N, 3) with the contact forces, G)"""
+        G = node_gradients(c, q.shape[0], self.kappa * c.weight * b1)
+        n_total = self.n_grav + forces_mid(G)
+        args = (np.ascontiguousarray(q), np.ascontiguousarray(self.h, float),
+                np.ascontiguousarray(self.u_rest, float), np.ascontiguousarray(self.K, float),
+                np.ascontiguousarray(n_total))
+        if kernels.ENABLED:
+            g = kernels.energy_gradient(*args)[1]
+        else:
+            g = _gradient_numpy(*args)
+        return g, n_total, G
+
+    def hessian_band(self, q, n_total):
+        args = (np.ascontiguousarray(q), np.ascontiguousarray(self.h, float),
+                np.ascontiguousarray(self.u_rest, float), np.ascontiguousarray(self.K, float),
+                np.ascontiguousarray(n_total))
+        if kernels.ENABLED:
+            return kernels.banded_hessian(*args, 1e-6)
+        return _banded_numpy(*args)
+
+
+def _gradient_numpy(q, h, u_rest, K, n_mid):
+    return relax._energy_gradient_numpy_n(q, h, u_rest, K, n_mid)[1]
+
+
+def _banded_numpy(q, h, u_rest, K, n_mid):
+    return relax._banded_hessian_numpy_n(q, h, u_rest, K, n_mid)
+
+
+def _solve(band, mu, g, V):
+    """(H_band + μ I + Vᵀ V) d = −g: banded Cholesky with the Woodbury identity for the
+    low-rank contact part, or a dense Cholesky where the band alone is not positive definite
+    (an obstacle holding the rod where it would buckle). None if neither factorizes."""
+    rhs = -g[1:].reshape(-1)
+    shifted = band.copy()
+    shifted[-1] += mu
+    try:
+        factor = scipy.linalg.cholesky_banded(shifted, lower=False)
+        if V.shape[0] == 0:
+            return scipy.linalg.cho_solve_banded((factor, False), rhs)
+        Y = scipy.linalg.cho_solve_banded((factor, False), np.column_stack([rhs, V.T]))
+        y, AV = Y[:, 0], Y[:, 1:]
+        S = np.eye(V.shape[0]) + V @ AV
+        return y - AV @ np.linalg.solve(S, V @ y)
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    m = band.shape[1]
+    H = np.zeros((m, m))
+    for k in range(band.shape[0]):
+        off = band.shape[0] - 1 - k
+        idx = np.arange(off, m)
+        H[idx - off, idx] = band[k, off:]
+    H = H + np.triu(H, 1).T
+    H += V.T @ V
+    H[np.diag_indices(m)] += mu
+    try:
+        L = np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return None
+    return scipy.linalg.cho_solve((L, True), rhs)
+
+
+def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
+             max_iter=300):
+    """The equilibrium with contact (§12) reached from ``start``: damped Newton on E + B in
+    the node rotations (banded Hessian with the contact forces as loads, plus the Gauss–Newton
+    low-rank barrier term), each step's node motion bounded by the smallest radius so no tube
+    passes through another, backtracking until E + B decreases (Armijo). Converged when the
+    largest moment imbalance is below ``tol`` × K/ℓ. Returns (RodState, SolveInfo, Contacts
+    with forces). Raises SolverError."""
+    t_start = time.perf_counter()
+    prob = _Problem(scene_, h, u_rest, K, loads)
+    n = h.shape[0]
+    length = float(np.sum(h))
+    m_ref = float(np.min(K[:, 0])) / length
+    gtol = tol * m_ref
+    cap = float(np.min(scene_.radii))
+    scale = relax.stiffness_scale(h, K)
+    q = start.quaternions.copy()
+    e, x, c, (b1, b2) = prob.evaluate(q)
+    g, n_total, _ = prob.gradient(q, c, b1)
+    mu = 1e-8 * scale
+    norm = float(np.max(np.abs(g)))
+    it, accepted = 0, True
+    for it in range(1, max_iter + 1):
+        if norm < gtol:
+            break
+        band = prob.hessian_band(q, n_total)
+        if c.count:
+            Dl, Dr = chord_derivatives(q, h)
+            W = np.zeros((c.count, n + 1, 3))
+            rows = np.repeat(np.arange(c.count), 4)
+            np.add.at(W, (rows, c.nodes.reshape(-1)),
+                      (c.coef[:, :, None] * c.normal[:, None, :]).reshape(-1, 3))
+            U = pullback(W, Dl, Dr)[:, 1:, :].reshape(c.count, -1)
+            V = np.sqrt(prob.kappa * c.weight * np.maximum(b2, 0.0))[:, None] * U
+        else:
+            V = np.zeros((0, 3 * n))
+        accepted = False
+        while mu < 1e12 * scale:
+            d = _solve(band, mu, g, V)
+            if d is None or not np.all(np.isfinite(d)):
+                mu = max(mu * 10.0, 1e-6 * scale)
+                continue
+            dv = np.zeros((n + 1, 3))
+            dv[1:] = d.reshape(n, 3)
+            slope = float(g[1:].reshape(-1) @ d)
+            if slope >= 0.0:
+                mu = max(mu * 10.0, 1e-6 * scale)
+                continue
+            alpha = min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
+            for _ in range(40):
+                q_t = quat_mul(q, quat_exp(alpha * dv))
+                q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
+                x_t = centerline(q_t, h)
+                moved = float(np.max(np.linalg.norm(x_t - x, axis=1)))
+                if moved > cap:  # a bounded step: no tube jumps through another
+                    alpha *= 0.9 * cap / moved
+                    continue
+                e_t, x_t, c_t, (b1_t, b2_t) = prob.evaluate(q_t)
+                if e_t <= e + 1e-4 * alpha * slope:
+                    accepted = True
+                    break
+                alpha *= 0.5
+            if accepted:
+                break
+            mu = max(mu * 10.0, 1e-6 * scale)
+        if not accepted:
+            break
+        q, e, x, c, b1, b2 = q_t, e_t, x_t, c_t, b1_t, b2_t
+        g, n_total, _ = prob.gradient(q, c, b1)
+        norm = float(np.max(np.abs(g)))
+        mu = max(mu / 10.0, 1e-8 * scale)
+    # (no descent step left below 1e3 tol: the minimum to rounding, as relax.minimize_energy)
+    if not (math.isfinite(norm) and norm < (gtol if accepted or it == 0 else 1e3 * gtol)):
+        raise SolverError(f"contact equilibrium did not settle (moment imbalance "
+                          f"{norm / m_ref:.3e} K/length after {it} iterations)", it,
+                          norm / m_ref)
+    c.force = -prob.kappa * c.weight * b1
+    rod = RodState(q, moments_for(q, h, n_total))
+    info = report(SolveInfo(it, norm / m_ref, True, time.perf_counter() - t_start), c)
+    return rod, info, c
+
+
+def moments_for(q: np.ndarray, h: np.ndarray, n_mid: np.ndarray) -> np.ndarray:
+    """Contact moments (N+1, 3) balancing the forces n_mid (N, 3) for these frames (free tip)."""
+    from . import rod as rod_mod
+
+    phi, Rm = element_frames(q)
+    chord = np.einsum("nij,nj->ni", Rm, rod_mod._chord(phi))
+    jump = h[:, None] * np.cross(chord, n_mid)
+    m = np.zeros((h.shape[0] + 1, 3))
+    m[:-1] = np.cumsum(jump[::-1], axis=0)[::-1]
+    return m
+
+
+def report(info: SolveInfo, c: Contacts) -> SolveInfo:
+    """``info`` with the contact count, the smallest gap (m) and the largest and total
+    contact force (N) of ``c``."""
+    import dataclasses
+
+    force = c.force if c.force is not None else np.zeros(c.count)
+    total = np.zeros(3)
+    if c.count:
+        ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
+        total = (force[ext, None] * c.normal[ext]).sum(axis=0)
+    return dataclasses.replace(info, contacts=c.count, min_gap=float(c.min_gap),
+                               max_contact_force=float(np.max(force)) if c.count else 0.0,
+                               contact_force=tuple(float(v) for v in total))

@@ -1,0 +1,95 @@
+"""Contact geometry (docs/model.md §12): broad phase and narrow-phase distances of the rod's tube.
+
+The rod is the tube of radius r_e around the polyline of its nodes. Its gaps are
+
+* segment–segment (self-contact, and a segment against a capsule's axis): the distance of the
+  closest points minus the radii (:func:`segment_segment`, the clamped closest-point solve of
+  Ericson, *Real-Time Collision Detection* §5.1.9, vectorized; numba twin in
+  ``kernels/contact.py``);
+* node–plane (the ground, walls): the signed height of a node over the plane minus its radius
+  (a segment's distance to a plane is its nearer end's).
+
+:func:`self_pairs` is the broad phase of self-contact: a k-d tree over element midpoints
+(``scipy.spatial.cKDTree``), so a step stays O(N log N) instead of O(N²) pairs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+_TINY = 1e-300
+
+
+def segment_segment(p0, p1, q0, q1):
+    """Closest points of segments [p0, p1] and [q0, q1], each (M, 3): (distance (M,), s (M,),
+    t (M,)) with the closest points p0 + s (p1 − p0) and q0 + t (q1 − q0), s, t in [0, 1].
+    Degenerate segments (a point, a sphere's axis) and parallel ones are handled."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    f = np.einsum("ij,ij->i", d2, r)
+    c = np.einsum("ij,ij->i", d1, r)
+    b = np.einsum("ij,ij->i", d1, d2)
+    scale = np.maximum(a, e)
+    pa = a > 1e-24 * np.maximum(scale, _TINY)  # p is a segment, not a point
+    pe = e > 1e-24 * np.maximum(scale, _TINY)
+    denom = a * e - b * b
+    general = denom > 1e-12 * a * e  # not parallel: the unclamped s of the lines' closest points
+    s = np.where(general, np.clip((b * f - c * e) / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
+    t = (b * s + f) / np.where(pe, e, 1.0)
+    low, high = t < 0.0, t > 1.0
+    s = np.where(low, np.clip(-c / np.where(pa, a, 1.0), 0.0, 1.0), s)
+    s = np.where(high, np.clip((b - c) / np.where(pa, a, 1.0), 0.0, 1.0), s)
+    t = np.clip(t, 0.0, 1.0)
+    # a point against a segment, or two points
+    s = np.where(pa, s, 0.0)
+    t = np.where(pe, np.where(pa, t, np.clip(f / np.where(pe, e, 1.0), 0.0, 1.0)), 0.0)
+    diff = (p0 + s[:, None] * d1) - (q0 + t[:, None] * d2)
+    return np.sqrt(np.einsum("ij,ij->i", diff, diff)), s, t
+
+
+def unit_normals(diff: np.ndarray, dist: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """``diff / dist`` (M, 3), or ``fallback`` (M, 3) where the closest points coincide."""
+    ok = dist > 1e-300
+    out = np.where(ok[:, None], diff / np.where(ok, dist, 1.0)[:, None], fallback)
+    return out
+
+
+def self_pairs(positions: np.ndarray, h: np.ndarray, reach: np.ndarray, s_mid: np.ndarray,
+               exclude: np.ndarray) -> np.ndarray:
+    """Candidate element pairs (P, 2), i < j, whose tubes may be within ``reach`` (per element:
+    2 r + d̂ + what it may move): a k-d tree over midpoints queried with each element's
+    half-length plus the largest half-length and reaches. Pairs whose arc-length separation is
+    below ``exclude[i] + exclude[j]`` (neighbours along the rod) are dropped."""
+    n = h.shape[0]
+    if n < 3:
+        return np.zeros((0, 2), dtype=np.int64)
+    mid = 0.5 * (positions[:-1] + positions[1:])
+    tree = cKDTree(mid)
+    radius = 0.5 * h + 0.5 * float(np.max(h)) + reach + float(np.max(reach))
+    pairs = tree.query_pairs(float(np.max(radius)), output_type="ndarray") \
+        if float(np.max(radius)) < 2.0 * float(np.min(radius)) else _ragged_pairs(tree, mid, radius)
+    if pairs.shape[0] == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    i, j = np.minimum(pairs[:, 0], pairs[:, 1]), np.maximum(pairs[:, 0], pairs[:, 1])
+    sep = np.linalg.norm(mid[i] - mid[j], axis=1)
+    near = sep <= 0.5 * (h[i] + h[j]) + reach[i] + reach[j]
+    arc = s_mid[j] - s_mid[i] - 0.5 * (h[i] + h[j])  # arc length between the two elements
+    keep = near & (j > i + 1) & (arc >= exclude[i] + exclude[j])
+    return np.stack([i[keep], j[keep]], axis=1).astype(np.int64)
+
+
+def _ragged_pairs(tree: cKDTree, mid: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Pairs within each point's own radius (a graded mesh: long merged elements beside fine
+    ones), from one ball query per point."""
+    hits = tree.query_ball_point(mid, radius)
+    counts = np.fromiter((len(x) for x in hits), dtype=np.int64, count=len(hits))
+    if counts.sum() == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    rows = np.repeat(np.arange(len(hits)), counts)
+    cols = np.concatenate([np.asarray(x, dtype=np.int64) for x in hits if len(x)])
+    pairs = np.stack([rows, cols], axis=1)
+    return pairs[pairs[:, 0] < pairs[:, 1]]
