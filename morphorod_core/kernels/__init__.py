@@ -5,7 +5,8 @@ overhead of many small array operations. The Newton solve of the rod statics (do
 ``rod._newton``: residual, exact band Jacobian, band LU with partial pivoting as LAPACK's
 ``dgbtf2``/``dgbtrs``, trust region and backtracking) therefore runs here as one compiled loop
 over the elements. The package mirrors the numpy code: ``rod.py`` (with the rotation helpers),
-``relax.py``, ``equilibrium.py`` (warm start), ``statoliths.py``, ``phototropism.py``, each beside
+``relax.py``, ``equilibrium.py`` (warm start), ``statoliths.py``, ``phototropism.py``,
+``contact.py`` (the narrow phase of ``mechanics/contact_geometry.py``), each beside
 the numpy module of that name, and ``test/test_kernels.py`` compares the two to round-off.
 
 numba is optional: without it (or with ``MORPHOROD_KERNELS=numpy`` in the environment)
@@ -30,6 +31,7 @@ import warnings
 
 import numpy as np
 
+from .contact import capsule_distances, segment_segment
 from .equilibrium import extrapolate, extrapolate_quadratic, max_turn
 from .phototropism import lamp_stimulus
 from .relax import banded_hessian, energy_gradient
@@ -44,7 +46,7 @@ from .statoliths import relax_statoliths_lagrange
 __all__ = ["ENABLED", "load", "OK", "NOT_CONVERGED", "SINGULAR", "residual", "band_jacobian",
            "band_lu", "band_solve", "newton", "centerline", "extrapolate", "extrapolate_quadratic",
            "max_turn", "relax_statoliths_lagrange", "lamp_stimulus", "energy_gradient",
-           "banded_hessian"]
+           "banded_hessian", "segment_segment", "capsule_distances"]
 
 #: the compiled kernels are used (numba importable and not disabled by MORPHOROD_KERNELS=numpy);
 #: during a first start's background compile a :class:`_Background`, false until it is done
@@ -233,3 +235,6 @@ def _call_each() -> None:
                   np.zeros((n, 2)))
     energy_gradient(q, h, zeros, K, zeros)
     banded_hessian(q, h, zeros, K, zeros, 1e-6)
+    ends = np.zeros((n, 3))
+    segment_segment(ends, ends, ends, ends)
+    capsule_distances(ends, ends, np.zeros((1, 7)))

@@ -34,7 +34,7 @@ import scipy.linalg
 from .. import kernels
 from ..errors import SolverError
 from . import relax
-from .contact_geometry import segment_segment, self_pairs, unit_normals
+from .contact_geometry import capsule_distances, segment_segment, self_pairs, unit_normals
 from .rod import RodState, SolveInfo, centerline, contact_force_mid, element_frames
 from .rotations import quat_exp, quat_mul, skew
 
@@ -151,10 +151,9 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     # capsules: segment against axis
     if scene_.capsules.shape[0]:
         e = np.flatnonzero(free_elem)
+        dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], scene_.capsules)
         for k, cap in enumerate(scene_.capsules):
-            a = np.broadcast_to(cap[:3], (e.size, 3))
-            b = np.broadcast_to(cap[3:6], (e.size, 3))
-            dist, s, t = segment_segment(x[e], x[e + 1], a, b)
+            dist, s, t = dists[k], ss_[k], ts_[k]
             gap = dist - r[e] - cap[6]
             if gap.size:
                 min_gap = min(min_gap, float(np.min(gap)))

@@ -18,13 +18,21 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .. import kernels
+
 _TINY = 1e-300
 
 
 def segment_segment(p0, p1, q0, q1):
     """Closest points of segments [p0, p1] and [q0, q1], each (M, 3): (distance (M,), s (M,),
     t (M,)) with the closest points p0 + s (p1 − p0) and q0 + t (q1 − q0), s, t in [0, 1].
-    Degenerate segments (a point, a sphere's axis) and parallel ones are handled."""
+    Degenerate segments (a point, a sphere's axis) and parallel ones are handled. The lines'
+    closest point comes from d1 × d2 (|d1 × d2|² = a e − b² without its cancellation), so
+    near-parallel segments keep full accuracy down to an angle of 1e-12 rad; below, as parallel,
+    the error is at most that angle times the length."""
+    if kernels.ENABLED:  # the compiled twin of the lines below (kernels/contact.py)
+        return kernels.segment_segment(*(np.require(v, np.float64, "CW")
+                                         for v in (p0, p1, q0, q1)))
     d1 = p1 - p0
     d2 = q1 - q0
     r = p0 - q0
@@ -36,19 +44,35 @@ def segment_segment(p0, p1, q0, q1):
     scale = np.maximum(a, e)
     pa = a > 1e-24 * np.maximum(scale, _TINY)  # p is a segment, not a point
     pe = e > 1e-24 * np.maximum(scale, _TINY)
-    denom = a * e - b * b
-    general = denom > 1e-12 * a * e  # not parallel: the unclamped s of the lines' closest points
-    s = np.where(general, np.clip((b * f - c * e) / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
+    n = np.cross(d1, d2)
+    denom = np.einsum("ij,ij->i", n, n)  # a e − b²
+    general = denom > 1e-24 * a * e  # not parallel: the unclamped s of the lines' closest points
+    num = np.einsum("ij,ij->i", n, np.cross(d2, r))  # b f − c e
+    s = np.where(general, np.clip(num / np.where(general, denom, 1.0), 0.0, 1.0), 0.0)
     t = (b * s + f) / np.where(pe, e, 1.0)
     low, high = t < 0.0, t > 1.0
     s = np.where(low, np.clip(-c / np.where(pa, a, 1.0), 0.0, 1.0), s)
     s = np.where(high, np.clip((b - c) / np.where(pa, a, 1.0), 0.0, 1.0), s)
     t = np.clip(t, 0.0, 1.0)
-    # a point against a segment, or two points
-    s = np.where(pa, s, 0.0)
+    # a segment against a point (a sphere's axis), a point against a segment, or two points
+    s = np.where(pa, np.where(pe, s, np.clip(-c / np.where(pa, a, 1.0), 0.0, 1.0)), 0.0)
     t = np.where(pe, np.where(pa, t, np.clip(f / np.where(pe, e, 1.0), 0.0, 1.0)), 0.0)
     diff = (p0 + s[:, None] * d1) - (q0 + t[:, None] * d2)
     return np.sqrt(np.einsum("ij,ij->i", diff, diff)), s, t
+
+
+def capsule_distances(p0, p1, capsules):
+    """Segments [p0, p1] (E, 3) against the axes of ``capsules`` (C, 7: end A, end B, radius):
+    (distance, s, t), each (C, E), :func:`segment_segment` per capsule (one compiled loop over
+    all pairs in ``kernels/contact.py``, where the per-capsule numpy calls cost the most)."""
+    if kernels.ENABLED:  # the compiled twin of the lines below (kernels/contact.py)
+        return kernels.capsule_distances(*(np.require(v, np.float64, "CW")
+                                           for v in (p0, p1, capsules)))
+    out = np.empty((3, capsules.shape[0], p0.shape[0]))
+    for k, cap in enumerate(capsules):
+        out[:, k] = segment_segment(p0, p1, np.broadcast_to(cap[:3], p0.shape),
+                                    np.broadcast_to(cap[3:6], p0.shape))
+    return out[0], out[1], out[2]
 
 
 def unit_normals(diff: np.ndarray, dist: np.ndarray, fallback: np.ndarray) -> np.ndarray:

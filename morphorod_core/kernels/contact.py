@@ -1,0 +1,94 @@
+"""Compiled twins of the contact narrow phase of ``mechanics/contact_geometry.py``
+(docs/model.md §12): the closest points of two segments, and every element against every capsule.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .rod import _jit
+
+_TINY = 1e-300  # contact_geometry._TINY
+
+
+@_jit
+def _clip01(v):
+    return 0.0 if v < 0.0 else (1.0 if v > 1.0 else v)
+
+
+@_jit
+def _closest(p00, p01, p02, p10, p11, p12, q00, q01, q02, q10, q11, q12):
+    """contact_geometry.segment_segment of one pair: (distance, s, t), the same branches and
+    thresholds (a point, parallel segments) in the same order of operations."""
+    d10, d11, d12 = p10 - p00, p11 - p01, p12 - p02
+    d20, d21, d22 = q10 - q00, q11 - q01, q12 - q02
+    r0, r1, r2 = p00 - q00, p01 - q01, p02 - q02
+    a = d10 * d10 + d11 * d11 + d12 * d12
+    e = d20 * d20 + d21 * d21 + d22 * d22
+    f = d20 * r0 + d21 * r1 + d22 * r2
+    c = d10 * r0 + d11 * r1 + d12 * r2
+    b = d10 * d20 + d11 * d21 + d12 * d22
+    floor = 1e-24 * max(max(a, e), _TINY)
+    pa = a > floor  # p is a segment, not a point
+    pe = e > floor
+    if pa and pe:
+        n0 = d11 * d22 - d12 * d21  # d1 × d2, as np.cross
+        n1 = d12 * d20 - d10 * d22
+        n2 = d10 * d21 - d11 * d20
+        denom = n0 * n0 + n1 * n1 + n2 * n2  # a e − b²
+        if denom > 1e-24 * a * e:  # b f − c e = (d1 × d2) · (d2 × r)
+            num = (n0 * (d21 * r2 - d22 * r1) + n1 * (d22 * r0 - d20 * r2)
+                   + n2 * (d20 * r1 - d21 * r0))
+            s = _clip01(num / denom)
+        else:
+            s = 0.0
+        t = (b * s + f) / e
+        if t < 0.0:
+            s = _clip01(-c / a)
+            t = 0.0
+        elif t > 1.0:
+            s = _clip01((b - c) / a)
+            t = 1.0
+    elif pa:  # a segment against a point (a sphere's axis)
+        s = _clip01(-c / a)
+        t = 0.0
+    elif pe:  # a point against a segment
+        s = 0.0
+        t = _clip01(f / e)
+    else:
+        s = 0.0
+        t = 0.0
+    x0 = (p00 + s * d10) - (q00 + t * d20)
+    x1 = (p01 + s * d11) - (q01 + t * d21)
+    x2 = (p02 + s * d12) - (q02 + t * d22)
+    return math.sqrt(x0 * x0 + x1 * x1 + x2 * x2), s, t
+
+
+@_jit
+def segment_segment(p0, p1, q0, q1):
+    """contact_geometry.segment_segment: closest points of segments [p0, p1] and [q0, q1], each
+    (M, 3), as (distance (M,), s (M,), t (M,))."""
+    m = p0.shape[0]
+    dist, s, t = np.empty(m), np.empty(m), np.empty(m)
+    for i in range(m):
+        dist[i], s[i], t[i] = _closest(p0[i, 0], p0[i, 1], p0[i, 2], p1[i, 0], p1[i, 1], p1[i, 2],
+                                       q0[i, 0], q0[i, 1], q0[i, 2], q1[i, 0], q1[i, 1], q1[i, 2])
+    return dist, s, t
+
+
+@_jit
+def capsule_distances(p0, p1, capsules):
+    """contact_geometry.capsule_distances: segments [p0, p1] (E, 3) against the axes of
+    ``capsules`` (C, 7: end A, end B, radius), as (distance, s, t), each (C, E)."""
+    m, k = p0.shape[0], capsules.shape[0]
+    dist, s, t = np.empty((k, m)), np.empty((k, m)), np.empty((k, m))
+    for j in range(k):
+        a0, a1, a2 = capsules[j, 0], capsules[j, 1], capsules[j, 2]
+        b0, b1, b2 = capsules[j, 3], capsules[j, 4], capsules[j, 5]
+        for i in range(m):
+            dist[j, i], s[j, i], t[j, i] = _closest(p0[i, 0], p0[i, 1], p0[i, 2],
+                                                    p1[i, 0], p1[i, 1], p1[i, 2],
+                                                    a0, a1, a2, b0, b1, b2)
+    return dist, s, t
