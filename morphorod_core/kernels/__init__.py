@@ -7,7 +7,8 @@ overhead of many small array operations. The Newton solve of the rod statics (do
 over the elements. The package mirrors the numpy code: ``rod.py`` (with the rotation helpers),
 ``relax.py``, ``equilibrium.py`` (warm start), ``statoliths.py``, ``phototropism.py``,
 ``contact.py`` (the narrow phase of ``mechanics/contact_geometry.py``), each beside
-the numpy module of that name, and ``test/test_kernels.py`` compares the two to round-off.
+the numpy module of that name, and ``test/test_kernels.py`` (``test_contact_geometry.py`` for
+contact) compares the two to round-off.
 
 numba is optional: without it (or with ``MORPHOROD_KERNELS=numpy`` in the environment)
 :data:`ENABLED` is False and the numpy path runs. Compiled code is cached on disk

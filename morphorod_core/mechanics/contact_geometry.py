@@ -4,8 +4,8 @@ The rod is the tube of radius r_e around the polyline of its nodes. Its gaps are
 
 * segment–segment (self-contact, and a segment against a capsule's axis): the distance of the
   closest points minus the radii (:func:`segment_segment`, the clamped closest-point solve of
-  Ericson, *Real-Time Collision Detection* §5.1.9, vectorized; numba twin in
-  ``kernels/contact.py``);
+  Ericson, *Real-Time Collision Detection* §5.1.9, vectorized; every element against every
+  capsule at once in :func:`capsule_distances`; numba twins of both in ``kernels/contact.py``);
 * node–plane (the ground, walls): the signed height of a node over the plane minus its radius
   (a segment's distance to a plane is its nearer end's).
 
