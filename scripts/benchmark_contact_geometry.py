@@ -133,7 +133,7 @@ def per_capsule(p0, p1, capsules):
 
 
 def capsules() -> None:
-    print(f"\n3. contact.find with C capsules (no planes, no self-contact), µs per call ({load()})")
+    print(f"\n3. contact.find with C capsules (no planes, no self), µs per call ({load()})")
     print(f"{'N':>6} {'C':>4} {'pairs':>6} {'numpy':>10} {'per capsule':>12} {'all at once':>12} "
           f"{'numpy/all':>10} {'per capsule/all':>16}")
     rng = np.random.default_rng(1)

@@ -413,7 +413,7 @@ def test_self_pairs_excludes_neighbours_of_a_hairpin():
     i, j = got[:, 0], got[:, 1]
     arc = s_mid[j] - s_mid[i] - 0.5 * (h[i] + h[j])
     assert np.all(arc >= 2e-3) and np.all(j > i + 1)
-    assert (0, n - 1) in {tuple(p) for p in got.tolist()}  # the two clamped ends face each other
+    assert (0, n - 1) in {tuple(p) for p in got.tolist()}  # the first and last elements face
     bend = n // 2
     assert not np.any((np.abs(i - bend) <= 2) & (np.abs(j - bend) <= 2))
     assert cg.self_pairs(x[:3], h[:2], reach[:2], s_mid[:2], exclude[:2]).shape == (0, 2)
