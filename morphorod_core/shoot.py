@@ -15,7 +15,7 @@ import numpy as np
 
 from . import kernels, state_file
 from .biology.phototropism import normalize_lamps, normalize_light
-from .mechanics import equilibrium
+from .mechanics import contact, equilibrium
 from .mechanics.rod import SolveInfo
 from .errors import StepError
 from .parameters import MAX_TIME, MIN_STEP, SPECS, ShootParams
@@ -274,6 +274,20 @@ class Shoot:
         return None if self._state.light is None else self._state.light.copy()
 
     @property
+    def contacts(self) -> dict:
+        """Where the shoot touches something (docs/model.md §12), from the last equilibrium:
+        ``points`` (k, 3) m on the stem's surface, ``normals`` (k, 3) unit, from the obstacle
+        toward the stem, ``forces`` (k,) N normal force, ``gaps`` (k,) m, ``kinds`` (k,) of
+        "plane", "capsule", "self"; empty when contact is off or nothing is within reach."""
+        c = self._state.contacts
+        if c is None or c.count == 0:
+            return {"points": np.zeros((0, 3)), "normals": np.zeros((0, 3)),
+                    "forces": np.zeros(0), "gaps": np.zeros(0), "kinds": ()}
+        force = c.force if c.force is not None else np.zeros(c.count)
+        return {"points": c.point.copy(), "normals": c.normal.copy(), "forces": force.copy(),
+                "gaps": c.gap.copy(), "kinds": tuple(contact.KINDS[k] for k in c.kind)}
+
+    @property
     def last_solve(self) -> SolveInfo:
         """What the latest equilibrium solve did (Newton iterations, residual, wall time)."""
         return self._state.last_solve
@@ -303,12 +317,24 @@ class Shoot:
                 raise ValueError(f"parameter '{name}' fixes the initial configuration and cannot "
                                  "change during a run: build a new Shoot (or reset with new params)")
         new = self._params.replace(**changes)
+        if any(name.startswith("contact.") or name == "radius" for name in changes) \
+                and contact.enabled(new):
+            self._check_clear(new)  # an obstacle may not appear inside the stem (§12)
         if new["growth_time"] != self._params["growth_time"]:
             self._state.kin.set_growth_time(self._state.t, new["growth_time"])
         for name in TROPISMS:
             self._state.hist[name].set_horizon(new[f"{name}.reaction_time"])
         self._params = new
         return new
+
+    def _check_clear(self, params: ShootParams) -> None:
+        """ValueError naming the obstacle if ``params``' scene overlaps the stem now."""
+        st = self._state
+        radii = grow.element_radii(params, st, st.sigma, st.t, st.first_active)
+        try:
+            equilibrium.clear_start(params, contact.scene(params, radii), st.rod, st.h)
+        except ValueError as exc:
+            raise ValueError(f"refused: {exc}") from None
 
     # ------------------------------------------------------------------ save / load
     def _state_arrays(self) -> dict:

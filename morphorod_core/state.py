@@ -55,6 +55,7 @@ class ShootState:
     frames: Any = None  # (φ, R_mid) of element_frames
     positions: np.ndarray | None = None  # (N+1, 3) node positions
     cache: Any = None  # (params, σ, (h, K, loads)) of the reduced model (grow.mechanics_inputs)
+    contacts: Any = None  # mechanics.contact.Contacts of the last equilibrium (§12), or None
 
     @property
     def n_elements(self) -> int:

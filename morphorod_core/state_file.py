@@ -661,5 +661,11 @@ def load(cls, path):
         shoot._restore(d)
     except Exception as exc:  # noqa: BLE001 - every failure is the file's: one clear message
         raise StateFileError(os.fsdecode(os.fspath(path)), f"corrupt state file: {exc}") from None
+    if params["contact.self"] or params["contact.ground"] or params["contact.capsules"] \
+            or params["contact.planes"]:
+        try:  # a state whose tube overlaps an obstacle or itself is refused, never kept (§12)
+            shoot._check_clear(params)
+        except ValueError as exc:
+            raise StateFileError(os.fsdecode(os.fspath(path)), str(exc)) from None
     kernels.load()
     return shoot

@@ -17,9 +17,9 @@ w_c is the length the pair stands for (m), κ (N/m²) is set from the loads and 
 Frictionless. The unknowns stay the node rotations; a node's position depends on every
 rotation below it, so the barrier's Hessian is dense but of low rank: one Gauss–Newton term
 per active pair (the gap's gradient pulled back to the rotations), solved with the rod's
-banded Hessian by the Woodbury identity (:func:`minimize`). No Newton step moves a node by
-more than the smallest radius, so no tube passes through another between iterates (a
-displacement-bounded continuous collision check).
+banded Hessian by the Woodbury identity (:func:`minimize`). A Newton step is shortened until
+no tube can have passed through another on the way (:func:`may_have_crossed`, a conservative
+continuous collision check on straight-line node motion).
 """
 
 from __future__ import annotations
@@ -197,6 +197,57 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     return Contacts(*cols, min_gap=min_gap)
 
 
+def pair_gaps(scene_: Scene, x: np.ndarray, kind, element, other):
+    """Gaps (P,) at positions ``x`` of given capsule or self pairs (element ``element`` against
+    capsule or element ``other``), and the sum of the two radii of each (P,)."""
+    r = scene_.radii
+    gap, size = np.empty(kind.shape[0]), np.empty(kind.shape[0])
+    cap = kind == CAPSULE
+    if np.any(cap):
+        e, k = element[cap], other[cap]
+        c = scene_.capsules[k]
+        dist = segment_segment(x[e], x[e + 1], c[:, :3], c[:, 3:6])[0]
+        size[cap] = r[e] + c[:, 6]
+        gap[cap] = dist - size[cap]
+    slf = ~cap
+    if np.any(slf):
+        i, j = element[slf], other[slf]
+        dist = segment_segment(x[i], x[i + 1], x[j], x[j + 1])[0]
+        size[slf] = r[i] + r[j]
+        gap[slf] = dist - size[slf]
+    return gap, size
+
+
+def may_have_crossed(scene, x_old, h_old, x_new) -> bool:
+    """A tube may have passed through another (or through a capsule) between positions
+    ``x_old`` (element lengths ``h_old``) and ``x_new``, the nodes moving on straight lines: for
+    some pair near at the start, the relative motion of its nodes exceeds the gaps at both ends
+    plus the diameters (one centreline must cross the other tube). Planes cannot be crossed
+    unseen: a node beyond one has a negative gap."""
+    if x_old is None or x_old.shape != x_new.shape:
+        return False
+    disp = x_new - x_old
+    move = float(np.max(np.linalg.norm(disp, axis=1)))
+    if move <= float(np.min(scene.radii)):  # relative motion ≤ 2 r: less than any crossing
+        return False
+    old = find(scene, x_old, h_old, slack=2.0 * move)
+    keep = old.kind != PLANE
+    if not np.any(keep):
+        return False
+    kind, i, other, g_old = old.kind[keep], old.where[keep], old.other[keep], old.gap[keep]
+    g_new, size = pair_gaps(scene, x_new, kind, i, other)
+    nodes_a = np.stack([i, i + 1], axis=1)
+    nodes_b = np.where((kind == SELF)[:, None], np.stack([other, other + 1], axis=1),
+                       nodes_a)
+    rel = np.zeros(kind.shape[0])
+    for a_ in range(2):
+        for b_ in range(2):
+            d = disp[nodes_a[:, a_]] - np.where((kind == SELF)[:, None],
+                                                disp[nodes_b[:, b_]], 0.0)
+            rel = np.maximum(rel, np.linalg.norm(d, axis=1))
+    return bool(np.any(rel >= g_old + g_new + 2.0 * size))
+
+
 def _fallback(tangent: np.ndarray) -> np.ndarray:
     """A unit normal perpendicular to ``tangent`` where the closest points coincide."""
     trial = np.where(np.abs(tangent[:, 2:3]) < 0.9 * np.linalg.norm(tangent, axis=1,
@@ -226,13 +277,17 @@ def barrier(d: np.ndarray, dhat: float):
 
 
 def stiffness(h: np.ndarray, K: np.ndarray, loads, dhat: float) -> float:
-    """κ (N/m²): the barrier's force per length at half reach (≈ 1.2 κ d̂) matches the larger of
-    the weight per length and the elastic scale K / ℓ³, so contact neither floats the rod far
-    off the surface nor makes the Newton system needlessly stiff."""
+    """κ (N/m²) such that the largest force one element can meet — the whole weight and tip
+    force, or the elastic scale K/ℓ², on one element of mean length — is held near half the
+    reach (the barrier's force per length there is ≈ 1.2 κ d̂). Smaller forces sit nearer d̂,
+    where b is nearly quadratic; a κ sized for the weight per length alone leaves a point
+    contact (a tip on the ground) deep in the logarithm, where Newton crawls (60 iterations
+    a step, against 3–10)."""
     length = float(np.sum(h))
-    q = float(np.max(np.linalg.norm(loads.f, axis=1))) if loads.f.size else 0.0
-    q += float(np.linalg.norm(loads.P)) / length
-    return (q + float(np.min(K[:, :2])) / length**3) / dhat
+    weight = float(np.linalg.norm(np.sum(loads.f * h[:, None], axis=0))) \
+        + float(np.linalg.norm(loads.P))
+    force = weight + float(np.min(K[:, :2])) / length**2
+    return force / (length / h.shape[0]) / dhat
 
 
 # ----------------------------------------------------------------------------- pull-backs
@@ -359,8 +414,8 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
              max_iter=300):
     """The equilibrium with contact (§12) reached from ``start``: damped Newton on E + B in
     the node rotations (banded Hessian with the contact forces as loads, plus the Gauss–Newton
-    low-rank barrier term), each step's node motion bounded by the smallest radius so no tube
-    passes through another, backtracking until E + B decreases (Armijo). Converged when the
+    low-rank barrier term), each step shortened until no tube can have passed through another
+    (:func:`may_have_crossed`) and E + B decreases (Armijo). Converged when the
     largest moment imbalance is below ``tol`` × K/ℓ. Returns (RodState, SolveInfo, Contacts
     with forces). Raises SolverError."""
     t_start = time.perf_counter()
@@ -369,7 +424,6 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
     length = float(np.sum(h))
     m_ref = float(np.min(K[:, 0])) / length
     gtol = tol * m_ref
-    cap = float(np.min(scene_.radii))
     scale = relax.stiffness_scale(h, K)
     q = start.quaternions.copy()
     e, x, c, (b1, b2) = prob.evaluate(q)
@@ -408,9 +462,8 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                 q_t = quat_mul(q, quat_exp(alpha * dv))
                 q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
                 x_t = centerline(q_t, h)
-                moved = float(np.max(np.linalg.norm(x_t - x, axis=1)))
-                if moved > cap:  # a bounded step: no tube jumps through another
-                    alpha *= 0.9 * cap / moved
+                if may_have_crossed(scene_, x, h, x_t):  # no tube jumps through another
+                    alpha *= 0.5
                     continue
                 e_t, x_t, c_t, (b1_t, b2_t) = prob.evaluate(q_t)
                 if e_t <= e + 1e-4 * alpha * slope:
@@ -425,6 +478,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         q, e, x, c, b1, b2 = q_t, e_t, x_t, c_t, b1_t, b2_t
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
+
         mu = max(mu / 10.0, 1e-8 * scale)
     # (no descent step left below 1e3 tol: the minimum to rounding, as relax.minimize_energy)
     if not (math.isfinite(norm) and norm < (gtol if accepted or it == 0 else 1e3 * gtol)):

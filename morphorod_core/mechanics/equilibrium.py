@@ -15,8 +15,10 @@ Each rung is a small function returning ``(RodState, SolveInfo)`` or raising
 
 :func:`equilibrate` runs the ladder for one step, including the *fold policy* (a frame turning
 more than ``_JUMP`` in one step is checked against the energy's descent from where the shoot
-was); :func:`stable_start` checks the initial equilibrium on the Hessian. A new energy term
-(contact) goes into rod.py / relax.py; a new policy is a rung here.
+was); :func:`stable_start` checks the initial equilibrium on the Hessian. With contact on
+(§12), :func:`equilibrate_with_contact` keeps the ladder's equilibrium while nothing touches and
+nothing can have passed through anything, else minimizes the energy with the contact barrier
+(contact.py). A new energy term goes into rod.py / relax.py; a new policy is a rung here.
 """
 
 from __future__ import annotations
@@ -27,9 +29,10 @@ import numpy as np
 
 from .. import kernels
 from ..errors import SolverError
-from . import relax
+from . import contact, relax
 from . import rod as rod_mod
-from .rod import RodLoads, RodState, SolveInfo, solve_equilibrium, straight_state
+from .rod import (RodLoads, RodState, SolveInfo, centerline, solve_equilibrium,
+                  straight_state)
 from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 
 _BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
@@ -66,6 +69,81 @@ def equilibrate(params, state, t1: float, h, u_rest, K, loads, snap: bool = Fals
         if max_turn(relaxed.quaternions, rod.quaternions) > 0.1:
             rod, info = relaxed, relaxed_info
     return rod, info, snap
+
+
+# ----------------------------------------------------------------------------- contact (§12)
+def equilibrate_with_contact(params, state, t1: float, h, u_rest, K, loads, radii,
+                             snap: bool = False):
+    """(RodState, SolveInfo, snapped, Contacts) at ``t1`` with contact on (§12): while the last
+    step touched nothing, the ladder's equilibrium (:func:`equilibrate`) checked by
+    :func:`settle`; else (or if the ladder failed) the energy with the barrier minimized from
+    the warm start if it is clear, else from the last state (clear by construction)."""
+    scene = contact.scene(params, radii)
+    candidate, info, snapped = None, None, snap
+    if state.last_solve.contacts == 0:
+        try:
+            candidate, info, snapped = equilibrate(params, state, t1, h, u_rest, K, loads, snap)
+        except SolverError:
+            candidate = None
+    fallback = state.rod
+    if candidate is None:
+        warm = guess(state, t1)
+        x_warm = centerline(warm.quaternions, h)
+        if contact.find(scene, x_warm, h).min_gap > 0.0 and not contact.may_have_crossed(
+                scene, state.positions, state.h, x_warm):
+            fallback = warm
+    rod, info, found = settle(params, scene, candidate, info, fallback, state.positions,
+                              state.h, h, u_rest, K, loads)
+    return rod, info, snapped, found
+
+
+def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, K, loads):
+    """(RodState, SolveInfo, Contacts): ``candidate`` (a contact-free equilibrium, or None) if
+    every gap there exceeds the barrier's reach (B = 0, so it is an equilibrium of E + B too)
+    and no tube can have passed through another since ``x_prev`` (:func:`may_have_crossed`);
+    else the minimum of E + B (contact.minimize) from ``candidate`` if it is clear, else from
+    ``fallback``. Raises SolverError, also if a gap ends below −1 % of the radius."""
+    start = fallback
+    if candidate is not None:
+        x = centerline(candidate.quaternions, h)
+        found = contact.find(scene, x, h)
+        crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
+        if found.count == 0 and not crossed:
+            return candidate, contact.report(info, found), found
+        if not crossed and found.min_gap > 0.0:
+            start = candidate
+    rod, info, found = contact.minimize(start, scene, h, u_rest, K, loads,
+                                        tol=params["solver.energy_tolerance"])
+    check_penetration(scene, found)
+    return rod, info, found
+
+
+def check_penetration(scene, found) -> None:
+    """SolverError if a gap is below −1 % of the smallest radius (the guarantee of §12)."""
+    bound = -0.01 * float(np.min(scene.radii))
+    if found.min_gap < bound:
+        raise SolverError(f"contact: the tube penetrates by {-found.min_gap:.3g} m (more than "
+                          f"1 % of the radius)", 0, -found.min_gap)
+
+
+def clear_start(params, scene, rod, h) -> None:
+    """ValueError naming the obstacle if the tube at ``rod`` overlaps anything (§12): an
+    obstacle inside the stem is refused before any step is taken."""
+    x = centerline(rod.quaternions, h)
+    found = contact.find(scene, x, h)
+    bad = np.flatnonzero(found.gap < 0.0)
+    if bad.size:
+        i = int(bad[np.argmin(found.gap[bad])])
+        kind = int(found.kind[i])
+        s = float(np.concatenate([[0.0], np.cumsum(h)])[found.where[i]])
+        if kind == contact.SELF:
+            what = f"the shoot itself (elements {found.where[i]} and {found.other[i]})"
+        else:
+            offset = 0 if kind == contact.PLANE else scene.planes.shape[0]
+            what = scene.names[offset + int(found.other[i])]
+        raise ValueError(f"{what} overlaps the stem by {-found.gap[i]:.3g} m at arc length "
+                         f"{s:.4g} m (position {np.round(found.point[i], 6).tolist()}): an "
+                         "obstacle may not start inside the shoot")
 
 
 # ----------------------------------------------------------------------------- the rungs

@@ -26,8 +26,8 @@ from ..biology import statoliths
 from ..biology.growth import GrowthKinematics
 from ..biology.history import DelayHistory
 from ..errors import MorphorodError, SolverError, StepError
-from ..mechanics import equilibrium, mesh
-from ..mechanics.rod import RodState, element_frames, straight_state
+from ..mechanics import contact, equilibrium, mesh
+from ..mechanics.rod import RodState, centerline, element_frames, straight_state
 from ..mechanics.rotations import quat_exp, quat_mul
 from ..state import HISTORIES, TROPISMS, ShootState, base_frame, checkpoint, refresh_geometry
 from ..state import rollback
@@ -55,9 +55,16 @@ def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootS
     if lamps is not None:
         state.lamps = lamps
     h, K, loads = grow.mechanics_inputs(p, state, state.sigma, 0.0, 0)
-    rod, state.last_solve = equilibrium.continuation_solve(
-        p, rest_state(state.q0, h, u_rest), h, u_rest.copy(), K, loads)
+    rest = rest_state(state.q0, h, u_rest)
+    if contact.enabled(p):  # an obstacle inside the rest shape is refused (§12)
+        scene = contact.scene(p, grow.element_radii(p, state, state.sigma, 0.0, 0))
+        equilibrium.clear_start(p, scene, rest, h)
+    rod, state.last_solve = equilibrium.continuation_solve(p, rest, h, u_rest.copy(), K, loads)
     state.rod = equilibrium.stable_start(p, rod, h, K, loads, u_rest)
+    if contact.enabled(p):  # the free equilibrium if it touches nothing, else from rest (§12)
+        state.rod, state.last_solve, state.contacts = equilibrium.settle(
+            p, scene, state.rod, state.last_solve, rest, centerline(rest.quaternions, h), h,
+            h, u_rest, K, loads)
     refresh_geometry(state, h)
     e0 = statoliths.vertical_in_directors(state.frames[1])
     if p["statolith_initial"] == "axial":  # h(0) = d3, as the reference code
@@ -92,10 +99,18 @@ def advance_once(params, state: ShootState, dt: float, snap: bool = False) -> di
     w_new, mean = sense.memories(params, state, dt)
     u_rest = remodel.rest_curvature(params, state, mean, dt)
     h1, K, loads = grow.mechanics_inputs(params, state, state.sigma, t1, state.first_active)
-    rod, info, snapped = equilibrium.equilibrate(params, state, t1, h1, u_rest, K, loads, snap)
+    touching = None
+    if contact.enabled(params):
+        radii = grow.element_radii(params, state, state.sigma, t1, state.first_active)
+        rod, info, snapped, touching = equilibrium.equilibrate_with_contact(
+            params, state, t1, h1, u_rest, K, loads, radii, snap)
+    else:
+        rod, info, snapped = equilibrium.equilibrate(params, state, t1, h1, u_rest, K, loads,
+                                                     snap)
     frames = rod.frames if rod.frames is not None else element_frames(rod.quaternions)
     h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt)
     return dict(t=t1, rod=rod, info=info, snapped=snapped, u_rest=u_rest, w=w_new,
+                contacts=touching,
                 statoliths=h_stat, stimuli=stimuli, h=h1, frames=frames, positions=positions)
 
 
@@ -105,6 +120,7 @@ def commit(params, state: ShootState, new: dict) -> None:
     state.t = new["t"]
     state.rod = new["rod"]
     state.last_solve = new["info"]
+    state.contacts = new["contacts"]
     state.u_rest = new["u_rest"]
     state.w = new["w"]
     state.statoliths = new["statoliths"]

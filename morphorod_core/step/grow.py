@@ -95,6 +95,24 @@ def _thickening_inputs(p, kin, sigma, h, t, k):
     return h, K, RodLoads(f, np.asarray(p["perturbation.tip_force"], float))
 
 
+def element_radii(params, state, sigma: np.ndarray, t: float, k: int) -> np.ndarray:
+    """Radius of each element (N,) in m at time t: the cross-section's r, or with secondary
+    growth (§11) r(S, t) at the element's midpoint (the tube that touches things, §12)."""
+    n = sigma.shape[0] - 1
+    if not thickening.enabled(params):
+        return np.full(n, params["radius"])
+    kin = state.kin
+    radius = (params["radius"], params["thickening.final_radius"], params["thickening.time"])
+    out = np.empty(n)
+    out[k:] = thickening.radius(kin.exit_time_sigma(0.5 * (sigma[k:-1] + sigma[k + 1:])), t,
+                                *radius)
+    if k:
+        h = kin.element_lengths_sigma(sigma[:k + 1], t)
+        s_mid = np.concatenate([[0.0], np.cumsum(h[:-1])]) + 0.5 * h
+        out[:k] = thickening.radius(kin.mature_exit_time(s_mid), t, *radius)
+    return out
+
+
 def graded(params) -> bool:
     return params["mesh.grading"] > 1.0 and not params["reduced_model"]
 
