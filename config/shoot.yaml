@@ -27,6 +27,8 @@
     foxglove_next_free_port: false
     # address the Foxglove server listens on (0.0.0.0: every interface, reachable from other machines); non-empty string of at most 253 characters; read-only
     foxglove_host: "127.0.0.1"
+    # moving support: the index of the capsule in contact.capsules that follows the ~/support_pose topic (its midpoint at the pose's position, its axis along the pose's z axis, length and radius kept; docs/model.md §12); -1 = none; [-1, 63]
+    support_capsule: -1
     # also publish one /tf frame per rod node (shoot_node_0, shoot_node_1, ... after the namespace), besides shoot_base and shoot_tip (needs tf2_msgs, as every ROS install has); true/false; read-only
     tf_nodes: false
     # initial shoot length ℓ0 (§4) [m]; [0.0001, 10]; read-only
@@ -82,6 +84,19 @@
       final_radius: 0.0
       # time constant τr of secondary growth (§11) [s]; [1, 3.1536e+08]
       time: 864000.0
+    contact:
+      # the ground is solid: the shoot (a tube of its radius) rests on the plane z = contact.ground_height instead of passing through it (§12); true/false
+      ground: false
+      # height of the ground plane (world z); the part of the shoot within 2 radii of the clamp is the base's and never touches it (§12) [m]; [-100, 100]
+      ground_height: 0.0
+      # self-contact: elements of the shoot do not pass through each other (pairs closer than 2 (r_i + r_j) + the reach in arc length are neighbours, §12); true/false
+      self: false
+      # rigid obstacles: 7 numbers each, end A (x, y, z), end B (x, y, z) and radius (> 0): a pole, stake or cane of any axis; A = B is a sphere (§12) [m]; list of at most 448 numbers in [-100, 100]
+      capsules: []
+      # rigid walls: 6 numbers each, a point (x, y, z) and the normal (nx, ny, nz) pointing out of the solid into free space (§12) [m]; list of at most 96 numbers in [-100, 100]
+      planes: []
+      # reach d̂ of the contact barrier as a fraction of the stem radius: the barrier acts on gaps below d̂ and grows without bound as a gap closes (§12); [0.01, 1]
+      reach: 0.2
     gravitropism:
       # gravitropic sensitivity β (§6); [0, 10000]
       sensitivity: 0.8

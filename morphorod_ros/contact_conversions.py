@@ -204,7 +204,8 @@ def obstacle_markers(shapes: Sequence[Shape], frame_id: str, stamp: Time) -> Mar
 def contact_markers(contacts: Mapping[str, Any], frame_id: str, stamp: Time,
                     scale: float = FORCE_SCALE) -> MarkerArray:
     """``Shoot.contacts`` → MarkerArray: DELETEALL, then one ARROW per contact from its point on
-    the stem along the obstacle's normal, ``scale`` m per N of normal force (:func:`contact_arrows`)."""
+    the stem along the obstacle's normal, ``scale`` m per N of normal force
+    (:func:`contact_arrows`)."""
     markers = [_delete_all(frame_id, stamp)]
     tails, tips, kinds = contact_arrows(contacts, scale)
     for i, (tail, tip, kind) in enumerate(zip(tails.tolist(), tips.tolist(), kinds)):

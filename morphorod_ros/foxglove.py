@@ -7,7 +7,8 @@ port if it is taken: ``foxglove_next_free_port``); connect Foxglove
 for it, :func:`write_layout`, and logs its path). Channels, named relative to the node's
 namespace:
 
-* ``scene`` (``foxglove.SceneUpdate``): centreline, light arrow, base frame
+* ``scene`` (``foxglove.SceneUpdate``): centreline, light arrow, lamps, base frame, the
+  obstacles and the contact forces (docs/model.md §12)
   (:func:`morphorod_ros.foxglove_conversions.scene_update`);
 * ``tip`` (``foxglove.Point3InFrame``);
 * ``diagnostics`` (JSON): the numbers of the ROS ``diagnostics`` message, for plotting.
@@ -156,14 +157,18 @@ class FoxgloveSink:
 
     def publish_state(self, t: float, positions: Any, quaternions: Any, curvature: Any,
                       width: float, light: Sequence[float] | None, frame_id: str,
-                      lamps: tuple | None = None) -> None:
-        """Log the scene and the tip of one state (plant time ``t``, arrays as the core's)."""
+                      lamps: tuple | None = None, obstacles: Any = None,
+                      contacts: tuple | None = None) -> None:
+        """Log the scene and the tip of one state (plant time ``t``, arrays as the core's;
+        ``obstacles`` and ``contacts`` as :func:`~morphorod_ros.foxglove_conversions.scene_update`
+        takes them)."""
         fc = self._fc
         try:
             ns = self._clock(t)
             if self._scene.has_sinks():
                 self._scene.log(fc.scene_update(t, positions, quaternions, curvature, width,
-                                                light, frame_id, lamps), log_time=ns)
+                                                light, frame_id, lamps, obstacles, contacts),
+                                log_time=ns)
             if self._tip.has_sinks():
                 self._tip.log(fc.tip_point(t, positions[-1], frame_id), log_time=ns)
         except Exception as exc:  # a view must not stop the simulation

@@ -13,9 +13,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 from foxglove import layouts as fl
-from foxglove.messages import ArrowPrimitive, Color, CylinderPrimitive, KeyValuePair, \
-    LinePrimitive, LinePrimitiveLineType, Point3, Point3InFrame, Pose, Quaternion, SceneEntity, \
-    SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3
+from foxglove.messages import ArrowPrimitive, Color, CubePrimitive, CylinderPrimitive, \
+    KeyValuePair, LinePrimitive, LinePrimitiveLineType, Point3, Point3InFrame, Pose, Quaternion, \
+    SceneEntity, SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3
 
 #: Channel names, relative to the node's namespace like its ROS topics.
 SCENE, TIP, DIAGNOSTICS = "scene", "tip", "diagnostics"
@@ -134,10 +134,17 @@ def _arrow(tail: Sequence[float], direction: Sequence[float], length: float, dia
 
 def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, width: float,
                  light: Sequence[float] | None, frame_id: str,
-                 lamps: tuple | None = None) -> SceneUpdate:
-    """The shoot as a 3D scene: entities ``shoot``, ``light``, ``lamps``, ``base`` (all ids fixed,
-    so each update replaces the previous one). ``lamps``: ``(positions (K, 3), lit (K,))`` point
+                 lamps: tuple | None = None, obstacles: Sequence[Any] | None = None,
+                 contacts: tuple | None = None) -> SceneUpdate:
+    """The shoot as a 3D scene: entities ``shoot``, ``light``, ``lamps``, ``base``,
+    ``obstacles``, ``contacts`` (all ids fixed, so each update replaces the previous one and an
+    obstacle removed vanishes). ``lamps``: ``(positions (K, 3), lit (K,))`` point
     lamps (docs/model.md §6), drawn as spheres, lit ones in the light's colour, dark ones grey.
+    ``obstacles``: the solids of :func:`morphorod_ros.contact_conversions.obstacle_shapes`
+    (docs/model.md §12: capsules as a cylinder and two spheres, walls and the ground as thin
+    slabs); ``contacts``: ``(tails (k, 3), tips (k, 3), kinds)`` of
+    :func:`~morphorod_ros.contact_conversions.contact_arrows`, drawn as arrows (the force's
+    length at ``FORCE_SCALE`` m/N) in the colours of the ROS ``~/contacts`` markers.
 
     ``shoot``: the centreline as a line strip of thickness ``width`` (the stem's diameter, in m)
     through the node positions, coloured by bending curvature (:func:`curvature_colors`, yellow at
@@ -205,7 +212,45 @@ def scene_update(t: float, positions: Any, quaternions: Any, curvature: Any, wid
                                      size=Vector3(x=0.6 * scale, y=0.6 * scale, z=0.004 * scale),
                                      bottom_scale=1.0, top_scale=1.0,
                                      color=_color(GROUND_COLOR))])
-    return SceneUpdate(entities=[shoot, light_entity, lamps_entity, base])
+    return SceneUpdate(entities=[shoot, light_entity, lamps_entity, base,
+                                 _obstacles_entity(stamp, frame_id, obstacles or ()),
+                                 _contacts_entity(stamp, frame_id, contacts)])
+
+
+def _obstacles_entity(stamp: Timestamp, frame_id: str, shapes: Sequence[Any]) -> SceneEntity:
+    """The obstacles' solids (contact_conversions.Shape) as Foxglove primitives."""
+    from .contact_conversions import Shape
+
+    prims: dict[str, list] = {"cylinder": [], "sphere": [], "cube": []}
+    for s in shapes:
+        if not isinstance(s, Shape):
+            raise ValueError(f"obstacles must be contact_conversions.Shape, got {type(s).__name__}")
+        x, y, z = s.size
+        kwargs = dict(pose=_pose(s.position, s.orientation), size=Vector3(x=x, y=y, z=z),
+                      color=_color(s.color))
+        if s.kind == "cylinder":
+            prims["cylinder"].append(CylinderPrimitive(bottom_scale=1.0, top_scale=1.0, **kwargs))
+        elif s.kind == "sphere":
+            prims["sphere"].append(SpherePrimitive(**kwargs))
+        else:
+            prims["cube"].append(CubePrimitive(**kwargs))
+    return SceneEntity(timestamp=stamp, frame_id=frame_id, id="obstacles",
+                       cylinders=prims["cylinder"], spheres=prims["sphere"], cubes=prims["cube"])
+
+
+def _contacts_entity(stamp: Timestamp, frame_id: str, contacts: tuple | None) -> SceneEntity:
+    """Contact force arrows from the stem's surface along the obstacle's normal."""
+    from .contact_conversions import ARROW_SHAFT, CONTACT_COLORS
+
+    arrows = []
+    if contacts is not None:
+        tails, tips, kinds = contacts
+        for tail, tip, kind in zip(np.asarray(tails, float).reshape(-1, 3),
+                                   np.asarray(tips, float).reshape(-1, 3), kinds):
+            length = float(np.linalg.norm(tip - tail))
+            if length > 0.0:
+                arrows.append(_arrow(tail, tip - tail, length, ARROW_SHAFT, CONTACT_COLORS[kind]))
+    return SceneEntity(timestamp=stamp, frame_id=frame_id, id="contacts", arrows=arrows)
 
 
 def tip_point(t: float, tip: Sequence[float], frame_id: str) -> Point3InFrame:
@@ -250,6 +295,8 @@ DIAGNOSTICS_FIELDS = {
     "error": "string", "light": "string", "light_messages": "integer",
     "light_rejections": "integer", "light_position_messages": "integer",
     "light_position_rejections": "integer",
+    "contact_count": "integer", "min_gap": "number", "max_contact_force": "number",
+    "support_pose_messages": "integer", "support_pose_rejections": "integer",
 }
 
 

@@ -74,6 +74,10 @@ NODE_PARAMETERS: tuple[Spec, ...] = (
     Spec("foxglove_host", "127.0.0.1", "-", "address the Foxglove server listens on (0.0.0.0: "
          "every interface, reachable from other machines)", kind=STR, runtime=False,
          size=MAX_HOST),
+    Spec("support_capsule", -1, "-", "moving support: the index of the capsule in "
+         "contact.capsules that follows the ~/support_pose topic (its midpoint at the pose's "
+         "position, its axis along the pose's z axis, length and radius kept; docs/model.md "
+         "§12); -1 = none", kind=INT, low=-1, high=63),
     Spec("tf_nodes", False, "-", "also publish one /tf frame per rod node (shoot_node_0, "
          "shoot_node_1, ... after the namespace), besides shoot_base and shoot_tip (needs "
          "tf2_msgs, as every ROS install has)",

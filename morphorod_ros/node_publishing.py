@@ -1,4 +1,5 @@
-"""Publishing a tick's state (centerline, tip, markers, /clock, /tf, Foxglove) and diagnostics.
+"""Publishing a tick's state (centerline, tip, markers, obstacles and contacts, /clock, /tf,
+Foxglove) and diagnostics.
 
 A mixin of :class:`morphorod_ros.shoot_node.ShootNode` (which creates the publishers and timers);
 the messages are built by the pure converters of :mod:`morphorod_ros.ros_conversions`.
@@ -12,9 +13,17 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 
+from morphorod_core.mechanics import contact
 from morphorod_core.shoot import Shoot
 
+from . import contact_conversions as cc
 from . import ros_conversions as conv
+
+
+def _contacts_of(shoot: Shoot):
+    """``Shoot.contacts`` (docs/model.md §12: points, normals, forces, gaps, kinds of the active
+    pairs), None where the core gives no contact points (nothing is drawn then)."""
+    return getattr(shoot, "contacts", None)
 
 
 class StatePublishing:
@@ -38,6 +47,20 @@ class StatePublishing:
         lamps = shoot.lamps
         lit = lamps["on"] & (lamps["intensities"] > 0.0)
         messages.append((self._pub_lamps, conv.lamps_marker(lamps["positions"], lit, frame, stamp)))
+        params = shoot.params
+        key = (frame, cc.obstacle_key(params))
+        shapes = self._obstacle_shapes
+        if key != self._obstacles_sent:  # latched: sent when the obstacles change
+            shapes = cc.obstacle_shapes(*cc.obstacles_from_params(params))
+            messages.append((self._pub_obstacles, cc.obstacle_markers(shapes, frame, stamp)))
+        contacts = _contacts_of(shoot) if contact.enabled(params) else None
+        arrows = None
+        if contacts is not None:
+            arrows = cc.contact_arrows(contacts)
+            messages.append((self._pub_contacts, cc.contact_markers(contacts, frame, stamp)))
+        elif self._contacts_shown:  # contact turned off: the arrows go
+            messages.append((self._pub_contacts, cc.contact_markers(
+                {"points": (), "normals": (), "forces": (), "kinds": ()}, frame, stamp)))
         if self._pub_clock is not None:
             messages.insert(0, (self._pub_clock, ClockMsg(clock=stamp)))
         if self._tf is not None:
@@ -56,11 +79,14 @@ class StatePublishing:
                 if not self.context.ok():  # a signal shut rclpy down since the check: stopping
                     return
                 raise
+            self._obstacles_sent, self._obstacle_shapes = key, shapes
+            self._contacts_shown = contacts is not None
             if self._foxglove is not None:
                 self._foxglove.publish_state(shoot.t, positions, shoot.quaternions,
                                              shoot.curvature, 2.0 * shoot.params["radius"],
                                              shoot.light, frame,
-                                             lamps=(lamps["positions"], lit))
+                                             lamps=(lamps["positions"], lit),
+                                             obstacles=shapes, contacts=arrows)
 
     #: QoS of /tf as tf2_ros's TransformBroadcaster offers it (DynamicBroadcasterQoS).
     TF_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -161,6 +187,13 @@ class StatePublishing:
             "light_messages": self._light_messages,
             "light_position_rejections": self._lamp_rejections,
             "light_position_messages": self._lamp_messages,
+            # contact (docs/model.md §12), of the last good solve: active pairs, the smallest gap
+            # (m, inf when nothing is near), the largest normal force (N)
+            "contact_count": int(solve.contacts),
+            "min_gap": float(solve.min_gap),
+            "max_contact_force": float(solve.max_contact_force),
+            "support_pose_messages": self._support_messages,
+            "support_pose_rejections": self._support_rejections,
         }
         self._pub_diagnostics.publish(conv.diagnostic_array(
             conv.plant_time_to_msg(shoot.t), self.get_fully_qualified_name(), "morphorod",

@@ -179,6 +179,8 @@ class ParameterHandling:
             self._frame_id = node_changes["frame_id"]
         if "state_file" in node_changes:
             self._state_file = node_changes["state_file"]
+        if "support_capsule" in node_changes:
+            self._support_index = node_changes["support_capsule"]
         changes = ", ".join(f"{k}={v!r}" for k, v in {**node_changes, **core_changes}.items())
         later = "" if command.done.is_set() else " (applied after the step in progress)"
         self.get_logger().info(f"parameters changed at t = {self._loop.stable.t:g} s: "

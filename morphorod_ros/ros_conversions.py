@@ -501,18 +501,26 @@ def _parse_number_list(text: str) -> list[float] | None:
         return None
 
 
+_ARRAY_TYPES = (ParameterType.PARAMETER_BYTE_ARRAY, ParameterType.PARAMETER_BOOL_ARRAY,
+                ParameterType.PARAMETER_INTEGER_ARRAY, ParameterType.PARAMETER_DOUBLE_ARRAY,
+                ParameterType.PARAMETER_STRING_ARRAY)
+
+
 def coerce_ros_value(spec: Spec, ros_type: int, value: Any) -> tuple[int, Any]:
     """Bring a ROS parameter value of the 'wrong' but unambiguous type to the declared type.
 
     What ``ros2 param set`` guesses from its string argument (YAML rules) is often not the
     declared type: ``1`` is an integer, ``1e-3`` and ``[0, 1e-6, 0]`` are strings. Accepted:
     integer → double; a string holding a number → double; integer[] or a string ``[a, b, c]``
-    → double[]; an integral double → integer. Anything else is returned unchanged (ROS then
+    → double[]; an empty array of any type (``[]`` is a bool[] to the CLI) → the declared
+    array; an integral double → integer. Anything else is returned unchanged (ROS then
     rejects the type mismatch with its own reason). Returns ``(ros_type, value)``.
     """
     want = ROS_TYPES[spec.kind]
     if ros_type == want:
         return ros_type, value
+    if want in _ARRAY_TYPES and ros_type in _ARRAY_TYPES and len(value) == 0:
+        return want, []
     if want == ParameterType.PARAMETER_DOUBLE:
         if ros_type == ParameterType.PARAMETER_INTEGER:
             return want, float(value)
@@ -533,6 +541,8 @@ def coerce_ros_value(spec: Spec, ros_type: int, value: Any) -> tuple[int, Any]:
             body = value.strip()
             items = [i.strip().lower() for i in body[1:-1].split(",")] \
                 if body.startswith("[") and body.endswith("]") else None
+            if items == [""]:
+                return want, []
             if items is not None and set(items) <= {"true", "false"}:
                 return want, [i == "true" for i in items]
     elif want == ParameterType.PARAMETER_INTEGER:

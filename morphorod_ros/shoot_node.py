@@ -11,6 +11,9 @@ described in docs/ros_interface.md:
 * subscribers ``light_direction`` (Vector3Stamped; zero = darkness) and ``light_position``
   (PointStamped: the movable lamp), the LED array as parameters ``leds.*``; publisher
   ``lamps_marker`` (Marker, transient local);
+* contact (docs/model.md §12): ``~/obstacles`` (MarkerArray, transient local, sent when the
+  obstacles change), ``~/contacts`` (MarkerArray of force arrows, every tick while contact is
+  on); subscriber ``~/support_pose`` (PoseStamped: moves capsule ``support_capsule``);
 * services ``~/reset``, ``~/pause``, ``~/step``, ``~/save_state``, ``~/load_state``;
 * every parameter of the core table plus the node's own (``morphorod_ros.node_parameters``).
 
@@ -42,7 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as ClockMsg
 from std_srvs.srv import SetBool, Trigger
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 from morphorod_core import SolverError
 from morphorod_core.parameters import ShootParams
@@ -57,12 +60,13 @@ from .parameter_services import AtomicParameterServices
 from .node_parameters import CORE_SPECS, LED_PARAMETERS, led_array
 from .node_publishing import StatePublishing
 from .node_services import REPLY_WAIT, ServiceCallbacks, check_loaded_state, save_atomically
+from .node_support import SupportFollowing
 from .parameter_handling import ConfigError, ParameterHandling
 from .sim_loop import SimulationLoop, tick_plan
 
 #: Imported from here by tests, scripts and other nodes' code (they moved in the split).
-__all__ = ["ConfigError", "LIGHT_LOG_PERIOD", "MARKER_QOS", "PAUSED_REPUBLISH_PERIOD",
-           "REPLY_WAIT", "ShootNode", "check_loaded_state", "main", "save_atomically",
+__all__ = ["CONTACTS_QOS", "ConfigError", "LIGHT_LOG_PERIOD", "MARKER_QOS",
+           "PAUSED_REPUBLISH_PERIOD", "REPLY_WAIT", "ShootNode", "check_loaded_state", "main", "save_atomically",
            "usage_parser"]
 
 #: While paused the last state is published again at this period (s), so that a late subscriber
@@ -71,6 +75,9 @@ PAUSED_REPUBLISH_PERIOD = 1.0
 
 MARKER_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: ~/contacts: every tick, so a late subscriber needs no history (RViz's default QoS).
+CONTACTS_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
 
 
 class _CoreLog(logging.Handler):
@@ -98,11 +105,12 @@ class _CoreLog(logging.Handler):
 LIGHT_LOG_PERIOD = 5.0
 
 
-class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
+class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, SupportFollowing, Node):
     """The ``shoot`` node. Raises :class:`ConfigError` if its start-up parameters are invalid.
 
-    Its parameter handling, service callbacks and publishing are mixins, one module each
-    (``parameter_handling``, ``node_services``, ``node_publishing``); here the wiring.
+    Its parameter handling, service callbacks, publishing and moving support are mixins, one
+    module each (``parameter_handling``, ``node_services``, ``node_publishing``,
+    ``node_support``); here the wiring.
     """
 
     def __init__(self, node_name: str = "shoot", *, ros_argv: Sequence[str] | None = None,
@@ -123,6 +131,7 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
                 params = ShootParams({name: values[name] for name in CORE_SPECS})
                 tick_plan(values["time_scale"], values["rate"], params["time_step"])
                 leds = led_array(values)
+                self._start_support(values)
                 shoot = Shoot(params, n_elements=values["n_elements"])
             except ValueError as exc:
                 raise ConfigError(str(exc)) from None
@@ -146,6 +155,9 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
         self._lamp: np.ndarray | None = None  # the movable lamp (light_position), off until set
         shoot.set_lights(*self._lights())
         self._light_logged: tuple[float, Any] | None = None  # (wall time, direction) last logged
+        self._obstacles_sent: tuple | None = None  # obstacle_key of the last ~/obstacles
+        self._obstacle_shapes: list = []  # their solids (drawn on ~/obstacles and in Foxglove)
+        self._contacts_shown = False  # ~/contacts last had arrows or contact was on
         self._io_lock = threading.Lock()  # publishers vs destroy_node
         self._foxglove = self._start_foxglove(values)  # ConfigError if it cannot start
 
@@ -167,6 +179,15 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
             + (", publishing /clock" if self._pub_clock else ""))
         self._loop.start()
 
+    def declare_parameters(self, namespace, parameters, ignore_override=False):
+        """``Node.declare_parameters`` without the entries of no value: rcl gives an empty
+        list (``contact.capsules: []`` in a params file, ``-p contact.planes:=[]``) no type,
+        and ``Node.__init__`` would fail declaring it from the overrides. The node reads those
+        values itself from the command line (:mod:`morphorod_ros.ros_args`)."""
+        kept = [p for p in parameters
+                if not (isinstance(p, tuple) and len(p) >= 2 and p[1] is None)]
+        return super().declare_parameters(namespace, kept, ignore_override)
+
     def _create_interfaces(self, values: dict[str, Any], services: bool) -> None:
         """The publishers, subscriptions, services and parameter callbacks (before the
         physics worker starts: it publishes from its first tick)."""
@@ -174,6 +195,10 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
         self._pub_tip = self.create_publisher(PointStamped, "tip", 10)
         self._pub_marker = self.create_publisher(Marker, "centerline_marker", MARKER_QOS)
         self._pub_lamps = self.create_publisher(Marker, "lamps_marker", MARKER_QOS)
+        # contact (docs/model.md §12): the obstacles latched, sent when they change; the
+        # contact forces every tick while contact is on
+        self._pub_obstacles = self.create_publisher(MarkerArray, "~/obstacles", MARKER_QOS)
+        self._pub_contacts = self.create_publisher(MarkerArray, "~/contacts", CONTACTS_QOS)
         # absolute, where diagnostic_aggregator and rqt_robot_monitor listen
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._pub_clock = (self.create_publisher(ClockMsg, "/clock", 10)
@@ -183,6 +208,7 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, Node):
                                  self._contained(self._on_light), 10)
         self.create_subscription(PointStamped, "light_position",
                                  self._contained(self._on_light_position), 10)
+        self._create_support_interfaces()
         for srv_type, name, callback in [(Trigger, "reset", self._srv_reset),
                                          (SetBool, "pause", self._srv_pause),
                                          (Trigger, "step", self._srv_step),

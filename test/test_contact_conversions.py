@@ -181,3 +181,18 @@ def test_support_pose_refusals_name_the_reason():
         cc.moved_capsules(POLE + BALL, 2, (0, 0, 0), (0, 0, 0, 1))
     with pytest.raises(cc.SupportRejected, match="-1 = no moving support"):
         cc.moved_capsules(POLE, -1, (0, 0, 0), (0, 0, 0, 1))
+
+
+def test_an_empty_list_of_any_ros_type_is_no_obstacle():
+    """`ros2 param set /shoot contact.capsules "[]"` sends an empty bool[]; rcl types none."""
+    from rcl_interfaces.msg import ParameterType as T
+    from morphorod_ros.node_parameters import CORE_SPECS, NODE_SPECS
+    caps = CORE_SPECS["contact.capsules"]
+    for ros_type in (T.PARAMETER_BOOL_ARRAY, T.PARAMETER_INTEGER_ARRAY,
+                     T.PARAMETER_STRING_ARRAY, T.PARAMETER_DOUBLE_ARRAY):
+        assert conv.ros_value_to_core(caps, ros_type, []) == ()
+    assert conv.ros_value_to_core(caps, T.PARAMETER_STRING, "[ ]") == ()
+    assert conv.coerce_ros_value(NODE_SPECS["leds.lit"], T.PARAMETER_STRING, "[]") == \
+        (T.PARAMETER_BOOL_ARRAY, [])
+    with pytest.raises(ValueError, match="expected double\\[\\], got bool\\[\\]"):
+        conv.ros_value_to_core(caps, T.PARAMETER_BOOL_ARRAY, [True])

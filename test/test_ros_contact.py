@@ -1,0 +1,136 @@
+"""Contact in the node (docs/model.md §12): the contact parameters, ``~/obstacles`` latched,
+the moving support on ``~/support_pose`` and its refusals, the diagnostics' contact figures."""
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from visualization_msgs.msg import MarkerArray
+
+from morphorod_core.parameters import ShootParams
+from morphorod_core.shoot import Shoot
+from morphorod_ros.ros_conversions import diagnostic_values
+from morphorod_ros.shoot_node import ConfigError
+from ros_helpers import get_parameters, set_parameter_like_cli
+from test_ros_node import collect, collect_diagnostics, start
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# a stake 3 cm beside the 6.8 cm shoot (radius 0.5 mm): far from it, nothing touches
+POLE = [0.03, 0.0, 0.0, 0.03, 0.0, 0.1, 0.004]
+INSIDE = (0.0, 0.0, 0.03)  # a midpoint on the stem's axis
+
+
+def cylinder(array):
+    """The first capsule's cylinder of an obstacles array: (midpoint, length)."""
+    (m,) = [m for m in array.markers if (m.ns, m.id) == ("capsules", 0)]
+    return (m.pose.position.x, m.pose.position.y, m.pose.position.z), m.scale.z
+
+
+def pose_msg(position, frame="world"):
+    msg = PoseStamped()
+    msg.header.frame_id = frame
+    msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = position
+    msg.pose.orientation.w = 1.0
+    return msg
+
+
+def support_node(graph):
+    node = start(graph, **{"contact.capsules": POLE, "support_capsule": 0})
+    tester = graph.node()
+    ns = node.get_namespace()
+    obstacles = collect(graph, tester, MarkerArray, f"{ns}/shoot/obstacles", LATCHED)
+    pub = tester.create_publisher(PoseStamped, f"{ns}/shoot/support_pose", 10)
+    graph.spin_until(lambda: obstacles and pub.get_subscription_count() > 0, 10,
+                     "the latched obstacles and the support_pose subscription")
+    return node, tester, obstacles, pub
+
+
+def test_obstacles_are_latched_and_the_support_follows_its_pose(graph):
+    node, tester, obstacles, pub = support_node(graph)
+    target = node.get_fully_qualified_name()
+    # the table's contact parameters are declared, with their values and types
+    ground, caps = get_parameters(graph, tester, target, ["contact.ground", "contact.capsules"])
+    assert ground.bool_value is False and list(caps.double_array_value) == POLE
+    mid, length = cylinder(obstacles[-1])  # sent before the tester subscribed: latched
+    assert mid == pytest.approx((0.03, 0.0, 0.05)) and length == pytest.approx(0.1)
+    # a value the table refuses is refused with its reason, the obstacle stays
+    result, printed = set_parameter_like_cli(graph, tester, target, "contact.capsules",
+                                             "[0.0, 0.0, 0.0, 0.0, 0.0, 0.1]")
+    assert not result.successful and "needs 7 numbers per capsule" in printed, printed
+
+    pub.publish(pose_msg((0.05, 0.01, 0.06)))
+    graph.spin_until(lambda: cylinder(obstacles[-1])[0] == pytest.approx((0.05, 0.01, 0.06)),
+                     10, "the capsule's marker at the pose")
+    moved = [0.05, 0.01, 0.01, 0.05, 0.01, 0.11, 0.004]
+    assert list(node.shoot.params["contact.capsules"]) == pytest.approx(moved)
+    (caps,) = get_parameters(graph, tester, target, ["contact.capsules"])
+    assert list(caps.double_array_value) == pytest.approx(moved)  # the parameter tells the truth
+    assert cylinder(obstacles[-1])[1] == pytest.approx(0.1)  # its length kept
+
+    # refusals: another frame, then an end beyond the obstacles' range (100 m); the node runs on
+    # and keeps the obstacle; the first refusal of a run is logged, all are counted
+    sent = len(obstacles)
+    pub.publish(pose_msg((0.0, 0.0, 0.0), frame="elsewhere"))
+    pub.publish(pose_msg((0.0, 0.0, 99.99)))
+    graph.spin_until(lambda: node._support_rejections == 2, 10, "two refusals")
+    assert node._support_messages == 3
+    t = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t, 10, "the simulation going on")
+    assert list(node.shoot.params["contact.capsules"]) == pytest.approx(moved)
+    assert len(obstacles) == sent  # nothing changed, nothing re-sent
+    # the diagnostics carry the contact figures and the counts
+    diagnostics = collect_diagnostics(graph, tester, node)
+    graph.spin_until(lambda: diagnostics, 10, "diagnostics")
+    values = diagnostic_values(diagnostics[-1].status[0])
+    assert values["support_pose_rejections"] == "2" and values["contact_count"] == "0"
+    assert values["min_gap"] == "inf" and values["max_contact_force"] == "0"
+    # removing the obstacles (`ros2 param set ... contact.capsules "[]"`) leaves the DELETEALL
+    # alone on ~/obstacles
+    result, printed = set_parameter_like_cli(graph, tester, target, "contact.capsules", "[]")
+    assert result.successful, printed
+    graph.spin_until(lambda: len(obstacles[-1].markers) == 1, 10, "the obstacles removed")
+
+
+def _core_refuses_a_capsule_in_the_stem() -> bool:
+    shoot = Shoot(ShootParams({"contact.capsules": tuple(POLE)}), n_elements=8)
+    try:
+        shoot.update_params(**{"contact.capsules": (*INSIDE[:2], 0.0, *INSIDE[:2], 0.06,
+                                                    0.004)})
+    except ValueError:
+        return True
+    return False
+
+
+def test_a_support_pose_inside_the_stem_is_refused_and_the_obstacle_kept(graph):
+    if not _core_refuses_a_capsule_in_the_stem():
+        pytest.skip("the core's Shoot.update_params does not refuse a capsule inside the stem "
+                    "yet (docs/model.md §12, the integrator's part of the contract)")
+    node, tester, obstacles, pub = support_node(graph)
+    pub.publish(pose_msg(INSIDE))
+    graph.spin_until(lambda: node._support_rejections == 1, 10, "the refusal")
+    assert list(node.shoot.params["contact.capsules"]) == POLE
+    assert cylinder(obstacles[-1])[0] == pytest.approx((0.03, 0.0, 0.05))
+    t = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t, 10, "the simulation going on")
+
+
+def test_a_support_capsule_that_names_no_capsule_is_a_config_error(graph):
+    with pytest.raises(ConfigError, match="'support_capsule': support_capsule = 1 names no "
+                                          "capsule: contact.capsules has 1"):
+        start(graph, **{"contact.capsules": POLE, "support_capsule": 1})
+    node = start(graph)  # off by default: a pose is refused and counted
+    assert node.get_parameter("support_capsule").value == -1
+    assert np.asarray(node.shoot.params["contact.capsules"]).size == 0
+
+
+def test_empty_obstacle_lists_in_a_params_file_and_on_the_command_line(graph, tmp_path):
+    """rcl gives an empty YAML list no type: the node still starts, with no obstacle."""
+    path = tmp_path / "contact.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    contact:\n      capsules: []\n"
+                    "      ground: true\n")
+    node = start(graph, cli_args=["--ros-args", "--params-file", str(path),
+                                  "-p", "contact.planes:=[]"])
+    assert node.shoot.params["contact.capsules"] == () == node.shoot.params["contact.planes"]
+    assert node.shoot.params["contact.ground"] is True
+    assert node.get_parameter("contact.capsules").value == []
