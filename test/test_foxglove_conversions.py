@@ -189,3 +189,29 @@ def test_scene_draws_the_point_lamps_lit_and_dark(bent_shoot):
         fc.scene_update(0.0, bent_shoot.positions, bent_shoot.quaternions, bent_shoot.curvature,
                         1e-3, None, "world", lamps=(lamps[0], [True]))
 
+
+
+def test_obstacles_and_contact_arrows_in_the_scene(bent_shoot):
+    """§12 in the 3D view: the obstacles' solids and the contact forces, the ROS markers' twins;
+    without them the two entities are empty, so removed obstacles vanish."""
+    from morphorod_ros import contact_conversions as cc
+    shapes = cc.obstacle_shapes(0.0, [(0.0, -0.05, 0.0, 0.0, 1.0, 0.0)],
+                                [(0.02, 0.0, 0.0, 0.02, 0.0, 0.1, 0.004)])
+    arrows = cc.contact_arrows({"points": [[0.0, 0.0, 0.001]], "normals": [[0.0, 0.0, 1.0]],
+                                "forces": [2e-3], "kinds": ["plane"]})
+    msg = fc.scene_update(bent_shoot.t, bent_shoot.positions, bent_shoot.quaternions,
+                          bent_shoot.curvature, 1e-3, None, "world", obstacles=shapes,
+                          contacts=arrows)
+    scene = decoded(msg, SceneUpdate)
+    obstacles = entity(scene, "obstacles")
+    (cyl,) = obstacles.cylinders
+    assert (cyl.pose.position.x, cyl.pose.position.z) == pytest.approx((0.02, 0.05))
+    assert (cyl.size.x, cyl.size.z) == pytest.approx((0.008, 0.1))
+    assert [s.pose.position.z for s in obstacles.spheres] == pytest.approx([0.0, 0.1])
+    assert len(obstacles.cubes) == 2  # the ground and the wall
+    (arrow,) = entity(scene, "contacts").arrows
+    q = arrow.pose.orientation
+    assert rotate_x(q) == pytest.approx([0.0, 0.0, 1.0], abs=1e-12)  # along the normal
+    assert arrow.shaft_length + arrow.head_length == pytest.approx(cc.FORCE_SCALE * 2e-3)
+    bare = scene_of(bent_shoot)
+    assert not entity(bare, "obstacles").cylinders and not entity(bare, "contacts").arrows

@@ -285,7 +285,7 @@ def test_node_and_core_tables():
     assert {"rate", "time_scale", "frame_id", "publish_clock", "n_elements", "preset",
             "state_file", "foxglove_port", "foxglove_next_free_port", "foxglove_host",
             "leds.positions", "leds.intensities", "leds.lit", "lamp.intensity",
-            "tf_nodes"} == set(NODE_SPECS)
+            "tf_nodes", "support_capsule"} == set(NODE_SPECS)
     for s in all_specs():
         assert validate_value(s, s.default) == s.default
 
