@@ -89,8 +89,16 @@ class ParameterHandling:
             raise ConfigError("invalid parameters: " + "; ".join(errors))
         values = {**node_values, **core_values}
         for spec in all_specs():
-            self.declare_parameter(spec.name, conv.to_ros_value(spec, values[spec.name]),
-                                   conv.spec_to_descriptor(spec), ignore_override=True)
+            value = conv.to_ros_value(spec, values[spec.name])
+            if isinstance(value, list) and not value:
+                # rclpy types an empty list byte[]: declare the type, then set the empty list
+                ros_type = Parameter.Type(conv.ROS_TYPES[spec.kind])
+                self.declare_parameter(spec.name, ros_type, conv.spec_to_descriptor(spec),
+                                       ignore_override=True)
+                self.set_parameters([Parameter(spec.name, ros_type, [])])
+            else:
+                self.declare_parameter(spec.name, value, conv.spec_to_descriptor(spec),
+                                       ignore_override=True)
         return values
 
     def _warn_unknown(self, name: str) -> None:

@@ -4,6 +4,7 @@ the moving support on ``~/support_pose`` and its refusals, the diagnostics' cont
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from visualization_msgs.msg import MarkerArray
 
@@ -133,4 +134,6 @@ def test_empty_obstacle_lists_in_a_params_file_and_on_the_command_line(graph, tm
                                   "-p", "contact.planes:=[]"])
     assert node.shoot.params["contact.capsules"] == () == node.shoot.params["contact.planes"]
     assert node.shoot.params["contact.ground"] is True
-    assert node.get_parameter("contact.capsules").value == []
+    for name in ("contact.capsules", "contact.planes"):  # a double[], not rclpy's byte[] of []
+        param = node.get_parameter(name)
+        assert param.type_ == Parameter.Type.DOUBLE_ARRAY and list(param.value) == []
