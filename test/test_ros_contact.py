@@ -137,3 +137,29 @@ def test_empty_obstacle_lists_in_a_params_file_and_on_the_command_line(graph, tm
     for name in ("contact.capsules", "contact.planes"):  # a double[], not rclpy's byte[] of []
         param = node.get_parameter(name)
         assert param.type_ == Parameter.Type.DOUBLE_ARRAY and list(param.value) == []
+
+
+def test_contact_arrows_each_tick_while_contact_is_on(graph, monkeypatch):
+    """~/contacts from ``Shoot.contacts`` (the core's contract, faked here with one contact at
+    the base so the test needs no touching equilibrium): arrows while contact is on, a
+    DELETEALL alone once it is off."""
+    fake = {"points": np.array([[0.0005, 0.0, 0.002]]), "normals": np.array([[-1.0, 0.0, 0.0]]),
+            "forces": np.array([1e-3]), "gaps": np.array([2e-5]),
+            "kinds": np.array(["capsule"], dtype=object)}
+    monkeypatch.setattr(Shoot, "contacts", property(lambda self: fake), raising=False)
+    node = start(graph, **{"contact.ground": True})
+    tester = graph.node()
+    target = node.get_fully_qualified_name()
+    arrays = collect(graph, tester, MarkerArray, f"{node.get_namespace()}/shoot/contacts")
+    graph.spin_until(lambda: len(arrays) >= 2, 10, "contact arrows on two ticks")
+    (arrow,) = arrays[-1].markers[1:]
+    assert arrays[-1].markers[0].action == arrow.DELETEALL and arrow.type == arrow.ARROW
+    assert [c for p in arrow.points for c in (p.x, p.y, p.z)] == pytest.approx(
+        [0.0005, 0.0, 0.002, 0.0005 - 1e-2, 0.0, 0.002])  # 10 m/N: 1 mN -> 1 cm
+    result, printed = set_parameter_like_cli(graph, tester, target, "contact.ground", "false")
+    assert result.successful, printed
+    graph.spin_until(lambda: len(arrays[-1].markers) == 1, 10, "the arrows removed")
+    n = len(arrays)
+    t = node.shoot.t
+    graph.spin_until(lambda: node.shoot.t > t + 400, 10, "two more ticks")
+    assert len(arrays) == n  # off: nothing more on ~/contacts
