@@ -20,7 +20,8 @@ from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
 #: Topics of config/shoot.rviz (absolute there), remapped into the launch namespace for rviz2.
-RVIZ_TOPICS = ("/centerline", "/centerline_marker", "/tip", "/lamps_marker")
+RVIZ_TOPICS = ("/centerline", "/centerline_marker", "/tip", "/lamps_marker", "/shoot/obstacles",
+               "/shoot/contacts")
 
 #: Environment variable that makes shoot_node stop when its parent (this launch) dies, so a
 #: launch that fails or is killed leaves no orphan node behind (morphorod_ros._signals).

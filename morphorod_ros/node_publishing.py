@@ -2,7 +2,8 @@
 Foxglove) and diagnostics.
 
 A mixin of :class:`morphorod_ros.shoot_node.ShootNode` (which creates the publishers and timers);
-the messages are built by the pure converters of :mod:`morphorod_ros.ros_conversions`.
+the messages are built by the pure converters of :mod:`morphorod_ros.ros_conversions` and
+:mod:`morphorod_ros.contact_conversions`.
 """
 
 from __future__ import annotations

@@ -15,6 +15,7 @@ from ros_helpers import ROOT, RosGraph, fresh_namespace
 DISPLAY_TYPES = {
     "rviz_default_plugins/PoseArray": "geometry_msgs/msg/PoseArray",
     "rviz_default_plugins/Marker": "visualization_msgs/msg/Marker",
+    "rviz_default_plugins/MarkerArray": "visualization_msgs/msg/MarkerArray",
     "rviz_default_plugins/PointStamped": "geometry_msgs/msg/PointStamped",
 }
 RELIABILITY = {"Reliable": ReliabilityPolicy.RELIABLE, "Best Effort": ReliabilityPolicy.BEST_EFFORT}
@@ -31,7 +32,7 @@ def test_rviz_config_subscribes_to_what_the_node_publishes_with_its_qos():
     manager = config["Visualization Manager"]
     assert manager["Global Options"]["Fixed Frame"] == "world"
     displays = [d for d in manager["Displays"] if "Topic" in d]
-    assert {d["Class"] for d in displays} == set(DISPLAY_TYPES)  # PoseArray, Marker, tip
+    assert {d["Class"] for d in displays} == set(DISPLAY_TYPES)  # PoseArray, Marker(Array), tip
     graph = RosGraph()
     try:
         ns = fresh_namespace("rviz")
