@@ -101,6 +101,15 @@ class ParameterHandling:
                                        ignore_override=True)
         return values
 
+    def declare_parameters(self, namespace, parameters, ignore_override=False):
+        """``Node.declare_parameters`` without the entries of no value: rcl gives an empty
+        list (``contact.capsules: []`` in a params file, ``-p contact.planes:=[]``) no type,
+        and ``Node.__init__`` would fail declaring it from the overrides. The node reads those
+        values itself from the command line (:mod:`morphorod_ros.ros_args`)."""
+        kept = [p for p in parameters
+                if not (isinstance(p, tuple) and len(p) >= 2 and p[1] is None)]
+        return super().declare_parameters(namespace, kept, ignore_override)
+
     def _warn_unknown(self, name: str) -> None:
         import difflib
         close = difflib.get_close_matches(name, [s.name for s in all_specs()], n=2)

@@ -179,15 +179,6 @@ class ShootNode(ParameterHandling, ServiceCallbacks, StatePublishing, SupportFol
             + (", publishing /clock" if self._pub_clock else ""))
         self._loop.start()
 
-    def declare_parameters(self, namespace, parameters, ignore_override=False):
-        """``Node.declare_parameters`` without the entries of no value: rcl gives an empty
-        list (``contact.capsules: []`` in a params file, ``-p contact.planes:=[]``) no type,
-        and ``Node.__init__`` would fail declaring it from the overrides. The node reads those
-        values itself from the command line (:mod:`morphorod_ros.ros_args`)."""
-        kept = [p for p in parameters
-                if not (isinstance(p, tuple) and len(p) >= 2 and p[1] is None)]
-        return super().declare_parameters(namespace, kept, ignore_override)
-
     def _create_interfaces(self, values: dict[str, Any], services: bool) -> None:
         """The publishers, subscriptions, services and parameter callbacks (before the
         physics worker starts: it publishes from its first tick)."""
