@@ -89,9 +89,26 @@ class ParameterHandling:
             raise ConfigError("invalid parameters: " + "; ".join(errors))
         values = {**node_values, **core_values}
         for spec in all_specs():
-            self.declare_parameter(spec.name, conv.to_ros_value(spec, values[spec.name]),
-                                   conv.spec_to_descriptor(spec), ignore_override=True)
+            value = conv.to_ros_value(spec, values[spec.name])
+            if isinstance(value, list) and not value:
+                # rclpy types an empty list byte[]: declare the type, then set the empty list
+                ros_type = Parameter.Type(conv.ROS_TYPES[spec.kind])
+                self.declare_parameter(spec.name, ros_type, conv.spec_to_descriptor(spec),
+                                       ignore_override=True)
+                self.set_parameters([Parameter(spec.name, ros_type, [])])
+            else:
+                self.declare_parameter(spec.name, value, conv.spec_to_descriptor(spec),
+                                       ignore_override=True)
         return values
+
+    def declare_parameters(self, namespace, parameters, ignore_override=False):
+        """``Node.declare_parameters`` without the entries of no value: rcl gives an empty
+        list (``contact.capsules: []`` in a params file, ``-p contact.planes:=[]``) no type,
+        and ``Node.__init__`` would fail declaring it from the overrides. The node reads those
+        values itself from the command line (:mod:`morphorod_ros.ros_args`)."""
+        kept = [p for p in parameters
+                if not (isinstance(p, tuple) and len(p) >= 2 and p[1] is None)]
+        return super().declare_parameters(namespace, kept, ignore_override)
 
     def _warn_unknown(self, name: str) -> None:
         import difflib
@@ -179,6 +196,8 @@ class ParameterHandling:
             self._frame_id = node_changes["frame_id"]
         if "state_file" in node_changes:
             self._state_file = node_changes["state_file"]
+        if "support_capsule" in node_changes:
+            self._support_index = node_changes["support_capsule"]
         changes = ", ".join(f"{k}={v!r}" for k, v in {**node_changes, **core_changes}.items())
         later = "" if command.done.is_set() else " (applied after the step in progress)"
         self.get_logger().info(f"parameters changed at t = {self._loop.stable.t:g} s: "
