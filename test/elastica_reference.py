@@ -1,8 +1,9 @@
 """Independent planar-elastica reference solutions for the contact tests (numpy + scipy only).
 
-Nothing here imports morphorod: these are shooting solutions of the Kirchhoff rod equations
-(inextensible, unshearable, isotropic bending stiffness EI, no gravity unless said) written
-from scratch, so that morphorod's contact model can be checked against them.
+Nothing here imports morphorod: these are shooting solutions (collocation for the free hanging
+rod) of the planar Kirchhoff rod equations (inextensible, unshearable, isotropic bending
+stiffness EI, no gravity unless said) written from scratch, so that morphorod's contact model
+can be checked against them.
 
 Conventions (both references): SI units; the rod lies in the xz plane of a right-handed frame
 with z up; a point is given as (x, z); a moment is the y component of the moment vector
@@ -24,17 +25,18 @@ RTOL = 1e-10
 ATOL = 1e-12
 
 #: Reference A's documented case (see ``test_elastica_reference.py``): a 0.1 m rod of EI 1e-4 N m²
-#: (tube radius 1 mm) under a 0.03 N tip force (P L²/EI = 3, free tip rotation ≈ 55°), held back at
-#: mid-height by a 2 mm cylinder placed so that the free rod would pass 5 mm deeper than the stop's
-#: surface allows; the contact is interior and the tip still rotates by more than 30°.
+#: (tube radius 1 mm) under a 0.03 N tip force (P L²/EI = 3, free tip rotation 56.5°), held back
+#: near mid-height by a cylinder of radius 2 mm at (0.026, 0.05) m; the free rod would just graze
+#: it at x_c = 0.0314 m, so the stop holds it back by about 5 mm. The contact is interior
+#: (s_c = 0.0586 m) and the tip still turns by 52°.
 STOP_CASE = dict(L=0.1, EI=1e-4, Px=0.03, x_c=0.026, z_c=0.05, R_c=2e-3, r=1e-3)
 
 #: Reference B's documented case: a 0.3 m rod of EI 1e-4 N m² and tube radius 1 mm clamped
 #: horizontally 5 cm above the floor. q = 3.08 N/m is 100 times the weight of a water-density rod
 #: of radius 1 mm (rho g pi r² = 0.0308 N/m); with that physical weight the elastogravity length
 #: (EI/q)^(1/3) is 0.15 m and a 0.3 m rod cannot both sag by a large fraction of its suspended
-#: length and lie down. At 100 times, (EI/q)^(1/3) = 3.2 cm, the rod touches down about 0.1 m
-#: from the clamp with a sag of about 0.45 of that suspended length, and lies flat for the rest.
+#: length and lie down. At 100 times, (EI/q)^(1/3) = 3.2 cm, the rod touches down 0.110 m
+#: from the clamp with a sag of 0.45 of that suspended length, and lies flat for the rest.
 GROUND_CASE = dict(L=0.3, EI=1e-4, q=100 * 1000.0 * 9.81 * np.pi * 1e-3 ** 2, H=0.05, r=1e-3)
 
 
@@ -137,7 +139,7 @@ def cantilever_against_stop(L, EI, Px, x_c, z_c, R_c, r, samples=401):
     z_tip, x_tip = sol.y[1, -1], sol.y[0, -1]
 
     def out(k0, sc, f, thc):
-        return _stop_result(L, EI, p, k0, sc, f, thc, xc, zc, rho, samples)
+        return _stop_result(L, EI, p, k0, sc, f, thc, samples)
 
     if xc <= 0 or zc - rho > z_tip or zc + rho < 0:
         return out(k0, None, 0.0, 0.0)   # the rod moves away from the stop or never reaches it
@@ -202,7 +204,7 @@ def _stop_residual(u, p, xc, zc, rho):
     return np.array([y1[2] - thc, y1[0] - (xc + rho * nu[0]), y1[1] - (zc + rho * nu[1]), y2[3]])
 
 
-def _stop_result(L, EI, p, k0, sc, f, thc, xc, zc, rho, samples):
+def _stop_result(L, EI, p, k0, sc, f, thc, samples):
     """Sample the solution and convert it back to SI."""
     fs = EI / (L * L)     # force scale
     s = np.linspace(0.0, 1.0, samples)
@@ -292,18 +294,23 @@ def heavy_rod_on_ground(L, EI, q, H, r, samples=401):
 
         EI phi'' = -cos(phi) n_z(s),  phi(0) = 0, z(0) = H;  z(s_t) = r, phi(s_t) = phi'(s_t) = 0.
 
-    Integrating backward from the touchdown (sigma = s_t - s, where all of phi, phi', z are known)
+    Integrating backward from the touchdown (sigma = s_t - s, where phi, phi' and z are known)
     leaves two unknowns, the suspended length a = s_t and R_t, for two conditions at the clamp,
-    phi = 0 and z = H. For a given a, phi(clamp) falls monotonically with R_t and changes sign
-    on [0, q a] (at R_t = 0 the curvature has one sign, at q a the other), so R_t(a) is found by
-    brentq; then z(clamp) - H is a monotone function of a, found by brentq after bracketing.
-    Small deflections give the classic beam result a = (72 EI (H - r) / q)^(1/4), R_t = q a / 3,
-    clamp moment -q a² / 6 (see the test).
+    phi = 0 and z = H. They are solved nondimensionally (L = EI = 1) by Newton (scipy hybr) on
+    (a, R_t / (q a)) from the small-deflection beam result, a = (72 EI (H - r) / q)^(1/4),
+    R_t = q a / 3 (derived in the test; the clamp moment there is -q a² / 6). If that fails, a
+    nested brentq takes over: for a given a, phi(clamp) changes sign for R_t on [0, q a] (at 0
+    the curvature has one sign throughout, at q a the other), and z(clamp) - H grows with a.
+    A solution counts only if it meets the residuals, 0 <= R_t <= q a and the suspended part
+    never turns past vertical (|phi| < pi/2). Checked for sags H - r up to about 0.6 of the
+    suspended length (GROUND_CASE: 0.45); far beyond, the bracket of the fallback fails (at
+    R_t = q a the rod curls over) and the reference refuses (ValueError) rather than guess.
 
-    If the suspended length would exceed L the rod does not lie down: if the free hanging
-    cantilever (tip free, integrated backward from the tip with brentq on the tip angle) keeps
-    its tube above the floor, that free solution is returned with ``in_contact`` False;
-    otherwise the tip would rest on the floor, which is not modelled (ValueError).
+    If the touchdown would lie beyond the rod's end the rod does not lie down: if the free
+    hanging cantilever (tip free; a solve_bvp collocation, see :func:`_hanging`) keeps its
+    tube above the floor (z - r cos phi >= 0), that free solution is returned with
+    ``in_contact`` False; otherwise the tip would rest on the floor, which is not modelled
+    (ValueError).
 
     Returns a dict: ``in_contact``; ``s_touchdown`` (m, None without contact); ``lying_length``
     L - s_t; ``R_touchdown`` the concentrated floor reaction (N, upward, on the rod);
@@ -354,7 +361,7 @@ def heavy_rod_on_ground(L, EI, q, H, r, samples=401):
                 a = None
     if a is not None and a < 1.0:
         rt = ratio * qn * a
-        return _ground_result(L, EI, q, qn, a, rt, at_clamp(a, rt, dense=True), samples)
+        return _ground_result(L, EI, q, a, rt, at_clamp(a, rt, dense=True), samples)
     # no room to lie down: the free hanging rod; if its tube clears the floor there is no contact
     s = np.linspace(0.0, 1.0, samples)
     x, z, phi, kappa = _hanging(qn, hn, s)
@@ -370,7 +377,7 @@ def heavy_rod_on_ground(L, EI, q, H, r, samples=401):
                 s=s * L, x=x * L, z=z * L, phi=phi, kappa=kappa / L)
 
 
-def _ground_result(L, EI, q, qn, a, rt, sol, samples):
+def _ground_result(L, EI, q, a, rt, sol, samples):
     """Sample the touchdown solution over the whole rod and convert it back to SI."""
     s = np.linspace(0.0, 1.0, samples)
     susp = s < a

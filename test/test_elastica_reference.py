@@ -3,7 +3,7 @@ method (collocation, solve_bvp) and their own equilibrium conditions."""
 
 import numpy as np
 import pytest
-from scipy.integrate import quad, simpson, solve_bvp
+from scipy.integrate import quad, simpson, solve_bvp, solve_ivp
 from scipy.optimize import brentq
 
 from elastica_reference import (GROUND_CASE, STOP_CASE, cantilever_against_stop,
@@ -33,9 +33,9 @@ def elliptic_cantilever(L, EI, P):
             gap = 2 * np.cos((tl + th) / 2) * np.sin(tl * w * w / 2)
             return 2 * tl * w * g(th) / np.sqrt(gap) if w > 0 else 2 * g(tl) * np.sqrt(
                 tl / np.cos(tl))
-        return quad(f, 0.0, 1.0, epsabs=1e-13, epsrel=1e-12, limit=200)[0]
+        return quad(f, 0.0, 1.0, epsabs=0.0, epsrel=1e-12, limit=200)[0]
     tl = brentq(lambda tl: integral(tl, np.ones_like) - L * np.sqrt(2 * P / EI), 1e-9,
-                np.pi / 2 - 1e-9, xtol=1e-15)
+                1.5, xtol=1e-15)   # covers the loads used here (theta_L < 86°)
     x = np.sqrt(EI / (2 * P)) * integral(tl, np.sin)
     z = np.sqrt(2 * EI * np.sin(tl) / P)
     return np.array([x, z]), tl
@@ -294,3 +294,34 @@ def test_rod_hanging_clear_of_the_floor_is_not_in_contact():
 def test_ground_rejects_unsupported_input(bad, words):
     with pytest.raises(ValueError, match=words):
         heavy_rod_on_ground(**dict(GROUND_CASE, **bad))
+
+
+def shooting_hanging_tip(L, EI, q, H):
+    """Tip of the free heavy cantilever by single shooting on the clamp curvature (fine for
+    moderate q L³/EI, where no boundary layer forms): EI φ'' = cos φ q (L - s), φ'(L) = 0."""
+    def rhs(s, y):
+        return [np.cos(y[2]), np.sin(y[2]), y[3], np.cos(y[2]) * q * (L - s) / EI]
+
+    def end(k0):
+        return solve_ivp(rhs, (0, L), [0, H, 0, k0], method="DOP853", rtol=1e-11,
+                         atol=1e-13).y[:, -1]
+    k0 = brentq(lambda k: end(k)[3], -q * L * L / (2 * EI), 0.0, xtol=1e-14)
+    return end(k0)[:2], EI * k0
+
+
+@pytest.mark.parametrize("q", [1e-5, 1000.0 * 9.81 * np.pi * 1e-3 ** 2])   # light; water, r = 1 mm
+def test_rod_clear_of_the_floor_hangs_as_the_shooting_solution(q):
+    """Out of reach of the floor the reference is the free heavy cantilever: equal to single
+    shooting at the water-density weight (q L³/EI ≈ 8, a large sag), and to the Euler–Bernoulli
+    tip drop q L⁴ / (8 EI) for a light rod."""
+    g = dict(GROUND_CASE, q=q, H=0.25)
+    res = heavy_rod_on_ground(**g)
+    assert not res["in_contact"]
+    tip, m0 = shooting_hanging_tip(g["L"], g["EI"], q, g["H"])
+    np.testing.assert_allclose(res["tip"], tip, rtol=1e-7, atol=1e-10)
+    assert res["clamp_moment"] == pytest.approx(m0, rel=1e-6)
+    if q < 1e-3:
+        drop = q * g["L"] ** 4 / (8 * g["EI"])
+        assert g["H"] - res["tip"][1] == pytest.approx(drop, rel=1e-3)
+    else:
+        assert g["H"] - res["tip"][1] > 0.1
