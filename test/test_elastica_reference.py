@@ -147,6 +147,48 @@ def test_stop_case_balances_forces_and_moments_at_the_clamp():
     assert np.ptp(h[before]) < 1e-8 * abs(h).max() and np.ptp(h[after]) < 1e-8 * abs(h).max()
 
 
+def test_stop_case_agrees_with_collocation():
+    """STOP_CASE by solve_bvp: the two segments [0, s_c] and [s_c, L] each mapped onto
+    t in [0, 1] (eight states), with the unknown parameters (s_c, f, θ_c); eleven boundary
+    conditions: the clamp (3), continuity at s_c (4), the free tip (1) and the contact (3)."""
+    g = STOP_CASE
+    L, EI, P = g["L"], g["EI"], g["Px"]
+    c = np.array([g["x_c"], g["z_c"]])
+    rho = g["r"] + g["R_c"]
+    free = cantilever_against_stop(**FAR, samples=101)
+
+    def rhs(t, y, p):
+        sc, f, thc = p
+        nx, nz = P - f * np.cos(thc), f * np.sin(thc)
+        out = []
+        for seg, length, (fx, fz) in ((y[:4], sc, (nx, nz)), (y[4:], L - sc, (P, 0.0))):
+            x, z, th, k = seg
+            out += [length * np.sin(th), length * np.cos(th), length * k,
+                    -length * (fx * np.cos(th) - fz * np.sin(th)) / EI]
+        return np.vstack(out)
+
+    def bc(ya, yb, p):
+        sc, f, thc = p
+        cp = c + rho * np.array([-np.cos(thc), np.sin(thc)])
+        return np.concatenate([ya[:3], yb[:4] - ya[4:], [yb[7]],
+                               [yb[2] - thc, yb[0] - cp[0], yb[1] - cp[1]]])
+    t = np.linspace(0.0, 1.0, 101)
+    sc0, th0 = 0.55 * L, 0.7
+    seg1 = [np.interp(sc0 * t, free["s"], free[k]) for k in ("x", "z", "theta", "kappa")]
+    seg2 = [np.interp(sc0 + (L - sc0) * t, free["s"], free[k]) for k in ("x", "z", "theta",
+                                                                            "kappa")]
+    sol = solve_bvp(rhs, bc, t, np.vstack(seg1 + seg2), p=[sc0, 0.01, th0], tol=1e-10,
+                    max_nodes=100000)
+    assert sol.success, sol.message
+    res = cantilever_against_stop(**g)
+    sc, f, thc = sol.p
+    assert res["s_contact"] == pytest.approx(sc, rel=1e-7)
+    np.testing.assert_allclose(res["force"], f * np.array([-np.cos(thc), np.sin(thc)]),
+                               rtol=1e-6)
+    np.testing.assert_allclose(res["tip"], sol.y[4:6, -1], rtol=1e-8)
+    assert res["theta_tip"] == pytest.approx(sol.y[6, -1], rel=1e-8)
+
+
 def test_contact_force_falls_as_the_stop_moves_out():
     """Moving the stop outward (larger x_c) lowers the contact force monotonically, down to no
     contact and the free solution once the stop is beyond the free rod's path."""
