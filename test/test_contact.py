@@ -1,0 +1,245 @@
+"""Contact (docs/model.md §12) against the independent elastica references and its guarantees.
+
+The references (test/elastica_reference.py) are planar xz shooting solutions with hard,
+frictionless contact; morphorod's barrier is soft within its reach d̂ = contact.reach × radius
+(every gap ends in (0, d̂)) and spreads a point force over a few elements, so the comparisons
+allow for that: the stop acts as if its radius were larger by the final gap (< d̂), the lying
+rod floats at a gap below d̂, the touchdown is smeared over the arc length on which the
+suspended curve is within d̂ of the floor.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from morphorod_core.errors import StateFileError
+from morphorod_core.mechanics import contact
+from morphorod_core.parameters import ShootParams
+from morphorod_core.shoot import Shoot
+
+sys.path.insert(0, str(Path(__file__).parent))
+from elastica_reference import (GROUND_CASE, STOP_CASE, cantilever_against_stop,  # noqa: E402
+                                cantilever_free_tip, heavy_rod_on_ground)
+
+_STILL = {f"{name}.sensitivity": 0.0
+          for name in ("gravitropism", "proprioception", "phototropism", "oscillator")}
+
+
+def _params(EI, r, L, base_direction, **changes):
+    """A reduced-model rod of bending stiffness EI (E = 4 EI / (π r⁴)), no tropisms, no
+    perturbation loads; ``changes`` by parameter name."""
+    E = 4.0 * EI / (math.pi * r ** 4)
+    values = dict(reduced_model=True, youngs_modulus=E, youngs_modulus_mature=max(E, 2e9),
+                  radius=r, length=L, base_direction=base_direction,
+                  **{"perturbation.tip_force": (0.0, 0.0, 0.0),
+                     "perturbation.load": (0.0, 0.0, 0.0)}, **_STILL)
+    values.update(changes)
+    return ShootParams(values)
+
+
+def _total_force(shoot):
+    """Σ force × normal over the reported contacts (N, world), self-contact left out."""
+    c = shoot.contacts
+    ext = np.array([k != "self" for k in c["kinds"]], bool)
+    return (c["forces"][ext, None] * c["normals"][ext]).sum(axis=0)
+
+
+# ------------------------------------------------------------------ 1. cantilever against a stop
+def _stop_params(reach=0.1, stop=True):
+    c = STOP_CASE
+    caps = (c["x_c"], -1.0, c["z_c"], c["x_c"], 1.0, c["z_c"], c["R_c"]) if stop else ()
+    return _params(c["EI"], c["r"], c["L"], (0.0, 0.0, 1.0), gravity=0.0,
+                   **{"perturbation.tip_force": (c["Px"], 0.0, 0.0), "contact.reach": reach,
+                      "contact.capsules": caps})
+
+
+def test_cantilever_free_tip_matches_the_elastica():
+    """Sanity for the stop case: without the stop the tip is the free elastica's."""
+    c = STOP_CASE
+    shoot = Shoot(_stop_params(stop=False), n_elements=100)
+    ref_tip = cantilever_free_tip(c["L"], c["EI"], c["Px"])[0]
+    ours = shoot.tip[[0, 2]]
+    err = np.linalg.norm(ours - ref_tip) / c["L"]
+    assert abs(shoot.tip[1]) < 1e-12
+    assert err < 1e-3, f"free tip {ours} vs elastica {ref_tip}: {100 * err:.3f} % of L"
+
+
+def test_cantilever_against_a_stop_matches_the_elastica():
+    """Reference A: the tip within 0.5 % of L and the contact force within 3 % in magnitude
+    and 2° in direction. d̂ = 0.1 r = 0.1 mm: the final gap (< d̂) moves the contact point by
+    at most d̂ = 0.1 % of L, the tip by about as much."""
+    c = STOP_CASE
+    shoot = Shoot(_stop_params(), n_elements=100)
+    ref = cantilever_against_stop(**c)
+    assert ref["in_contact"]
+    info = shoot.last_solve
+    dhat = 0.1 * c["r"]
+    assert info.contacts > 0 and 0.0 < info.min_gap < dhat, info
+    assert set(shoot.contacts["kinds"]) == {"capsule"}
+    ours = shoot.tip[[0, 2]]
+    err = np.linalg.norm(ours - ref["tip"]) / c["L"]
+    assert err < 5e-3, f"tip {ours} vs elastica {ref['tip']}: {100 * err:.3f} % of L"
+    force = _total_force(shoot)
+    assert np.allclose(force, info.contact_force, rtol=1e-9, atol=1e-15)
+    F, F_ref = force[[0, 2]], ref["force"]
+    assert abs(force[1]) < 1e-9 * np.linalg.norm(F_ref)
+    mag = abs(np.linalg.norm(F) / np.linalg.norm(F_ref) - 1.0)
+    angle = math.degrees(math.acos(np.clip(F @ F_ref / np.linalg.norm(F) / np.linalg.norm(F_ref),
+                                           -1.0, 1.0)))
+    assert mag < 0.03 and angle < 2.0, (f"contact force {F} N vs elastica {F_ref} N: "
+                                        f"{100 * mag:.2f} % in magnitude, {angle:.2f}°")
+
+
+# ------------------------------------------------------------------ 2. heavy rod on the ground
+def _ground_params(case, reach=0.1, g=9.81):
+    """Reference B's rod: q = ρ g π r² (GROUND_CASE's q is a water rod's weight × 100, so
+    ρ = 1e5 kg/m³), clamped horizontally at the origin, the floor at z = −H."""
+    r = case["r"]
+    return _params(case["EI"], r, case["L"], (1.0, 0.0, 0.0), gravity=g,
+                   density=case["q"] / (g * math.pi * r * r),
+                   **{"contact.ground": True, "contact.ground_height": -case["H"],
+                      "contact.reach": reach})
+
+
+def test_heavy_rod_on_the_ground_matches_the_elastica():
+    """Reference B: the lying length, the floor's total force and the tip height.
+
+    The barrier smears the touchdown: the suspended curve near s_t rises as
+    z − r ≈ R_t (s_t − s)³ / (6 EI), so it is within d̂ of the floor (and carries force) over
+    (6 EI d̂ / R_t)^(1/3) ≈ 8 mm before the touchdown; the lying length from the nodes carrying
+    force is allowed two elements plus that."""
+    case = GROUND_CASE
+    L, EI, q, H, r = (case[k] for k in ("L", "EI", "q", "H", "r"))
+    n = 150
+    shoot = Shoot(_ground_params(case), n_elements=n)
+    assert shoot.params.weight_per_length == pytest.approx(q, rel=1e-12)
+    ref = heavy_rod_on_ground(**case)
+    assert ref["in_contact"]
+    info = shoot.last_solve
+    dhat = 0.1 * r
+    assert info.contacts > 0 and 0.0 < info.min_gap < dhat, info
+    assert set(shoot.contacts["kinds"]) == {"plane"}
+    # the floor's total force: the reference's, and (global balance) q L − the clamp's lift
+    force = np.asarray(info.contact_force)
+    assert np.allclose(force, _total_force(shoot), rtol=1e-9, atol=1e-15)
+    assert ref["total_normal_force"] == pytest.approx(q * L - ref["clamp_force"][1], rel=1e-9)
+    err = abs(force[2] / ref["total_normal_force"] - 1.0)
+    assert err < 0.01 and np.max(np.abs(force[:2])) < 1e-12, (
+        f"floor force {force} N vs elastica {ref['total_normal_force']:.6f} N "
+        f"(q L = {q * L:.6f} N, clamp {ref['clamp_force'][1]:.6f} N): {100 * err:.3f} %")
+    # the lying length: from the first node carrying force to the tip
+    c = shoot.contacts
+    s_nodes = shoot.arclength
+    nodes = shoot.state.contacts.where[c["forces"] > 0]  # plane contacts are at nodes
+    assert np.allclose(shoot.positions[nodes, 0], c["points"][c["forces"] > 0, 0])
+    lying = L - s_nodes[nodes.min()]
+    smear = (6.0 * EI * dhat / ref["R_touchdown"]) ** (1.0 / 3.0)
+    h = L / n
+    assert ref["lying_length"] - 2 * h <= lying <= ref["lying_length"] + 2 * h + smear, (
+        f"lying length {lying:.5f} m vs elastica {ref['lying_length']:.5f} m (element {h:.4f} m, "
+        f"barrier smear {smear:.4f} m): {100 * (lying - ref['lying_length']) / L:.2f} % of L")
+    # the tip lies on the floor: z = −H + r, within the reach
+    tip_gap = shoot.tip[2] - (-H + r)
+    assert 0.0 < tip_gap < dhat, f"tip z {shoot.tip[2]:.6f} m, floor + r {-H + r:.6f} m"
+    err_x = abs(shoot.tip[0] - ref["tip"][0]) / L
+    assert err_x < 5e-3, f"tip x {shoot.tip[0]:.5f} m vs elastica {ref['tip'][0]:.5f} m"
+
+
+# ------------------------------------------------------------------ 3. non-penetration
+_HOOK_R = 1e-3
+_HOOK_L = 0.1
+
+
+def _hook_rest(S):
+    """A stem straight to 5 cm, a half turn of 3 cm bending toward +x, then 2 cm hanging
+    straight down beside the stem, 19 mm from it (u* in 1/m, director frame)."""
+    u = np.zeros((len(S), 3))
+    u[(S > 0.05) & (S < 0.08), 1] = np.pi / 0.03
+    return u
+
+
+def _hook(ground=True, self_contact=True, n=60):
+    """The hook, its hanging end to be pushed through the stem by a tip force toward −x."""
+    p = _params(1e-4, _HOOK_R, _HOOK_L, (0.0, 0.0, 1.0),
+                **{"contact.reach": 0.2, "contact.ground": ground,
+                   "contact.self": self_contact})
+    return Shoot(p, n_elements=n, rest_curvature=_hook_rest)
+
+
+def _self_gap(shoot):
+    """The smallest gap between elements of the shoot (m), self-contact on or not."""
+    p = shoot.params.replace(**{"contact.self": True, "contact.ground": False})
+    scene = contact.scene(p, np.full(shoot.n_elements, p["radius"]))
+    return contact.find(scene, shoot.positions, shoot.state.h).min_gap
+
+
+def _push(shoot, steps, per_step=0.006):
+    """Ramp the tip force toward the stem by ``per_step`` N a step; yields each step's info."""
+    for k in range(steps):
+        shoot.update_params(**{"perturbation.tip_force": (-per_step * (k + 1), 0.0, 0.0)})
+        yield shoot.step(60.0)
+
+
+def test_a_run_pushing_the_shoot_through_itself_never_penetrates():
+    """20 steps ramping a tip force that drives the hook's hanging end into the stem (0 to
+    0.12 N): with self-contact and the ground on no step has a gap below −1 % of r (the gaps
+    stay positive) and the end rests on the stem; with contact off the same run passes the
+    end through the stem (overlap 2 r), so the check can fail."""
+    r = _HOOK_R
+    on = _hook()
+    gaps = [info.min_gap for info in _push(on, 20)]
+    touched = [g for g in gaps if math.isfinite(g)]
+    assert len(touched) >= 8, gaps  # the end reached the stem and was held there
+    assert min(gaps) > -0.01 * r, f"min_gap per step {gaps}"
+    assert _self_gap(on) > 0.0
+    assert "self" in on.contacts["kinds"]
+    off = _hook(ground=False, self_contact=False)
+    worst = min(_self_gap(off) for _ in _push(off, 20))
+    assert worst < -r, f"without contact the end should pass through the stem: gap {worst}"
+
+
+def _crossed_hook():
+    """The hook pushed through its stem with contact off (the tubes overlap by 2 r)."""
+    shoot = _hook(ground=False, self_contact=False)
+    for _ in _push(shoot, 13):
+        pass
+    assert _self_gap(shoot) < -_HOOK_R
+    return shoot
+
+
+def test_a_crossed_state_is_refused_and_the_shoot_kept(tmp_path):
+    """A state whose loops cross is refused, naming the shoot itself: turning contact.self
+    on at runtime (the parameters and the state stay), and loading it with contact.self on
+    (StateFileError naming the path)."""
+    shoot = _crossed_hook()
+    params, tip, q = shoot.params, shoot.tip, shoot.quaternions
+    with pytest.raises(ValueError, match=r"refused: the shoot itself \(elements \d+ and \d+\) "
+                                         r"overlaps the stem"):
+        shoot.update_params(**{"contact.self": True})
+    assert shoot.params is params and not shoot.params["contact.self"]
+    assert np.array_equal(shoot.tip, tip) and np.array_equal(shoot.quaternions, q)
+    shoot.step(60.0)  # still runs, contact off
+    # a file holding the crossed state with contact.self on: refused on load
+    path = tmp_path / "crossed.npz"
+    shoot._params = shoot.params.replace(**{"contact.self": True})
+    shoot.save(path)
+    with pytest.raises(StateFileError, match=r"crossed\.npz.*the shoot itself"):
+        Shoot.load(path)
+
+
+# ------------------------------------------------------------------ 5. force balance
+def test_self_contact_forces_are_internal():
+    """The hook's end pressed on its stem, the ground far: the self-contact forces are there
+    (and large) but cancel in pairs, so the obstacles' total force on the shoot is zero."""
+    shoot = _hook(ground=False)
+    for _ in _push(shoot, 16):
+        pass
+    info, c = shoot.last_solve, shoot.contacts
+    assert info.contacts > 0 and set(c["kinds"]) == {"self"}
+    one_sided = (c["forces"][:, None] * c["normals"]).sum(axis=0)
+    assert np.linalg.norm(one_sided) > 0.01  # N (0.029 N under the 0.096 N tip force)
+    assert info.max_contact_force > 0.0
+    assert info.contact_force == (0.0, 0.0, 0.0)
