@@ -243,3 +243,63 @@ def test_self_contact_forces_are_internal():
     assert np.linalg.norm(one_sided) > 0.01  # N (0.029 N under the 0.096 N tip force)
     assert info.max_contact_force > 0.0
     assert info.contact_force == (0.0, 0.0, 0.0)
+
+
+# ------------------------------------------------------------------ 4. validation
+def _upright(**changes):
+    return _params(1e-4, 1e-3, 0.1, (0.0, 0.0, 1.0), gravity=0.0, **changes)
+
+
+_THROUGH = (0.0, -0.05, 0.05, 0.0, 0.05, 0.05, 2e-3)  # along y through the stem at z = 5 cm
+_CLEAR = (0.02, -0.05, 0.05, 0.02, 0.05, 0.05, 2e-3)  # 2 cm beside it
+
+
+def test_a_capsule_through_the_stem_is_refused_at_the_start():
+    with pytest.raises(ValueError, match=r"capsule 0 \(contact\.capsules\) overlaps the stem by "
+                                         r"0\.003 m at arc length 0\.05 m"):
+        Shoot(_upright(**{"contact.capsules": _THROUGH}), n_elements=20)
+    # the second one of two, named by its index; a sphere (A = B) too
+    with pytest.raises(ValueError, match=r"capsule 1 \(contact\.capsules\) overlaps"):
+        Shoot(_upright(**{"contact.capsules": _CLEAR + (0, 0, 0.08, 0, 0, 0.08, 5e-4)}),
+              n_elements=20)
+
+
+def test_a_capsule_through_the_stem_is_refused_at_runtime_and_the_old_parameters_kept():
+    shoot = Shoot(_upright(**{"contact.capsules": _CLEAR}), n_elements=20)
+    params, tip = shoot.params, shoot.tip
+    with pytest.raises(ValueError, match=r"refused: capsule 0 \(contact\.capsules\) overlaps"):
+        shoot.update_params(**{"contact.capsules": _THROUGH})
+    assert shoot.params is params and shoot.params["contact.capsules"] == _CLEAR
+    # a bigger stem radius that would reach the capsule: refused the same way
+    with pytest.raises(ValueError, match=r"refused: capsule 0 \(contact\.capsules\) overlaps"):
+        shoot.update_params(radius=0.019)
+    assert shoot.params is params
+    # a wall through the stem, then the ground above the clamp's reach
+    with pytest.raises(ValueError, match=r"refused: plane 0 \(contact\.planes\) overlaps"):
+        shoot.update_params(**{"contact.planes": (0.0, 0.0, 0.0, 1.0, 0.0, 0.0)})
+    with pytest.raises(ValueError, match=r"refused: the ground \(contact\.ground\) overlaps"):
+        shoot.update_params(**{"contact.ground": True, "contact.ground_height": 0.01})
+    assert shoot.params is params and np.array_equal(shoot.tip, tip)
+    shoot.update_params(**{"contact.capsules": _CLEAR + (0.0, 0.0, 0.2, 0.0, 0.0, 0.2, 1e-3)})
+    shoot.step(60.0)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"contact.capsules": (0.0,) * 6}, r"parameter 'contact\.capsules': needs 7 numbers per "
+                                       r"capsule \(A, B, radius\), got 6"),
+    ({"contact.capsules": _CLEAR + (1.0,)}, r"needs 7 numbers per capsule .*got 8"),
+    ({"contact.capsules": _CLEAR[:6] + (0.0,)}, r"parameter 'contact\.capsules': capsule 0 "
+                                                r"needs a radius > 0 m"),
+    ({"contact.capsules": _CLEAR + _CLEAR[:6] + (-1e-3,)}, r"capsule 1 needs a radius > 0 m"),
+    ({"contact.planes": (0.0, 0.0, -1.0, 0.0, 0.0, 0.0)}, r"parameter 'contact\.planes': "
+                                                          r"plane 0 needs a nonzero normal"),
+    ({"contact.planes": (0.0,) * 5}, r"parameter 'contact\.planes': needs 6 numbers per plane"),
+])
+def test_bad_obstacles_are_refused_by_the_parameters(changes, message):
+    with pytest.raises(ValueError, match=message):
+        _upright(**changes)
+    shoot = Shoot(_upright(), n_elements=8)
+    params = shoot.params
+    with pytest.raises(ValueError, match=message):
+        shoot.update_params(**changes)
+    assert shoot.params is params

@@ -135,7 +135,10 @@ def clear_start(params, scene, rod, h) -> None:
     if bad.size:
         i = int(bad[np.argmin(found.gap[bad])])
         kind = int(found.kind[i])
-        s = float(np.concatenate([[0.0], np.cumsum(h)])[found.where[i]])
+        w = int(found.where[i])
+        s = float(np.concatenate([[0.0], np.cumsum(h)])[w])
+        if kind != contact.PLANE:  # an element's pair: the closest point's share of it
+            s += float(found.coef[i, 1]) * float(h[w])
         if kind == contact.SELF:
             what = f"the shoot itself (elements {found.where[i]} and {found.other[i]})"
         else:
