@@ -303,3 +303,65 @@ def test_bad_obstacles_are_refused_by_the_parameters(changes, message):
     with pytest.raises(ValueError, match=message):
         shoot.update_params(**changes)
     assert shoot.params is params
+
+
+def test_a_rod_lying_on_the_ground_is_carried_by_it_but_for_the_clamps_share():
+    """A light 20 cm rod clamped horizontally one reach d̂ above its resting height (centre at
+    ground + r + d̂: the straight rod just out of the barrier's reach) sags onto the ground and
+    lies on it. The ground carries the weight q L but for the clamp's share, which is
+    reference B's with the clamp height over the lying part, r + d̂ − g (g its gap, ≈ 0.95 d̂
+    here: a light rod sits near the barrier's edge): the ground's total force within 2 % of
+    the weight, the clamp's share within 30 % of the reference's (0.4 mN of 6.2 mN; it goes
+    as the clamp height's fourth root, so 30 % is a 2.9× error in g's complement d̂ − g)."""
+    r, EI, L, n = 1e-3, 1e7 * math.pi * 1e-12 / 4.0, 0.2, 100
+    dhat = 0.2 * r
+    p = _params(EI, r, L, (1.0, 0.0, 0.0),
+                **{"contact.ground": True, "contact.ground_height": -(r + dhat),
+                   "contact.reach": 0.2})
+    shoot = Shoot(p, n_elements=n)
+    info, c = shoot.last_solve, shoot.contacts
+    q = p.weight_per_length
+    weight = q * L
+    assert set(c["kinds"]) == {"plane"} and 0.0 < info.min_gap < dhat
+    g = float(np.median(c["gaps"]))
+    ref = heavy_rod_on_ground(L, EI, q, r + dhat - g, r)
+    assert ref["in_contact"]
+    # the lying part is all in contact
+    s = shoot.arclength[shoot.state.contacts.where]
+    assert s.min() < ref["s_touchdown"] and np.all(np.diff(np.sort(s)) < 1.5 * L / n)
+    F = np.asarray(info.contact_force)
+    share, share_ref = weight - F[2], ref["clamp_force"][1]
+    msg = (f"ground force {F[2]:.4e} N vs reference {ref['total_normal_force']:.4e} N, weight "
+           f"{weight:.4e} N; clamp share {share:.3e} N vs {share_ref:.3e} N (lying gap {g:.3e} m)")
+    assert np.max(np.abs(F[:2])) < 1e-12, msg
+    assert abs(F[2] - ref["total_normal_force"]) < 0.02 * weight, msg
+    assert 0.0 < share and abs(share / share_ref - 1.0) < 0.3, msg
+
+
+def test_a_saved_state_in_contact_loads_with_its_contacts_and_continues_bit_for_bit(tmp_path):
+    """Saved while the hook's end rests on its stem (and nothing touches the ground): the
+    loaded shoot reports the same contacts and forces, and its next steps are the original's
+    to the bit (the count of contacts decides the step's path: the barrier minimization from
+    the warm start, not the contact-free ladder first)."""
+    shoot = _hook()
+    for _ in _push(shoot, 14):
+        pass
+    assert shoot.last_solve.contacts > 0
+    path = tmp_path / "touching.npz"
+    shoot.save(path)
+    loaded = Shoot.load(path)
+    a, b = shoot.contacts, loaded.contacts
+    assert b["kinds"] == a["kinds"]
+    for key in ("points", "normals", "gaps"):
+        assert np.array_equal(a[key], b[key]), key
+    assert np.allclose(a["forces"], b["forces"], rtol=1e-12, atol=0.0)
+    for field in ("contacts", "min_gap"):
+        assert getattr(loaded.last_solve, field) == getattr(shoot.last_solve, field), field
+    assert loaded.last_solve.max_contact_force == pytest.approx(
+        shoot.last_solve.max_contact_force, rel=1e-12)
+    for s in (shoot, loaded):
+        for _ in range(3):
+            s.update_params(**{"perturbation.tip_force": (-0.1, 0.0, 0.0)})
+            s.step(60.0)
+    assert np.array_equal(loaded.positions, shoot.positions), \
+        np.max(np.abs(loaded.positions - shoot.positions))
