@@ -201,6 +201,33 @@ def test_a_run_pushing_the_shoot_through_itself_never_penetrates():
     assert worst < -r, f"without contact the end should pass through the stem: gap {worst}"
 
 
+def test_a_rod_dropped_onto_the_ground_never_penetrates_and_lands_on_the_static_solution():
+    """Reference B's rod, weightless and straight 5 cm above the floor, gains its weight in 8
+    steps (the first step alone takes it from the air to lying on the floor, so the
+    contact-free ladder's candidate lies far below the floor and the barrier's minimization
+    starts from the last state): no step has a gap below −1 % of r, and the end state is the
+    static one of the full weight (tip within 0.01 % of L, floor force within 0.1 %). With
+    contact off the same run falls through the floor."""
+    case = GROUND_CASE
+    r, L = case["r"], case["L"]
+    p = _ground_params(case).replace(density=0.0)
+    falling = Shoot(p, n_elements=100)
+    gaps = []
+    for k in range(8):
+        falling.update_params(density=1e5 * (k + 1) / 8)
+        gaps.append(falling.step(60.0).min_gap)
+    assert all(0.0 < g < 0.1 * r for g in gaps), f"min_gap per step {gaps}"
+    static = Shoot(_ground_params(case), n_elements=100)
+    err = np.linalg.norm(falling.tip - static.tip) / L
+    assert err < 1e-4, f"tip {falling.tip} vs static {static.tip}: {100 * err:.4f} % of L"
+    assert falling.last_solve.contact_force[2] == pytest.approx(
+        static.last_solve.contact_force[2], rel=1e-3)
+    through = Shoot(p.replace(**{"contact.ground": False}), n_elements=100)
+    for k in range(8):
+        through.update_params(density=1e5 * (k + 1) / 8)
+        through.step(60.0)
+    assert through.positions[:, 2].min() < -case["H"] - L / 2
+
 def _crossed_hook():
     """The hook pushed through its stem with contact off (the tubes overlap by 2 r)."""
     shoot = _hook(ground=False, self_contact=False)
