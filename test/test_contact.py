@@ -392,3 +392,21 @@ def test_a_saved_state_in_contact_loads_with_its_contacts_and_continues_bit_for_
             s.step(60.0)
     assert np.array_equal(loaded.positions, shoot.positions), \
         np.max(np.abs(loaded.positions - shoot.positions))
+
+
+def test_the_stops_errors_are_the_barriers_and_vanish_with_its_reach():
+    """Reference A at d̂ = 0.1 r and 0.05 r (100 elements): the tip's and the force's
+    deviations from the hard contact halve with d̂ (measured 0.142 → 0.072 % of L, +2.0 →
+    +1.0 %), so they are the barrier's softness, not a discretization or model error."""
+    c = STOP_CASE
+    ref = cantilever_against_stop(**c)
+    errs = []
+    for reach in (0.1, 0.05):
+        shoot = Shoot(_stop_params(reach), n_elements=100)
+        F = np.asarray(shoot.last_solve.contact_force)[[0, 2]]
+        errs.append((np.linalg.norm(shoot.tip[[0, 2]] - ref["tip"]) / c["L"],
+                     np.linalg.norm(F) / np.linalg.norm(ref["force"]) - 1.0))
+    (tip1, f1), (tip2, f2) = errs
+    assert 1.6 < tip1 / tip2 < 2.5 and 1.6 < f1 / f2 < 2.5, (
+        f"tip error {100 * tip1:.3f} → {100 * tip2:.3f} % of L, force error {100 * f1:+.2f} → "
+        f"{100 * f2:+.2f} % when d̂ halves")
