@@ -410,3 +410,24 @@ def test_the_stops_errors_are_the_barriers_and_vanish_with_its_reach():
     assert 1.6 < tip1 / tip2 < 2.5 and 1.6 < f1 / f2 < 2.5, (
         f"tip error {100 * tip1:.3f} → {100 * tip2:.3f} % of L, force error {100 * f1:+.2f} → "
         f"{100 * f2:+.2f} % when d̂ halves")
+
+
+def test_a_subdivided_copy_rests_on_the_ground_too():
+    """Shoot.subdivided (the mesh-resolution check) put the copy at the minimum of the energy
+    alone: paper_growing at day 8.5 with its hanging tip on the ground came back 0.19 mm
+    (38 % of r) below the floor (subdivided(2)). Now it is the minimum with the barrier:
+    every gap positive, the tip on the ground and within 1 cm of the original's (the mesh
+    change, as without contact)."""
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
+    r = shoot.params["radius"]
+    floor = float(shoot.positions[:, 2].min()) - r - 0.05 * r  # the tip just within reach
+    shoot.update_params(**{"contact.ground": True, "contact.ground_height": floor})
+    shoot.step(90.0)
+    assert shoot.last_solve.contacts > 0
+    for levels in (0, 2):
+        copy = shoot.subdivided(levels)
+        info = copy.last_solve
+        lowest = float(copy.positions[:, 2].min()) - floor - r
+        assert info.contacts > 0 and 0.0 < info.min_gap and lowest > 0.0, (levels, lowest, info)
+        assert copy.contacts["kinds"] and set(copy.contacts["kinds"]) == {"plane"}
+        assert np.linalg.norm(copy.tip - shoot.tip) < 0.01

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..biology import lignification, thickening
 from ..errors import StepError
-from ..mechanics import equilibrium, mesh, relax
+from ..mechanics import contact, equilibrium, mesh, relax
 from ..mechanics.rod import RodLoads, SolveInfo
 from ..parameters import MAX_ELEMENTS
 from ..state import refresh_geometry
@@ -160,7 +160,8 @@ def adapt_mesh(params, state, h, frames, positions) -> None:
 def subdivided(params, state, levels: int):
     """A copy of ``state`` whose mature elements are halved ``levels`` times while longer than
     max_element_length (each piece keeps u*), put at the energy's minimum reached from it
-    (relax.minimize_energy). Raises SolverError."""
+    (relax.minimize_energy; with contact on, of the energy with the barrier, contact.minimize).
+    Raises SolverError."""
     new = copy.deepcopy(state)
     for _ in range(int(levels)):
         k = new.first_active
@@ -170,8 +171,16 @@ def subdivided(params, state, levels: int):
         mesh.bisect_bent(params, new, np.concatenate([[0.0], np.cumsum(h)]), np.full(k, np.inf),
                          0.0)
     h, K, loads = mechanics_inputs(params, new, new.sigma, new.t, new.first_active)
+    new.prev = None
+    if contact.enabled(params):  # the minimum of E + B: the copy may not pass through (§12)
+        scene = contact.scene(params, element_radii(params, new, new.sigma, new.t,
+                                                    new.first_active))
+        new.rod, new.last_solve, new.contacts = equilibrium.settle(
+            params, scene, None, None, new.rod, None, None, h, new.u_rest, K, loads)
+        refresh_geometry(new, h)
+        return new
     x, iterations, _ = relax.minimize_energy(new.rod, h, new.u_rest, K, loads)
-    new.rod, new.prev = x, None
+    new.rod = x
     new.last_solve = SolveInfo(iterations, equilibrium.box_residual(x, h, new.u_rest, K, loads),
                                True, 0.0, energy_minimum=True)
     refresh_geometry(new, h)
