@@ -228,6 +228,22 @@ def test_a_rod_dropped_onto_the_ground_never_penetrates_and_lands_on_the_static_
         through.step(60.0)
     assert through.positions[:, 2].min() < -case["H"] - L / 2
 
+def test_one_big_step_does_not_tunnel_through_a_thin_stop():
+    """The stop case's rod, unloaded, beside a thin pole (radius 0.2 mm, 1 cm from it): the
+    full tip force in one step would carry the free rod 15 mm past the pole, where every gap
+    is positive again; the step must see that the tube crossed (the relative node motion
+    exceeds the gaps and diameters) and end on the near side, resting on the pole."""
+    x_c = 0.01
+    p = _stop_params().replace(**{"perturbation.tip_force": (0.0, 0.0, 0.0),
+                                  "contact.capsules": (x_c, -1.0, 0.05, x_c, 1.0, 0.05, 2e-4)})
+    shoot = Shoot(p, n_elements=100)
+    shoot.update_params(**{"perturbation.tip_force": (STOP_CASE["Px"], 0.0, 0.0)})
+    info = shoot.step(60.0)
+    x = shoot.positions
+    near = x[np.argmin(np.abs(x[:, 2] - 0.05))]
+    assert near[0] < x_c, f"the rod at the pole's height is at x = {near[0]:.4f} m"
+    assert info.contacts > 0 and info.min_gap > 0.0 and info.contact_force[0] < 0.0, info
+
 def _crossed_hook():
     """The hook pushed through its stem with contact off (the tubes overlap by 2 r)."""
     shoot = _hook(ground=False, self_contact=False)
