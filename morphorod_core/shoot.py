@@ -16,7 +16,7 @@ import numpy as np
 from . import kernels, state_file
 from .biology.phototropism import normalize_lamps, normalize_light
 from .mechanics import contact, equilibrium
-from .mechanics.rod import SolveInfo, centerline
+from .mechanics.rod import SolveInfo
 from .errors import StepError
 from .parameters import MAX_TIME, MIN_STEP, SPECS, ShootParams
 from .state import TROPISMS, ShootState, refresh_geometry, restore, state_arrays
@@ -348,19 +348,7 @@ class Shoot:
         (equilibrium.equilibrate_with_contact), are then the saved shoot's (§12)."""
         self._state = restore(d, self._params)
         if contact.enabled(self._params):
-            self._state.contacts, self._state.last_solve = self._touching(self._params)
-
-    def _touching(self, params: ShootParams):
-        """(Contacts with their barrier forces, last_solve with their summary) of the current
-        equilibrium under ``params``' scene (contact.minimize's forces at its result)."""
-        st = self._state
-        h, K, loads = grow.mechanics_inputs(params, st, st.sigma, st.t, st.first_active)
-        scene = contact.scene(params, grow.element_radii(params, st, st.sigma, st.t,
-                                                         st.first_active))
-        found = contact.find(scene, centerline(st.rod.quaternions, h), h)
-        b1 = contact.barrier(found.gap, scene.reach)[1]
-        found.force = -contact.stiffness(h, K, loads, scene.reach) * found.weight * b1
-        return found, contact.report(st.last_solve, found)
+            driver.find_contacts(self._params, self._state)
 
     def save(self, path) -> None:
         """Write the complete state (fields, histories, parameters) to an ``.npz`` file,

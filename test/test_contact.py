@@ -327,6 +327,15 @@ def test_a_capsule_through_the_stem_is_refused_at_runtime_and_the_old_parameters
     shoot.step(60.0)
 
 
+def test_a_state_file_with_a_capsule_through_the_stem_is_refused(tmp_path):
+    shoot = Shoot(_upright(), n_elements=20)
+    shoot._params = shoot.params.replace(**{"contact.capsules": _THROUGH})
+    path = tmp_path / "pole.npz"
+    shoot.save(path)
+    with pytest.raises(StateFileError, match=r"pole\.npz.*capsule 0 \(contact\.capsules\) "
+                                             r"overlaps the stem"):
+        Shoot.load(path)
+
 @pytest.mark.parametrize("changes, message", [
     ({"contact.capsules": (0.0,) * 6}, r"parameter 'contact\.capsules': needs 7 numbers per "
                                        r"capsule \(A, B, radius\), got 6"),

@@ -80,6 +80,18 @@ def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootS
     return state
 
 
+def find_contacts(params, state: ShootState) -> None:
+    """Set the state's contacts (§12), with their barrier forces (contact.minimize's at its
+    result), and their summary in last_solve, from its equilibrium: for a loaded state, whose
+    file does not hold them (their count decides the next step's path)."""
+    h, K, loads = grow.mechanics_inputs(params, state, state.sigma, state.t, state.first_active)
+    scene = contact.scene(params, grow.element_radii(params, state, state.sigma, state.t,
+                                                     state.first_active))
+    found = contact.find(scene, centerline(state.rod.quaternions, h), h)
+    b1 = contact.barrier(found.gap, scene.reach)[1]
+    found.force = -contact.stiffness(h, K, loads, scene.reach) * found.weight * b1
+    state.contacts, state.last_solve = found, contact.report(state.last_solve, found)
+
 def rest_state(q0: np.ndarray, h: np.ndarray, u_rest: np.ndarray) -> RodState:
     """The unstressed shape of the rest curvature (§3: u = u*), the initial guess."""
     n = h.shape[0]
