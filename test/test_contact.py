@@ -456,3 +456,33 @@ def test_a_subdivided_copy_rests_on_the_ground_too():
         assert info.contacts > 0 and 0.0 < info.min_gap and lowest > 0.0, (levels, lowest, info)
         assert copy.contacts["kinds"] and set(copy.contacts["kinds"]) == {"plane"}
         assert np.linalg.norm(copy.tip - shoot.tip) < 0.01
+
+
+def test_the_barrier_minimization_stops_at_the_minimum_to_rounding(monkeypatch):
+    """paper_growing at day 8.5, its hanging tip within reach of the ground, in its nearly
+    free valley: at the 11th step the minimization reached the energy's minimum to rounding
+    (moment imbalance 1.5e-5 K/length against the 1e-5 asked) and then accepted 290 null
+    steps (E + B equal to the last digit passed Armijo's test at ever shorter steps): 7 s, then
+    a failure and the step split into 8. Now a step must lower E + B strictly, and a step that
+    turns no frame by 1e-12 rad ends the solve as at the minimum: every solve succeeds."""
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
+    r = shoot.params["radius"]
+    floor = float(shoot.positions[:, 2].min()) - r - 0.05 * r
+    shoot.update_params(**{"contact.ground": True, "contact.ground_height": floor})
+    solves = []
+    original = contact.minimize
+
+    def counted(*args, **kwargs):
+        try:
+            out = original(*args, **kwargs)
+        except Exception as exc:
+            solves.append(str(exc))
+            raise
+        solves.append(out[1].iterations)
+        return out
+
+    monkeypatch.setattr(contact, "minimize", counted)
+    for _ in range(11):
+        info = shoot.step()
+        assert info.contacts > 0 and 0.0 < info.min_gap < 0.2 * r
+    assert len(solves) == 11 and all(isinstance(it, int) and it < 100 for it in solves), solves

@@ -445,7 +445,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             V = np.sqrt(prob.kappa * c.weight * np.maximum(b2, 0.0))[:, None] * U
         else:
             V = np.zeros((0, 3 * n))
-        accepted = False
+        accepted = stalled = False
         while mu < 1e12 * scale:
             d = _solve(band, mu, g, V)
             if d is None or not np.all(np.isfinite(d)):
@@ -457,7 +457,8 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             if slope >= 0.0:
                 mu = max(mu * 10.0, 1e-6 * scale)
                 continue
-            alpha = min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
+            dmax = float(np.max(np.abs(dv)))
+            alpha = min(1.0, 0.5 / max(dmax, 1e-300))
             for _ in range(40):
                 q_t = quat_mul(q, quat_exp(alpha * dv))
                 q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
@@ -466,11 +467,16 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                     alpha *= 0.5
                     continue
                 e_t, x_t, c_t, (b1_t, b2_t) = prob.evaluate(q_t)
-                if e_t <= e + 1e-4 * alpha * slope:
+                # a strict decrease: at the minimum to rounding, e_t == e passed Armijo for
+                # ever-shorter steps (300 null iterations, 7 s, then the step failed)
+                if e_t < e and e_t <= e + 1e-4 * alpha * slope:
                     accepted = True
                     break
                 alpha *= 0.5
-            if accepted:
+                if alpha * dmax < 1e-12:  # rad: no frame turns measurably, nothing to gain
+                    stalled = True
+                    break
+            if accepted or stalled:
                 break
             mu = max(mu * 10.0, 1e-6 * scale)
         if not accepted:
