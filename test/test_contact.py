@@ -105,7 +105,8 @@ def _ground_params(case, reach=0.1, g=9.81):
 
 
 def test_heavy_rod_on_the_ground_matches_the_elastica():
-    """Reference B: the lying length, the floor's total force and the tip height.
+    """Reference B: the lying length, the floor's total force (within 0.2 %: measured
+    0.02 %) and the tip on the floor.
 
     The barrier smears the touchdown: the suspended curve near s_t rises as
     z − r ≈ R_t (s_t − s)³ / (6 EI), so it is within d̂ of the floor (and carries force) over
@@ -127,7 +128,7 @@ def test_heavy_rod_on_the_ground_matches_the_elastica():
     assert np.allclose(force, _total_force(shoot), rtol=1e-9, atol=1e-15)
     assert ref["total_normal_force"] == pytest.approx(q * L - ref["clamp_force"][1], rel=1e-9)
     err = abs(force[2] / ref["total_normal_force"] - 1.0)
-    assert err < 0.01 and np.max(np.abs(force[:2])) < 1e-12, (
+    assert err < 2e-3 and np.max(np.abs(force[:2])) < 1e-12, (
         f"floor force {force} N vs elastica {ref['total_normal_force']:.6f} N "
         f"(q L = {q * L:.6f} N, clamp {ref['clamp_force'][1]:.6f} N): {100 * err:.3f} %")
     # the lying length: from the first node carrying force to the tip
