@@ -40,6 +40,7 @@ from .rotations import quat_exp, quat_mul, skew
 
 PLANE, CAPSULE, SELF = 0, 1, 2
 KINDS = ("plane", "capsule", "self")
+_TRACE = False
 _EPS = 1e-3  # d_ε / d̂: where the barrier continues as its Taylor polynomial
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -378,36 +379,35 @@ def _banded_numpy(q, h, u_rest, K, n_mid):
 
 
 def _solve(band, mu, g, V):
-    """(H_band + μ I + Vᵀ V) d = −g: banded Cholesky with the Woodbury identity for the
-    low-rank contact part, or a dense Cholesky where the band alone is not positive definite
-    (an obstacle holding the rod where it would buckle). None if neither factorizes."""
+    """(H_band + μ I + Vᵀ V) d = −g by the Woodbury identity: a banded Cholesky factor of
+    H_band + μ I, or where the band alone is not positive definite (an obstacle holding the rod
+    where it would buckle: a tip pushed into the ground compresses it) a banded LU of it — the
+    sum may still be, and :func:`minimize` checks the step descends. None if singular."""
     rhs = -g[1:].reshape(-1)
     shifted = band.copy()
     shifted[-1] += mu
+    cols = np.column_stack([rhs, V.T]) if V.shape[0] else rhs
     try:
         factor = scipy.linalg.cholesky_banded(shifted, lower=False)
-        if V.shape[0] == 0:
-            return scipy.linalg.cho_solve_banded((factor, False), rhs)
-        Y = scipy.linalg.cho_solve_banded((factor, False), np.column_stack([rhs, V.T]))
-        y, AV = Y[:, 0], Y[:, 1:]
-        S = np.eye(V.shape[0]) + V @ AV
-        return y - AV @ np.linalg.solve(S, V @ y)
+        Y = scipy.linalg.cho_solve_banded((factor, False), cols)
     except (np.linalg.LinAlgError, ValueError):
-        pass
-    m = band.shape[1]
-    H = np.zeros((m, m))
-    for k in range(band.shape[0]):
-        off = band.shape[0] - 1 - k
-        idx = np.arange(off, m)
-        H[idx - off, idx] = band[k, off:]
-    H = H + np.triu(H, 1).T
-    H += V.T @ V
-    H[np.diag_indices(m)] += mu
+        u = shifted.shape[0] - 1
+        full = np.zeros((2 * u + 1, shifted.shape[1]))
+        full[:u + 1] = shifted  # the upper band, then its mirror below the diagonal
+        for k in range(1, u + 1):
+            full[u + k, :-k] = shifted[u - k, k:]
+        try:
+            Y = scipy.linalg.solve_banded((u, u), full, cols, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    if V.shape[0] == 0:
+        return Y
+    y, AV = Y[:, 0], Y[:, 1:]
+    S = np.eye(V.shape[0]) + V @ AV
     try:
-        L = np.linalg.cholesky(H)
+        return y - AV @ np.linalg.solve(S, V @ y)
     except np.linalg.LinAlgError:
         return None
-    return scipy.linalg.cho_solve((L, True), rhs)
 
 
 def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
@@ -458,7 +458,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                 mu = max(mu * 10.0, 1e-6 * scale)
                 continue
             alpha = min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
-            for _ in range(40):
+            for _ in range(12):
                 q_t = quat_mul(q, quat_exp(alpha * dv))
                 q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
                 x_t = centerline(q_t, h)
@@ -475,11 +475,20 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             mu = max(mu * 10.0, 1e-6 * scale)
         if not accepted:
             break
+        # Levenberg–Marquardt: μ follows how well the quadratic model predicted the decrease
+        # (dᵀ(H + μ)d = −gᵀd gives the model's curvature without a product with H)
+        predicted = -alpha * slope - 0.5 * alpha * alpha * (-slope - mu * float(d @ d))
+        ratio = (e - e_t) / predicted if predicted > 0.0 else 0.0
         q, e, x, c, b1, b2 = q_t, e_t, x_t, c_t, b1_t, b2_t
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
-
-        mu = max(mu / 10.0, 1e-8 * scale)
+        if _TRACE:
+            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} "
+                  f"k {c.count} gap {c.gap.min() if c.count else 0:.3g}")
+        if ratio > 0.75:
+            mu = max(mu / 4.0, 1e-8 * scale)
+        elif ratio < 0.25:
+            mu = max(mu * 4.0, 1e-8 * scale)
     # (no descent step left below 1e3 tol: the minimum to rounding, as relax.minimize_energy)
     if not (math.isfinite(norm) and norm < (gtol if accepted or it == 0 else 1e3 * gtol)):
         raise SolverError(f"contact equilibrium did not settle (moment imbalance "

@@ -101,8 +101,9 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
     """(RodState, SolveInfo, Contacts): ``candidate`` (a contact-free equilibrium, or None) if
     every gap there exceeds the barrier's reach (B = 0, so it is an equilibrium of E + B too)
     and no tube can have passed through another since ``x_prev`` (:func:`may_have_crossed`);
-    else the minimum of E + B (contact.minimize) from ``candidate`` if it is clear, else from
-    ``fallback``. Raises SolverError, also if a gap ends below −1 % of the radius."""
+    else the minimum of E + B (contact.minimize) from ``candidate`` if it is less than half a
+    radius inside anything (much nearer the solution than the last state: the barrier's Taylor
+    continuation pushes it out to the side it came from), else from ``fallback``. Raises SolverError, also if a gap ends below −1 % of the radius."""
     start = fallback
     if candidate is not None:
         x = centerline(candidate.quaternions, h)
@@ -110,8 +111,8 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
         crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
         if found.count == 0 and not crossed:
             return candidate, contact.report(info, found), found
-        if not crossed and found.min_gap > 0.0:
-            start = candidate
+        if not crossed and found.min_gap > -0.5 * float(np.min(scene.radii)):
+            start = candidate  # a hair inside: the barrier's Taylor continuation pushes it out
     rod, info, found = contact.minimize(start, scene, h, u_rest, K, loads,
                                         tol=params["solver.energy_tolerance"])
     check_penetration(scene, found)
