@@ -70,8 +70,21 @@ def enabled(params) -> bool:
                 or params["contact.planes"])
 
 
+_SCENE_CACHE: list = [None, None, None]  # params, radii bytes, Scene (the last one built)
+
+
 def scene(params, radii: np.ndarray) -> Scene:
-    """The :class:`Scene` of the parameters for elements of radii ``radii`` (m)."""
+    """The :class:`Scene` of the parameters for elements of radii ``radii`` (m); the last one
+    is reused while neither changes (parameters are immutable: identity is equality)."""
+    key = np.asarray(radii, float).tobytes()
+    if _SCENE_CACHE[0] is params and _SCENE_CACHE[1] == key:
+        return _SCENE_CACHE[2]
+    built = _build_scene(params, radii)
+    _SCENE_CACHE[:] = [params, key, built]
+    return built
+
+
+def _build_scene(params, radii: np.ndarray) -> Scene:
     planes, names = [], []
     if params["contact.ground"]:
         planes.append([0.0, 0.0, params["contact.ground_height"], 0.0, 0.0, 1.0])
@@ -107,10 +120,30 @@ class Contacts:
     where: np.ndarray
     min_gap: float = math.inf
     force: np.ndarray = field(default=None)  # (k,) normal force (N), after the solve
+    bound: float = -math.inf  # a lower bound on every gap at these positions (m)
+    key: object = None  # the parameters the bound was found for
+    r_max: float = 0.0  # the largest radius then (m)
+
+    def within(self, limit: float) -> "Contacts":
+        """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
+        keep = self.gap < limit
+        if np.all(keep):
+            return self
+        return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
+                        self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
+                        self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max)
 
     @property
     def count(self) -> int:
         return int(self.gap.shape[0])
+
+
+def _node_radii(r: np.ndarray) -> np.ndarray:
+    """A node's radius (N+1,): the larger of its two elements'."""
+    out = np.empty(r.shape[0] + 1)
+    out[0], out[-1] = r[0], r[-1]
+    out[1:-1] = np.maximum(r[:-1], r[1:])
+    return out
 
 
 def _node_arc(h: np.ndarray) -> np.ndarray:
@@ -120,58 +153,72 @@ def _node_arc(h: np.ndarray) -> np.ndarray:
 def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None,
          slack: float = 0.0) -> Contacts:
     """Pairs of positions ``x`` (N+1, 3) with a gap below ``reach`` (default d̂) + ``slack``
-    (the kernel in ``kernels/contact.py`` gives the same distances)."""
+    (the kernel in ``kernels/contact.py`` gives the same distances). Every plane and capsule
+    is measured at once; per-pair arrays are built only for the pairs that are near."""
     dhat = scene_.reach if reach is None else reach
     limit = dhat + slack
     r = scene_.radii
     n = h.shape[0]
-    s_node = _node_arc(h)
-    free_node = s_node > scene_.clamp_arc
-    free_elem = s_node[:-1] >= scene_.clamp_arc
-    r_node = np.empty(n + 1)
-    r_node[0], r_node[-1] = r[0], r[-1]
-    r_node[1:-1] = np.maximum(r[:-1], r[1:])
-    tributary = np.zeros(n + 1)
-    tributary[:-1] += 0.5 * h
-    tributary[1:] += 0.5 * h
+    s_node = None
     parts, min_gap = [], math.inf
-    # planes: node heights
-    for k, plane in enumerate(scene_.planes):
-        gap = (x - plane[:3]) @ plane[3:] - r_node
-        gap = np.where(free_node, gap, math.inf)
-        min_gap = min(min_gap, float(np.min(gap)))
-        j = np.flatnonzero(gap < limit)
-        if j.size:
-            nrm = np.broadcast_to(plane[3:], (j.size, 3))
+    self_low = math.inf  # lower bound on the self gaps (limit where the search stops)
+    first = 1  # the first node (and element) off the clamp's 2 r0
+    if scene_.clamp_arc > 0.0:
+        s_node = _node_arc(h)
+        first = max(1, int(np.searchsorted(s_node, scene_.clamp_arc, side="right")))
+    uniform = r[0] == r[-1] and float(np.ptp(r)) == 0.0
+    # planes: node heights, all planes in one product
+    P = scene_.planes
+    if P.shape[0] and first <= n:
+        xs = x[first:]
+        r_node = r[0] if uniform else _node_radii(r)[first:, None]
+        gaps = xs @ P[:, 3:].T - np.einsum("ij,ij->i", P[:, :3], P[:, 3:]) - r_node
+        min_gap = min(min_gap, float(np.min(gaps)))
+        if min_gap < limit:
+            jj, kk = np.nonzero(gaps < limit)
+            j = jj + first
+            if s_node is None:
+                s_node = _node_arc(h)
+            tributary = np.zeros(n + 1)
+            tributary[:-1] += 0.5 * h
+            tributary[1:] += 0.5 * h
+            nrm = P[kk, 3:]
             nodes = np.zeros((j.size, 4), dtype=np.int64)
             nodes[:, 0] = j
             coef = np.zeros((j.size, 4))
             coef[:, 0] = 1.0
-            parts.append((np.full(j.size, PLANE), np.full(j.size, k), nodes, coef, nrm,
-                          gap[j], tributary[j], x[j] - r_node[j, None] * nrm, j))
-    # capsules: segment against axis
-    if scene_.capsules.shape[0]:
-        e = np.flatnonzero(free_elem)
-        dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], scene_.capsules)
-        for k, cap in enumerate(scene_.capsules):
-            dist, s, t = dists[k], ss_[k], ts_[k]
-            gap = dist - r[e] - cap[6]
-            if gap.size:
-                min_gap = min(min_gap, float(np.min(gap)))
-            sel = gap < limit
-            if np.any(sel):
-                ee, ss, tt = e[sel], s[sel], t[sel]
+            rj = np.full(j.size, r[0]) if uniform else _node_radii(r)[j]
+            parts.append((np.full(j.size, PLANE), kk.astype(np.int64), nodes, coef, nrm,
+                          gaps[jj, kk], tributary[j], x[j] - rj[:, None] * nrm, j))
+    # capsules: segments against axes, all capsules in one call
+    C = scene_.capsules
+    if C.shape[0] and first < n:
+        e = np.arange(first - 1 if scene_.clamp_arc <= 0.0 else first, n)
+        e = e[e >= 0]
+        dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], C)
+        gaps = dists - r[e][None, :] - C[:, 6:7]
+        if gaps.size:
+            low = float(np.min(gaps))
+            min_gap = min(min_gap, low)
+            if low < limit:
+                kk, ii = np.nonzero(gaps < limit)
+                ee, ss, tt = e[ii], ss_[kk, ii], ts_[kk, ii]
+                cap = C[kk]
                 p = x[ee] + ss[:, None] * (x[ee + 1] - x[ee])
-                q = cap[:3] + tt[:, None] * (cap[3:6] - cap[:3])
-                nrm = unit_normals(p - q, dist[sel], _fallback(x[ee + 1] - x[ee]))
+                q = cap[:, :3] + tt[:, None] * (cap[:, 3:6] - cap[:, :3])
+                nrm = unit_normals(p - q, dists[kk, ii], _fallback(x[ee + 1] - x[ee]))
                 nodes = np.stack([ee, ee + 1, ee, ee], axis=1)
                 coef = np.stack([1.0 - ss, ss, 0.0 * ss, 0.0 * ss], axis=1)
-                parts.append((np.full(ee.size, CAPSULE), np.full(ee.size, k), nodes, coef, nrm,
-                              gap[sel], h[ee], p - r[ee, None] * nrm, ee))
+                parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
+                              nrm, gaps[kk, ii], h[ee], p - r[ee, None] * nrm, ee))
     # self
     if scene_.self_contact and n >= 3:
+        self_low = limit
+    if scene_.self_contact and n >= 3 and not _straight_enough(x, h, r, dhat, limit):
         pad = 2.0 * r + limit
         exclude = 2.0 * r + 0.5 * dhat  # neighbours along the rod: their sum is 2 (r_i + r_j) + d̂
+        if s_node is None:
+            s_node = _node_arc(h)
         s_mid = 0.5 * (s_node[:-1] + s_node[1:])
         pairs = self_pairs(x, h, pad, s_mid, exclude)
         if pairs.shape[0]:
@@ -189,13 +236,46 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 coef = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
                               0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
+    bound = min(min_gap, self_low)
     if not parts:
-        z = np.zeros(0)
-        return Contacts(z.astype(np.int64), z.astype(np.int64), np.zeros((0, 4), np.int64),
-                        np.zeros((0, 4)), np.zeros((0, 3)), z, z, np.zeros((0, 3)),
-                        z.astype(np.int64), min_gap)
+        out = empty(min_gap)
+        out.bound = bound
+        return out
     cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
-    return Contacts(*cols, min_gap=min_gap)
+    return Contacts(*cols, min_gap=min_gap, bound=bound)
+
+
+def empty(min_gap: float) -> Contacts:
+    """No pair, the smallest gap ``min_gap`` (m)."""
+    z = np.zeros(0)
+    zi = z.astype(np.int64)
+    return Contacts(zi, zi, np.zeros((0, 4), np.int64), np.zeros((0, 4)), np.zeros((0, 3)), z,
+                    z, np.zeros((0, 3)), zi, min_gap)
+
+
+def carried_bound(prev: Contacts | None, key, x_old, x_new, r_max: float) -> float | None:
+    """A lower bound on every gap at ``x_new`` from ``prev``'s bound at ``x_old`` (same
+    parameters ``key``, same nodes): no gap closes faster than twice the largest node move
+    (both ends of a pair moving toward each other) plus twice the growth of the radius.
+    None when there is nothing to carry over."""
+    if prev is None or prev.key is not key or x_old is None or x_old.shape != x_new.shape \
+            or not math.isfinite(prev.bound):
+        return None
+    move = math.sqrt(3.0) * float(np.max(np.abs(x_new - x_old)))  # ≥ the largest node move
+    return prev.bound - 2.0 * move - 2.0 * max(0.0, r_max - prev.r_max)
+
+
+def _straight_enough(x, h, r, dhat, limit) -> bool:
+    """No self pair can be within ``limit``: every element's direction is within acos(c) of
+    the base-to-tip chord, so points an arc length s apart are at least c s apart, and pairs
+    that are not neighbours are at least 2 (r_i + r_j) + d̂ apart in arc length (the nearly
+    straight shoot skips the broad phase)."""
+    chord = x[-1] - x[0]
+    size = float(np.linalg.norm(chord))
+    if not size > 0.0:
+        return False
+    c = float(np.min(((x[1:] - x[:-1]) @ (chord / size)) / h))
+    return c > 0.0 and c * (4.0 * float(np.min(r)) + dhat) > 2.0 * float(np.max(r)) + limit
 
 
 def pair_gaps(scene_: Scene, x: np.ndarray, kind, element, other):
@@ -517,11 +597,12 @@ def report(info: SolveInfo, c: Contacts) -> SolveInfo:
     contact force (N) of ``c``."""
     import dataclasses
 
+    if not c.count:
+        return dataclasses.replace(info, contacts=0, min_gap=float(c.min_gap),
+                                   max_contact_force=0.0, contact_force=(0.0, 0.0, 0.0))
     force = c.force if c.force is not None else np.zeros(c.count)
-    total = np.zeros(3)
-    if c.count:
-        ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
-        total = (force[ext, None] * c.normal[ext]).sum(axis=0)
+    ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
+    total = (force[ext, None] * c.normal[ext]).sum(axis=0)
     return dataclasses.replace(info, contacts=c.count, min_gap=float(c.min_gap),
-                               max_contact_force=float(np.max(force)) if c.count else 0.0,
+                               max_contact_force=float(np.max(force)),
                                contact_force=tuple(float(v) for v in total))

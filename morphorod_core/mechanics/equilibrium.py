@@ -37,6 +37,7 @@ from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 
 _BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
 _EXTRAPOLATION_TURN = 0.2  # rad: a frame turning more than this in a step is not extrapolated
+_CLEARANCE = 4.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
 
@@ -93,21 +94,38 @@ def equilibrate_with_contact(params, state, t1: float, h, u_rest, K, loads, radi
                 scene, state.positions, state.h, x_warm):
             fallback = warm
     rod, info, found = settle(params, scene, candidate, info, fallback, state.positions,
-                              state.h, h, u_rest, K, loads)
+                              state.h, h, u_rest, K, loads, state.contacts)
     return rod, info, snapped, found
 
 
-def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, K, loads):
+def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, K, loads,
+           prev=None):
     """(RodState, SolveInfo, Contacts): ``candidate`` (a contact-free equilibrium, or None) if
     every gap there exceeds the barrier's reach (B = 0, so it is an equilibrium of E + B too)
-    and no tube can have passed through another since ``x_prev`` (:func:`may_have_crossed`);
-    else the minimum of E + B (contact.minimize) from ``candidate`` if it is less than half a
-    radius inside anything (much nearer the solution than the last state: the barrier's Taylor
-    continuation pushes it out to the side it came from), else from ``fallback``. Raises SolverError, also if a gap ends below −1 % of the radius."""
+    and no tube can have passed through another since ``x_prev``; else the minimum of E + B
+    (contact.minimize) from ``candidate`` if it is less than half a radius inside anything
+    (much nearer the solution than the last state: the barrier's Taylor continuation pushes
+    it out to the side it came from), else from ``fallback``. Raises SolverError, also if a
+    gap ends below −1 % of the radius.
+
+    Cheap while far from everything: a search reaching ``_CLEARANCE`` radii beyond the reach
+    gives a lower bound on every gap, carried over the following steps less twice each step's
+    largest node move (contact.carried_bound); while it exceeds the reach nothing can be
+    within it or have crossed, and the step does no search (``min_gap`` then reports the
+    bound)."""
     start = fallback
     if candidate is not None:
-        x = centerline(candidate.quaternions, h)
-        found = contact.find(scene, x, h)
+        x = centerline(candidate.quaternions, h, frames=candidate.frames)
+        r_max = float(np.max(scene.radii))
+        bound = contact.carried_bound(prev, params, x_prev, x, r_max)
+        if bound is not None and bound > scene.reach:
+            found = contact.empty(bound)
+            found.bound, found.key, found.r_max = bound, params, r_max
+            return candidate, contact.report(info, found), found
+        margin = _CLEARANCE * r_max
+        wide = contact.find(scene, x, h, slack=margin)
+        found = wide.within(scene.reach)
+        found.key, found.r_max = params, r_max  # (found.bound: wide's, every gap above it)
         crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
         if found.count == 0 and not crossed:
             return candidate, contact.report(info, found), found
