@@ -37,7 +37,7 @@ from .equilibrium import extrapolate, extrapolate_quadratic, max_turn
 from .phototropism import lamp_stimulus
 from .relax import banded_hessian, energy_gradient
 from .rod import (NOT_CONVERGED, OK, SINGULAR, band_jacobian, band_lu, band_solve, centerline,
-                  newton, numba, residual)
+                  newton, numba, positions_from_frames, residual)
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     from numba.core import event as _numba_event
 except ImportError:  # pragma: no cover
@@ -47,7 +47,8 @@ from .statoliths import relax_statoliths_lagrange
 __all__ = ["ENABLED", "load", "OK", "NOT_CONVERGED", "SINGULAR", "residual", "band_jacobian",
            "band_lu", "band_solve", "newton", "centerline", "extrapolate", "extrapolate_quadratic",
            "max_turn", "relax_statoliths_lagrange", "lamp_stimulus", "energy_gradient",
-           "banded_hessian", "segment_segment", "capsule_distances"]
+           "banded_hessian", "segment_segment", "capsule_distances",
+           "positions_from_frames"]
 
 #: the compiled kernels are used (numba importable and not disabled by MORPHOROD_KERNELS=numpy);
 #: during a first start's background compile a :class:`_Background`, false until it is done
@@ -226,6 +227,7 @@ def _call_each() -> None:
     Rm = np.zeros((n, 3, 3))
     Rm[:] = np.eye(3)
     centerline(phi, Rm, h, np.zeros(3))
+    positions_from_frames(q, h, np.zeros(3))
     extrapolate(q, q, m, m, 1.0)
     extrapolate_quadratic(q, q, q, m, m, m, 1.0, 1.0, 1.0, 0.2)
     max_turn(q, q)

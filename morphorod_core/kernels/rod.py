@@ -588,3 +588,31 @@ def centerline(phi, Rm, h, base):
         p[e + 1, 1] = a1 + base[1]
         p[e + 1, 2] = a2 + base[2]
     return p
+
+
+@_jit
+def positions_from_frames(q, h, base):
+    """rod.centerline from the node quaternions directly (element frames computed on the
+    fly: φ = log(q_e⁻¹ q_{e+1}), R_mid = R(q_e exp(φ/2))), for the contact solve's many trial
+    evaluations."""
+    n = h.shape[0]
+    p = np.empty((n + 1, 3))
+    p[0, 0], p[0, 1], p[0, 2] = base[0], base[1], base[2]
+    a0 = a1 = a2 = 0.0
+    for e in range(n):
+        qa = (q[e, 0], q[e, 1], q[e, 2], q[e, 3])
+        qb = (q[e + 1, 0], q[e + 1, 1], q[e + 1, 2], q[e + 1, 3])
+        p0, p1, p2 = _t_qlog(_t_qmul((-qa[0], -qa[1], -qa[2], qa[3]), qb))
+        R = _t_qmat(_t_qmul(qa, _t_qexp(0.5 * p0, 0.5 * p1, 0.5 * p2)))
+        theta2, w2, _ = _chord_coefficients(p0, p1, p2)
+        c0 = w2 * p0 * p2
+        c1 = w2 * p1 * p2
+        c2 = w2 * p2 * p2 + (1.0 - w2 * theta2)
+        he = h[e]
+        a0 += he * (R[0] * c0 + R[1] * c1 + R[2] * c2)
+        a1 += he * (R[3] * c0 + R[4] * c1 + R[5] * c2)
+        a2 += he * (R[6] * c0 + R[7] * c1 + R[8] * c2)
+        p[e + 1, 0] = a0 + base[0]
+        p[e + 1, 1] = a1 + base[1]
+        p[e + 1, 2] = a2 + base[2]
+    return p

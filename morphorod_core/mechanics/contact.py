@@ -123,6 +123,7 @@ class Contacts:
     bound: float = -math.inf  # a lower bound on every gap at these positions (m)
     key: object = None  # the parameters the bound was found for
     r_max: float = 0.0  # the largest radius then (m)
+    searched: float = 0.0  # every pair with a gap below this is listed (m)
 
     def within(self, limit: float) -> "Contacts":
         """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
@@ -131,7 +132,8 @@ class Contacts:
             return self
         return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
                         self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
-                        self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max)
+                        self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max,
+                        min(self.searched, limit))
 
     @property
     def count(self) -> int:
@@ -239,10 +241,10 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     bound = min(min_gap, self_low)
     if not parts:
         out = empty(min_gap)
-        out.bound = bound
+        out.bound, out.searched = bound, limit
         return out
     cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
-    return Contacts(*cols, min_gap=min_gap, bound=bound)
+    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit)
 
 
 def empty(min_gap: float) -> Contacts:
@@ -299,19 +301,24 @@ def pair_gaps(scene_: Scene, x: np.ndarray, kind, element, other):
     return gap, size
 
 
-def may_have_crossed(scene, x_old, h_old, x_new) -> bool:
+def may_have_crossed(scene, x_old, h_old, x_new, near: "Contacts | None" = None) -> bool:
     """A tube may have passed through another (or through a capsule) between positions
     ``x_old`` (element lengths ``h_old``) and ``x_new``, the nodes moving on straight lines: for
     some pair near at the start, the relative motion of its nodes exceeds the gaps at both ends
     plus the diameters (one centreline must cross the other tube). Planes cannot be crossed
-    unseen: a node beyond one has a negative gap."""
+    unseen: a node beyond one has a negative gap. ``near``: the pairs at ``x_old`` found
+    within some reach, reused while twice the largest move is below it (a pair further
+    apart cannot cross)."""
     if x_old is None or x_old.shape != x_new.shape:
         return False
     disp = x_new - x_old
     move = float(np.max(np.linalg.norm(disp, axis=1)))
     if move <= float(np.min(scene.radii)):  # relative motion ≤ 2 r: less than any crossing
         return False
-    old = find(scene, x_old, h_old, slack=2.0 * move)
+    if near is not None and 2.0 * move < near.searched:
+        old = near
+    else:
+        old = find(scene, x_old, h_old, slack=2.0 * move)
     keep = old.kind != PLANE
     if not np.any(keep):
         return False
@@ -411,6 +418,14 @@ def forces_mid(G: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solve
+def positions(q: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Node positions of frames ``q`` (rod.centerline; one compiled pass when kernels are on)."""
+    if kernels.ENABLED:
+        return kernels.positions_from_frames(np.ascontiguousarray(q, float),
+                                             np.ascontiguousarray(h, float), np.zeros(3))
+    return centerline(q, h)
+
+
 class _Problem:
     """E + B at node rotations for fixed h, u*, K and loads; evaluations cached by iterate."""
 
@@ -419,14 +434,17 @@ class _Problem:
         self.dhat = scene_.reach
         self.kappa = stiffness(h, K, loads, self.dhat)
         self.n_grav = contact_force_mid(h, loads)
+        self.margin = 4.0 * float(np.max(scene_.radii))
 
     def evaluate(self, q):
-        """(total energy, positions, contacts, barrier b′ weights)"""
-        x = centerline(q, self.h)
-        c = find(self.scene, x, self.h)
+        """(total energy, positions, contacts within d̂, barrier b′ and b″, the pairs within
+        a few radii more for the next step's crossing check)"""
+        x = positions(q, self.h)
+        near = find(self.scene, x, self.h, slack=self.margin)
+        c = near.within(self.dhat)
         e_rod = relax.energy_gradient(q, self.h, self.u_rest, self.K, self.loads)[0]
         b, b1, b2 = barrier(c.gap, self.dhat)
-        return e_rod + self.kappa * float(np.sum(c.weight * b)), x, c, (b1, b2)
+        return e_rod + self.kappa * float(np.sum(c.weight * b)), x, c, (b1, b2), near
 
     def gradient(self, q, c, b1):
         """(g (N+1, 3) of E + B in δ, n_total (N, 3) with the contact forces, G)"""
@@ -506,7 +524,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
     gtol = tol * m_ref
     scale = relax.stiffness_scale(h, K)
     q = start.quaternions.copy()
-    e, x, c, (b1, b2) = prob.evaluate(q)
+    e, x, c, (b1, b2), near = prob.evaluate(q)
     g, n_total, _ = prob.gradient(q, c, b1)
     mu = 1e-8 * scale
     norm = float(np.max(np.abs(g)))
@@ -541,11 +559,11 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             for _ in range(12):
                 q_t = quat_mul(q, quat_exp(alpha * dv))
                 q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
-                x_t = centerline(q_t, h)
-                if may_have_crossed(scene_, x, h, x_t):  # no tube jumps through another
+                x_t = positions(q_t, h)
+                if may_have_crossed(scene_, x, h, x_t, near):  # no tube jumps through another
                     alpha *= 0.5
                     continue
-                e_t, x_t, c_t, (b1_t, b2_t) = prob.evaluate(q_t)
+                e_t, x_t, c_t, (b1_t, b2_t), near_t = prob.evaluate(q_t)
                 if e_t <= e + 1e-4 * alpha * slope:
                     accepted = True
                     break
@@ -559,7 +577,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         # (dᵀ(H + μ)d = −gᵀd gives the model's curvature without a product with H)
         predicted = -alpha * slope - 0.5 * alpha * alpha * (-slope - mu * float(d @ d))
         ratio = (e - e_t) / predicted if predicted > 0.0 else 0.0
-        q, e, x, c, b1, b2 = q_t, e_t, x_t, c_t, b1_t, b2_t
+        q, e, x, c, b1, b2, near = q_t, e_t, x_t, c_t, b1_t, b2_t, near_t
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
         if _TRACE:
