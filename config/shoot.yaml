@@ -95,6 +95,8 @@
       capsules: []
       # rigid walls: 6 numbers each, a point (x, y, z) and the normal (nx, ny, nz) pointing out of the solid into free space (§12) [m]; list of at most 96 numbers in [-100, 100]
       planes: []
+      # Coulomb friction coefficient μ between the shoot and what it touches (itself included), lagged by one step and regularized below a slip of 0.1 d̂ per step; 0 = frictionless (§12); [0, 10]
+      friction: 0.0
       # reach d̂ of the contact barrier as a fraction of the stem radius: the barrier acts on gaps below d̂ and grows without bound as a gap closes (§12); [0.01, 1]
       reach: 0.2
     gravitropism:

@@ -350,6 +350,9 @@ PARAMETERS: tuple[Spec, ...] = (
     Spec("contact.planes", (), "m", "rigid walls: 6 numbers each, a point (x, y, z) and the "
          "normal (nx, ny, nz) pointing out of the solid into free space (§12)", kind=FLOATS,
          low=-100.0, high=100.0, size=6 * 16),
+    Spec("contact.friction", 0.0, "-", "Coulomb friction coefficient μ between the shoot and "
+         "what it touches (itself included), lagged by one step and regularized below a slip "
+         "of 0.1 d̂ per step; 0 = frictionless (§12)", low=0.0, high=10.0),
     Spec("contact.reach", 0.2, "-", "reach d̂ of the contact barrier as a fraction of the stem "
          "radius: the barrier acts on gaps below d̂ and grows without bound as a gap closes "
          "(§12)", low=0.01, high=1.0),

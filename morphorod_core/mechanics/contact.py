@@ -124,6 +124,7 @@ class Contacts:
     key: object = None  # the parameters the bound was found for
     r_max: float = 0.0  # the largest radius then (m)
     searched: float = 0.0  # every pair with a gap below this is listed (m)
+    mesh: object = None  # the node set (σ array) the indices refer to, for lagged friction
 
     def within(self, limit: float) -> "Contacts":
         """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
@@ -133,7 +134,7 @@ class Contacts:
         return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
                         self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
                         self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max,
-                        min(self.searched, limit))
+                        min(self.searched, limit), self.mesh)
 
     @property
     def count(self) -> int:
@@ -418,6 +419,56 @@ def forces_mid(G: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solve
+@dataclass
+class Friction:
+    """Lagged regularized Coulomb friction (§12), per contact of the last equilibrium: its
+    nodes and coefficients (f, 4), tangent basis (f, 2, 3), normal force λ (f,) in N, where
+    the contact point was in the tangent plane (f, 2), the coefficient μ and the slip ε (m)
+    below which friction is a stiff spring instead of a constant force."""
+
+    nodes: np.ndarray
+    coef: np.ndarray
+    tangents: np.ndarray
+    lam: np.ndarray
+    origin: np.ndarray
+    mu: float
+    slip: float
+
+    def slips(self, x: np.ndarray) -> np.ndarray:
+        """Tangential displacement u (f, 2) of each contact point since the last equilibrium."""
+        p = np.einsum("fk,fkj->fj", self.coef, x[self.nodes])
+        return np.einsum("fij,fj->fi", self.tangents, p) - self.origin
+
+
+def lagged_friction(prev: "Contacts | None", x_old, mesh, mu: float, slip: float):
+    """:class:`Friction` from the last equilibrium's contacts ``prev`` at positions ``x_old``
+    on the node set ``mesh`` (None when frictionless, nothing touched, or the mesh changed
+    since: a refined or coarsened step slips freely once)."""
+    if not mu > 0.0 or prev is None or prev.count == 0 or prev.force is None or x_old is None \
+            or prev.mesh is not mesh or int(np.max(prev.nodes)) >= x_old.shape[0]:
+        return None
+    keep = prev.force > 0.0
+    if not np.any(keep):
+        return None
+    n = prev.normal[keep]
+    t1 = _fallback(n)  # any unit vector ⊥ n, then n × t1
+    t2 = np.cross(n, t1)
+    T = np.stack([t1, t2], axis=1)
+    nodes, coef = prev.nodes[keep], prev.coef[keep]
+    p = np.einsum("fk,fkj->fj", coef, x_old[nodes])
+    return Friction(nodes, coef, T, prev.force[keep].copy(), np.einsum("fij,fj->fi", T, p),
+                    float(mu), float(slip))
+
+
+def _f0(y: np.ndarray, eps: float):
+    """IPC's smoothed |u| (m) and f0′/y, f0′ (−): C¹, f0′ = 1 beyond ε (sliding)."""
+    small = y < eps
+    f0 = np.where(small, -y**3 / (3.0 * eps * eps) + y * y / eps + eps / 3.0, y)
+    f1 = np.where(small, -y * y / (eps * eps) + 2.0 * y / eps, 1.0)
+    f1_over_y = np.where(small, -y / (eps * eps) + 2.0 / eps, 1.0 / np.maximum(y, 1e-300))
+    return f0, f1_over_y, f1
+
+
 def positions(q: np.ndarray, h: np.ndarray) -> np.ndarray:
     """Node positions of frames ``q`` (rod.centerline; one compiled pass when kernels are on)."""
     if kernels.ENABLED:
@@ -429,8 +480,9 @@ def positions(q: np.ndarray, h: np.ndarray) -> np.ndarray:
 class _Problem:
     """E + B at node rotations for fixed h, u*, K and loads; evaluations cached by iterate."""
 
-    def __init__(self, scene_, h, u_rest, K, loads):
+    def __init__(self, scene_, h, u_rest, K, loads, friction=None):
         self.scene, self.h, self.u_rest, self.K, self.loads = scene_, h, u_rest, K, loads
+        self.friction = friction
         self.dhat = scene_.reach
         self.kappa = stiffness(h, K, loads, self.dhat)
         self.n_grav = contact_force_mid(h, loads)
@@ -444,11 +496,40 @@ class _Problem:
         c = near.within(self.dhat)
         e_rod = relax.energy_gradient(q, self.h, self.u_rest, self.K, self.loads)[0]
         b, b1, b2 = barrier(c.gap, self.dhat)
-        return e_rod + self.kappa * float(np.sum(c.weight * b)), x, c, (b1, b2), near
+        e = e_rod + self.kappa * float(np.sum(c.weight * b))
+        fr = self.friction
+        if fr is not None:
+            f0 = _f0(np.linalg.norm(fr.slips(x), axis=1), fr.slip)[0]
+            e += fr.mu * float(np.sum(fr.lam * f0))
+        return e, x, c, (b1, b2), near
+
+    def friction_terms(self, x):
+        """(node gradient (N+1, 3) of the friction potential, low-rank rows (2f, 3N+3) before
+        the pull-back as node vectors (2f, N+1, 3) with their weights (2f,))."""
+        fr = self.friction
+        u = fr.slips(x)
+        y = np.linalg.norm(u, axis=1)
+        _, f1y, _ = _f0(y, fr.slip)
+        scale = fr.mu * fr.lam * f1y  # ∂D/∂u = μ λ f0′(y) u / y
+        force_t = np.einsum("fi,fij->fj", scale[:, None] * u, fr.tangents)  # world (f, 3)
+        G = np.zeros((x.shape[0], 3))
+        np.add.at(G, fr.nodes.reshape(-1),
+                  (fr.coef[:, :, None] * force_t[:, None, :]).reshape(-1, 3))
+        f = fr.nodes.shape[0]
+        W = np.zeros((2 * f, x.shape[0], 3))
+        rows = np.repeat(np.arange(2 * f), 4)
+        for k in range(2):
+            vec = fr.coef[:, :, None] * fr.tangents[:, k][:, None, :]
+            np.add.at(W, (np.repeat(np.arange(k * f, (k + 1) * f), 4),
+                          fr.nodes.reshape(-1)), vec.reshape(-1, 3))
+        del rows
+        return G, W, np.concatenate([scale, scale])
 
     def gradient(self, q, c, b1):
         """(g (N+1, 3) of E + B in δ, n_total (N, 3) with the contact forces, G)"""
         G = node_gradients(c, q.shape[0], self.kappa * c.weight * b1)
+        if self.friction is not None:
+            G = G + self.friction_terms(positions(q, self.h))[0]
         n_total = self.n_grav + forces_mid(G)
         args = (np.ascontiguousarray(q), np.ascontiguousarray(self.h, float),
                 np.ascontiguousarray(self.u_rest, float), np.ascontiguousarray(self.K, float),
@@ -509,15 +590,16 @@ def _solve(band, mu, g, V):
 
 
 def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
-             max_iter=300):
+             max_iter=300, friction: Friction | None = None):
     """The equilibrium with contact (§12) reached from ``start``: damped Newton on E + B in
     the node rotations (banded Hessian with the contact forces as loads, plus the Gauss–Newton
     low-rank barrier term), each step shortened until no tube can have passed through another
     (:func:`may_have_crossed`) and E + B decreases (Armijo). Converged when the
-    largest moment imbalance is below ``tol`` × K/ℓ. Returns (RodState, SolveInfo, Contacts
-    with forces). Raises SolverError."""
+    largest moment imbalance is below ``tol`` × K/ℓ. ``friction``: the lagged friction
+    potential of the last equilibrium's contacts (:func:`lagged_friction`), or None
+    (frictionless). Returns (RodState, SolveInfo, Contacts with forces). Raises SolverError."""
     t_start = time.perf_counter()
-    prob = _Problem(scene_, h, u_rest, K, loads)
+    prob = _Problem(scene_, h, u_rest, K, loads, friction)
     n = h.shape[0]
     length = float(np.sum(h))
     m_ref = float(np.min(K[:, 0])) / length
@@ -533,16 +615,20 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         if norm < gtol:
             break
         band = prob.hessian_band(q, n_total)
-        if c.count:
+        V = np.zeros((0, 3 * n))
+        if c.count or friction is not None:
             Dl, Dr = chord_derivatives(q, h)
+        if c.count:
             W = np.zeros((c.count, n + 1, 3))
             rows = np.repeat(np.arange(c.count), 4)
             np.add.at(W, (rows, c.nodes.reshape(-1)),
                       (c.coef[:, :, None] * c.normal[:, None, :]).reshape(-1, 3))
             U = pullback(W, Dl, Dr)[:, 1:, :].reshape(c.count, -1)
             V = np.sqrt(prob.kappa * c.weight * np.maximum(b2, 0.0))[:, None] * U
-        else:
-            V = np.zeros((0, 3 * n))
+        if friction is not None:  # μ λ f0′/y T Tᵀ per contact: the PSD part, as IPC's
+            _, Wf, wf = prob.friction_terms(x)
+            Uf = pullback(Wf, Dl, Dr)[:, 1:, :].reshape(Wf.shape[0], -1)
+            V = np.vstack([V, np.sqrt(wf)[:, None] * Uf])
         accepted = False
         while mu < 1e12 * scale:
             d = _solve(band, mu, g, V)
@@ -594,7 +680,12 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                           norm / m_ref)
     c.force = -prob.kappa * c.weight * b1
     rod = RodState(q, moments_for(q, h, n_total))
-    info = report(SolveInfo(it, norm / m_ref, True, time.perf_counter() - t_start), c)
+    tangential = np.zeros(3)
+    if friction is not None:  # the friction on the shoot from obstacles (self pairs cancel)
+        G_f = prob.friction_terms(x)[0]
+        tangential = -G_f.sum(axis=0)
+    info = report(SolveInfo(it, norm / m_ref, True, time.perf_counter() - t_start), c,
+                  tangential)
     return rod, info, c
 
 
@@ -610,17 +701,19 @@ def moments_for(q: np.ndarray, h: np.ndarray, n_mid: np.ndarray) -> np.ndarray:
     return m
 
 
-def report(info: SolveInfo, c: Contacts) -> SolveInfo:
+def report(info: SolveInfo, c: Contacts, tangential=None) -> SolveInfo:
     """``info`` with the contact count, the smallest gap (m) and the largest and total
-    contact force (N) of ``c``."""
+    contact force (N) of ``c`` (plus the total friction force ``tangential``, N, if any)."""
     import dataclasses
 
-    if not c.count:
+    if not c.count and tangential is None:
         return dataclasses.replace(info, contacts=0, min_gap=float(c.min_gap),
                                    max_contact_force=0.0, contact_force=(0.0, 0.0, 0.0))
     force = c.force if c.force is not None else np.zeros(c.count)
     ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
     total = (force[ext, None] * c.normal[ext]).sum(axis=0)
+    if tangential is not None:
+        total = total + tangential
     return dataclasses.replace(info, contacts=c.count, min_gap=float(c.min_gap),
-                               max_contact_force=float(np.max(force)),
+                               max_contact_force=float(np.max(force)) if c.count else 0.0,
                                contact_force=tuple(float(v) for v in total))

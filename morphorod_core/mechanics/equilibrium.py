@@ -37,6 +37,7 @@ from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 
 _BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
 _EXTRAPOLATION_TURN = 0.2  # rad: a frame turning more than this in a step is not extrapolated
+_SLIP = 0.1  # the friction's slip ε as a fraction of the barrier's reach (§12)
 _CLEARANCE = 4.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
@@ -94,19 +95,21 @@ def equilibrate_with_contact(params, state, t1: float, h, u_rest, K, loads, radi
                 scene, state.positions, state.h, x_warm):
             fallback = warm
     rod, info, found = settle(params, scene, candidate, info, fallback, state.positions,
-                              state.h, h, u_rest, K, loads, state.contacts)
+                              state.h, h, u_rest, K, loads, state.contacts, state.sigma)
+    found.mesh = state.sigma
     return rod, info, snapped, found
 
 
 def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, K, loads,
-           prev=None):
+           prev=None, mesh=None):
     """(RodState, SolveInfo, Contacts): ``candidate`` (a contact-free equilibrium, or None) if
     every gap there exceeds the barrier's reach (B = 0, so it is an equilibrium of E + B too)
     and no tube can have passed through another since ``x_prev``; else the minimum of E + B
     (contact.minimize) from ``candidate`` if it is less than half a radius inside anything
     (much nearer the solution than the last state: the barrier's Taylor continuation pushes
     it out to the side it came from), else from ``fallback``. Raises SolverError, also if a
-    gap ends below −1 % of the radius.
+    gap ends below −1 % of the radius. With ``contact.friction`` on, the last equilibrium's
+    contacts ``prev`` (on node set ``mesh``) hold the shoot by lagged friction (§12).
 
     Cheap while far from everything: a search reaching ``_CLEARANCE`` radii beyond the reach
     gives a lower bound on every gap, carried over the following steps less twice each step's
@@ -131,8 +134,10 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
             return candidate, contact.report(info, found), found
         if not crossed and found.min_gap > -0.5 * float(np.min(scene.radii)):
             start = candidate  # a hair inside: the barrier's Taylor continuation pushes it out
+    friction = contact.lagged_friction(prev, x_prev, mesh, params["contact.friction"],
+                                       _SLIP * scene.reach)
     rod, info, found = contact.minimize(start, scene, h, u_rest, K, loads,
-                                        tol=params["solver.energy_tolerance"])
+                                        tol=params["solver.energy_tolerance"], friction=friction)
     check_penetration(scene, found)
     return rod, info, found
 
