@@ -167,7 +167,7 @@ def clear_start(params, scene, rod, h) -> None:
             what = scene.names[offset + int(found.other[i])]
         raise ValueError(f"{what} overlaps the stem by {-found.gap[i]:.3g} m at arc length "
                          f"{s:.4g} m (position {np.round(found.point[i], 6).tolist()}): an "
-                         "obstacle may not start inside the shoot")
+                         "obstacle may not be inside the shoot")
 
 
 # ----------------------------------------------------------------------------- the rungs
