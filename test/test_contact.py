@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from morphorod_core import kernels
 from morphorod_core.errors import StateFileError
 from morphorod_core.mechanics import contact
 from morphorod_core.parameters import ShootParams
@@ -162,11 +163,11 @@ def _hook_rest(S):
     return u
 
 
-def _hook(ground=True, self_contact=True, n=60):
+def _hook(ground=True, self_contact=True, n=60, friction=0.0):
     """The hook, its hanging end to be pushed through the stem by a tip force toward −x."""
     p = _params(1e-4, _HOOK_R, _HOOK_L, (0.0, 0.0, 1.0),
                 **{"contact.reach": 0.2, "contact.ground": ground,
-                   "contact.self": self_contact})
+                   "contact.self": self_contact, "contact.friction": friction})
     return Shoot(p, n_elements=n, rest_curvature=_hook_rest)
 
 
@@ -391,12 +392,16 @@ def test_a_rod_lying_on_the_ground_is_carried_by_it_but_for_the_clamps_share():
     assert 0.0 < share and abs(share / share_ref - 1.0) < 0.3, msg
 
 
-def test_a_saved_state_in_contact_loads_with_its_contacts_and_continues_bit_for_bit(tmp_path):
+@pytest.mark.parametrize("friction", [0.0, 0.5])
+def test_a_saved_state_in_contact_loads_with_its_contacts_and_continues_bit_for_bit(
+        tmp_path, friction):
     """Saved while the hook's end rests on its stem (and nothing touches the ground): the
     loaded shoot reports the same contacts and forces, and its next steps are the original's
     to the bit (the count of contacts decides the step's path: the barrier minimization from
-    the warm start, not the contact-free ladder first)."""
-    shoot = _hook()
+    the warm start, not the contact-free ladder first; with friction, the contacts hold the
+    shoot in the next step by lagged friction)."""
+    kernels.load(wait=True)  # one code path throughout (numba, else numpy), not a switch midway
+    shoot = _hook(friction=friction)
     for _ in _push(shoot, 14):
         pass
     assert shoot.last_solve.contacts > 0

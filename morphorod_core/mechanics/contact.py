@@ -40,6 +40,7 @@ from .rotations import quat_exp, quat_mul, skew
 
 PLANE, CAPSULE, SELF = 0, 1, 2
 KINDS = ("plane", "capsule", "self")
+_TRACE = False
 _EPS = 1e-3  # d_ε / d̂: where the barrier continues as its Taylor polynomial
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -69,8 +70,21 @@ def enabled(params) -> bool:
                 or params["contact.planes"])
 
 
+_SCENE_CACHE: list = [None, None, None]  # params, radii bytes, Scene (the last one built)
+
+
 def scene(params, radii: np.ndarray) -> Scene:
-    """The :class:`Scene` of the parameters for elements of radii ``radii`` (m)."""
+    """The :class:`Scene` of the parameters for elements of radii ``radii`` (m); the last one
+    is reused while neither changes (parameters are immutable: identity is equality)."""
+    key = np.asarray(radii, float).tobytes()
+    if _SCENE_CACHE[0] is params and _SCENE_CACHE[1] == key:
+        return _SCENE_CACHE[2]
+    built = _build_scene(params, radii)
+    _SCENE_CACHE[:] = [params, key, built]
+    return built
+
+
+def _build_scene(params, radii: np.ndarray) -> Scene:
     planes, names = [], []
     if params["contact.ground"]:
         planes.append([0.0, 0.0, params["contact.ground_height"], 0.0, 0.0, 1.0])
@@ -106,10 +120,33 @@ class Contacts:
     where: np.ndarray
     min_gap: float = math.inf
     force: np.ndarray = field(default=None)  # (k,) normal force (N), after the solve
+    bound: float = -math.inf  # a lower bound on every gap at these positions (m)
+    key: object = None  # the parameters the bound was found for
+    r_max: float = 0.0  # the largest radius then (m)
+    searched: float = 0.0  # every pair with a gap below this is listed (m)
+    mesh: object = None  # the node set (σ array) the indices refer to, for lagged friction
+
+    def within(self, limit: float) -> "Contacts":
+        """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
+        keep = self.gap < limit
+        if np.all(keep):
+            return self
+        return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
+                        self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
+                        self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max,
+                        min(self.searched, limit), self.mesh)
 
     @property
     def count(self) -> int:
         return int(self.gap.shape[0])
+
+
+def _node_radii(r: np.ndarray) -> np.ndarray:
+    """A node's radius (N+1,): the larger of its two elements'."""
+    out = np.empty(r.shape[0] + 1)
+    out[0], out[-1] = r[0], r[-1]
+    out[1:-1] = np.maximum(r[:-1], r[1:])
+    return out
 
 
 def _node_arc(h: np.ndarray) -> np.ndarray:
@@ -119,58 +156,72 @@ def _node_arc(h: np.ndarray) -> np.ndarray:
 def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None,
          slack: float = 0.0) -> Contacts:
     """Pairs of positions ``x`` (N+1, 3) with a gap below ``reach`` (default d̂) + ``slack``
-    (the kernel in ``kernels/contact.py`` gives the same distances)."""
+    (the kernel in ``kernels/contact.py`` gives the same distances). Every plane and capsule
+    is measured at once; per-pair arrays are built only for the pairs that are near."""
     dhat = scene_.reach if reach is None else reach
     limit = dhat + slack
     r = scene_.radii
     n = h.shape[0]
-    s_node = _node_arc(h)
-    free_node = s_node > scene_.clamp_arc
-    free_elem = s_node[:-1] >= scene_.clamp_arc
-    r_node = np.empty(n + 1)
-    r_node[0], r_node[-1] = r[0], r[-1]
-    r_node[1:-1] = np.maximum(r[:-1], r[1:])
-    tributary = np.zeros(n + 1)
-    tributary[:-1] += 0.5 * h
-    tributary[1:] += 0.5 * h
+    s_node = None
     parts, min_gap = [], math.inf
-    # planes: node heights
-    for k, plane in enumerate(scene_.planes):
-        gap = (x - plane[:3]) @ plane[3:] - r_node
-        gap = np.where(free_node, gap, math.inf)
-        min_gap = min(min_gap, float(np.min(gap)))
-        j = np.flatnonzero(gap < limit)
-        if j.size:
-            nrm = np.broadcast_to(plane[3:], (j.size, 3))
+    self_low = math.inf  # lower bound on the self gaps (limit where the search stops)
+    first = 1  # the first node (and element) off the clamp's 2 r0
+    if scene_.clamp_arc > 0.0:
+        s_node = _node_arc(h)
+        first = max(1, int(np.searchsorted(s_node, scene_.clamp_arc, side="right")))
+    uniform = r[0] == r[-1] and float(np.ptp(r)) == 0.0
+    # planes: node heights, all planes in one product
+    P = scene_.planes
+    if P.shape[0] and first <= n:
+        xs = x[first:]
+        r_node = r[0] if uniform else _node_radii(r)[first:, None]
+        gaps = xs @ P[:, 3:].T - np.einsum("ij,ij->i", P[:, :3], P[:, 3:]) - r_node
+        min_gap = min(min_gap, float(np.min(gaps)))
+        if min_gap < limit:
+            jj, kk = np.nonzero(gaps < limit)
+            j = jj + first
+            if s_node is None:
+                s_node = _node_arc(h)
+            tributary = np.zeros(n + 1)
+            tributary[:-1] += 0.5 * h
+            tributary[1:] += 0.5 * h
+            nrm = P[kk, 3:]
             nodes = np.zeros((j.size, 4), dtype=np.int64)
             nodes[:, 0] = j
             coef = np.zeros((j.size, 4))
             coef[:, 0] = 1.0
-            parts.append((np.full(j.size, PLANE), np.full(j.size, k), nodes, coef, nrm,
-                          gap[j], tributary[j], x[j] - r_node[j, None] * nrm, j))
-    # capsules: segment against axis
-    if scene_.capsules.shape[0]:
-        e = np.flatnonzero(free_elem)
-        dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], scene_.capsules)
-        for k, cap in enumerate(scene_.capsules):
-            dist, s, t = dists[k], ss_[k], ts_[k]
-            gap = dist - r[e] - cap[6]
-            if gap.size:
-                min_gap = min(min_gap, float(np.min(gap)))
-            sel = gap < limit
-            if np.any(sel):
-                ee, ss, tt = e[sel], s[sel], t[sel]
+            rj = np.full(j.size, r[0]) if uniform else _node_radii(r)[j]
+            parts.append((np.full(j.size, PLANE), kk.astype(np.int64), nodes, coef, nrm,
+                          gaps[jj, kk], tributary[j], x[j] - rj[:, None] * nrm, j))
+    # capsules: segments against axes, all capsules in one call
+    C = scene_.capsules
+    if C.shape[0] and first < n:
+        e = np.arange(first - 1 if scene_.clamp_arc <= 0.0 else first, n)
+        e = e[e >= 0]
+        dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], C)
+        gaps = dists - r[e][None, :] - C[:, 6:7]
+        if gaps.size:
+            low = float(np.min(gaps))
+            min_gap = min(min_gap, low)
+            if low < limit:
+                kk, ii = np.nonzero(gaps < limit)
+                ee, ss, tt = e[ii], ss_[kk, ii], ts_[kk, ii]
+                cap = C[kk]
                 p = x[ee] + ss[:, None] * (x[ee + 1] - x[ee])
-                q = cap[:3] + tt[:, None] * (cap[3:6] - cap[:3])
-                nrm = unit_normals(p - q, dist[sel], _fallback(x[ee + 1] - x[ee]))
+                q = cap[:, :3] + tt[:, None] * (cap[:, 3:6] - cap[:, :3])
+                nrm = unit_normals(p - q, dists[kk, ii], _fallback(x[ee + 1] - x[ee]))
                 nodes = np.stack([ee, ee + 1, ee, ee], axis=1)
                 coef = np.stack([1.0 - ss, ss, 0.0 * ss, 0.0 * ss], axis=1)
-                parts.append((np.full(ee.size, CAPSULE), np.full(ee.size, k), nodes, coef, nrm,
-                              gap[sel], h[ee], p - r[ee, None] * nrm, ee))
+                parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
+                              nrm, gaps[kk, ii], h[ee], p - r[ee, None] * nrm, ee))
     # self
     if scene_.self_contact and n >= 3:
+        self_low = limit
+    if scene_.self_contact and n >= 3 and not _straight_enough(x, h, r, dhat, limit):
         pad = 2.0 * r + limit
         exclude = 2.0 * r + 0.5 * dhat  # neighbours along the rod: their sum is 2 (r_i + r_j) + d̂
+        if s_node is None:
+            s_node = _node_arc(h)
         s_mid = 0.5 * (s_node[:-1] + s_node[1:])
         pairs = self_pairs(x, h, pad, s_mid, exclude)
         if pairs.shape[0]:
@@ -188,13 +239,46 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 coef = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
                               0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
+    bound = min(min_gap, self_low)
     if not parts:
-        z = np.zeros(0)
-        return Contacts(z.astype(np.int64), z.astype(np.int64), np.zeros((0, 4), np.int64),
-                        np.zeros((0, 4)), np.zeros((0, 3)), z, z, np.zeros((0, 3)),
-                        z.astype(np.int64), min_gap)
+        out = empty(min_gap)
+        out.bound, out.searched = bound, limit
+        return out
     cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
-    return Contacts(*cols, min_gap=min_gap)
+    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit)
+
+
+def empty(min_gap: float) -> Contacts:
+    """No pair, the smallest gap ``min_gap`` (m)."""
+    z = np.zeros(0)
+    zi = z.astype(np.int64)
+    return Contacts(zi, zi, np.zeros((0, 4), np.int64), np.zeros((0, 4)), np.zeros((0, 3)), z,
+                    z, np.zeros((0, 3)), zi, min_gap)
+
+
+def carried_bound(prev: Contacts | None, key, x_old, x_new, r_max: float) -> float | None:
+    """A lower bound on every gap at ``x_new`` from ``prev``'s bound at ``x_old`` (same
+    parameters ``key``, same nodes): no gap closes faster than twice the largest node move
+    (both ends of a pair moving toward each other) plus twice the growth of the radius.
+    None when there is nothing to carry over."""
+    if prev is None or prev.key is not key or x_old is None or x_old.shape != x_new.shape \
+            or not math.isfinite(prev.bound):
+        return None
+    move = math.sqrt(3.0) * float(np.max(np.abs(x_new - x_old)))  # ≥ the largest node move
+    return prev.bound - 2.0 * move - 2.0 * max(0.0, r_max - prev.r_max)
+
+
+def _straight_enough(x, h, r, dhat, limit) -> bool:
+    """No self pair can be within ``limit``: every element's direction is within acos(c) of
+    the base-to-tip chord, so points an arc length s apart are at least c s apart, and pairs
+    that are not neighbours are at least 2 (r_i + r_j) + d̂ apart in arc length (the nearly
+    straight shoot skips the broad phase)."""
+    chord = x[-1] - x[0]
+    size = float(np.linalg.norm(chord))
+    if not size > 0.0:
+        return False
+    c = float(np.min(((x[1:] - x[:-1]) @ (chord / size)) / h))
+    return c > 0.0 and c * (4.0 * float(np.min(r)) + dhat) > 2.0 * float(np.max(r)) + limit
 
 
 def pair_gaps(scene_: Scene, x: np.ndarray, kind, element, other):
@@ -218,19 +302,24 @@ def pair_gaps(scene_: Scene, x: np.ndarray, kind, element, other):
     return gap, size
 
 
-def may_have_crossed(scene, x_old, h_old, x_new) -> bool:
+def may_have_crossed(scene, x_old, h_old, x_new, near: "Contacts | None" = None) -> bool:
     """A tube may have passed through another (or through a capsule) between positions
     ``x_old`` (element lengths ``h_old``) and ``x_new``, the nodes moving on straight lines: for
     some pair near at the start, the relative motion of its nodes exceeds the gaps at both ends
     plus the diameters (one centreline must cross the other tube). Planes cannot be crossed
-    unseen: a node beyond one has a negative gap."""
+    unseen: a node beyond one has a negative gap. ``near``: the pairs at ``x_old`` found
+    within some reach, reused while twice the largest move is below it (a pair further
+    apart cannot cross)."""
     if x_old is None or x_old.shape != x_new.shape:
         return False
     disp = x_new - x_old
     move = float(np.max(np.linalg.norm(disp, axis=1)))
     if move <= float(np.min(scene.radii)):  # relative motion ≤ 2 r: less than any crossing
         return False
-    old = find(scene, x_old, h_old, slack=2.0 * move)
+    if near is not None and 2.0 * move < near.searched:
+        old = near
+    else:
+        old = find(scene, x_old, h_old, slack=2.0 * move)
     keep = old.kind != PLANE
     if not np.any(keep):
         return False
@@ -330,26 +419,117 @@ def forces_mid(G: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the solve
+@dataclass
+class Friction:
+    """Lagged regularized Coulomb friction (§12), per contact of the last equilibrium: its
+    nodes and coefficients (f, 4), tangent basis (f, 2, 3), normal force λ (f,) in N, where
+    the contact point was in the tangent plane (f, 2), the coefficient μ and the slip ε (m)
+    below which friction is a stiff spring instead of a constant force."""
+
+    nodes: np.ndarray
+    coef: np.ndarray
+    tangents: np.ndarray
+    lam: np.ndarray
+    origin: np.ndarray
+    mu: float
+    slip: float
+
+    def slips(self, x: np.ndarray) -> np.ndarray:
+        """Tangential displacement u (f, 2) of each contact point since the last equilibrium."""
+        p = np.einsum("fk,fkj->fj", self.coef, x[self.nodes])
+        return np.einsum("fij,fj->fi", self.tangents, p) - self.origin
+
+
+def lagged_friction(prev: "Contacts | None", x_old, mesh, mu: float, slip: float):
+    """:class:`Friction` from the last equilibrium's contacts ``prev`` at positions ``x_old``
+    on the node set ``mesh`` (None when frictionless, nothing touched, or the mesh changed
+    since: a refined or coarsened step slips freely once)."""
+    if not mu > 0.0 or prev is None or prev.count == 0 or prev.force is None or x_old is None \
+            or prev.mesh is not mesh or int(np.max(prev.nodes)) >= x_old.shape[0]:
+        return None
+    keep = prev.force > 0.0
+    if not np.any(keep):
+        return None
+    n = prev.normal[keep]
+    t1 = _fallback(n)  # any unit vector ⊥ n, then n × t1
+    t2 = np.cross(n, t1)
+    T = np.stack([t1, t2], axis=1)
+    nodes, coef = prev.nodes[keep], prev.coef[keep]
+    p = np.einsum("fk,fkj->fj", coef, x_old[nodes])
+    return Friction(nodes, coef, T, prev.force[keep].copy(), np.einsum("fij,fj->fi", T, p),
+                    float(mu), float(slip))
+
+
+def _f0(y: np.ndarray, eps: float):
+    """IPC's smoothed |u| (m) and f0′/y, f0′ (−): C¹, f0′ = 1 beyond ε (sliding)."""
+    small = y < eps
+    f0 = np.where(small, -y**3 / (3.0 * eps * eps) + y * y / eps + eps / 3.0, y)
+    f1 = np.where(small, -y * y / (eps * eps) + 2.0 * y / eps, 1.0)
+    f1_over_y = np.where(small, -y / (eps * eps) + 2.0 / eps, 1.0 / np.maximum(y, 1e-300))
+    return f0, f1_over_y, f1
+
+
+def positions(q: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """Node positions of frames ``q`` (rod.centerline; one compiled pass when kernels are on)."""
+    if kernels.ENABLED:
+        return kernels.positions_from_frames(np.ascontiguousarray(q, float),
+                                             np.ascontiguousarray(h, float), np.zeros(3))
+    return centerline(q, h)
+
+
 class _Problem:
     """E + B at node rotations for fixed h, u*, K and loads; evaluations cached by iterate."""
 
-    def __init__(self, scene_, h, u_rest, K, loads):
+    def __init__(self, scene_, h, u_rest, K, loads, friction=None):
         self.scene, self.h, self.u_rest, self.K, self.loads = scene_, h, u_rest, K, loads
+        self.friction = friction
         self.dhat = scene_.reach
         self.kappa = stiffness(h, K, loads, self.dhat)
         self.n_grav = contact_force_mid(h, loads)
+        self.margin = 4.0 * float(np.max(scene_.radii))
 
     def evaluate(self, q):
-        """(total energy, positions, contacts, barrier b′ weights)"""
-        x = centerline(q, self.h)
-        c = find(self.scene, x, self.h)
+        """(total energy, positions, contacts within d̂, barrier b′ and b″, the pairs within
+        a few radii more for the next step's crossing check)"""
+        x = positions(q, self.h)
+        near = find(self.scene, x, self.h, slack=self.margin)
+        c = near.within(self.dhat)
         e_rod = relax.energy_gradient(q, self.h, self.u_rest, self.K, self.loads)[0]
         b, b1, b2 = barrier(c.gap, self.dhat)
-        return e_rod + self.kappa * float(np.sum(c.weight * b)), x, c, (b1, b2)
+        e = e_rod + self.kappa * float(np.sum(c.weight * b))
+        fr = self.friction
+        if fr is not None:
+            f0 = _f0(np.linalg.norm(fr.slips(x), axis=1), fr.slip)[0]
+            e += fr.mu * float(np.sum(fr.lam * f0))
+        return e, x, c, (b1, b2), near
+
+    def friction_terms(self, x):
+        """(node gradient (N+1, 3) of the friction potential, low-rank rows (2f, 3N+3) before
+        the pull-back as node vectors (2f, N+1, 3) with their weights (2f,))."""
+        fr = self.friction
+        u = fr.slips(x)
+        y = np.linalg.norm(u, axis=1)
+        _, f1y, _ = _f0(y, fr.slip)
+        scale = fr.mu * fr.lam * f1y  # ∂D/∂u = μ λ f0′(y) u / y
+        force_t = np.einsum("fi,fij->fj", scale[:, None] * u, fr.tangents)  # world (f, 3)
+        G = np.zeros((x.shape[0], 3))
+        np.add.at(G, fr.nodes.reshape(-1),
+                  (fr.coef[:, :, None] * force_t[:, None, :]).reshape(-1, 3))
+        f = fr.nodes.shape[0]
+        W = np.zeros((2 * f, x.shape[0], 3))
+        rows = np.repeat(np.arange(2 * f), 4)
+        for k in range(2):
+            vec = fr.coef[:, :, None] * fr.tangents[:, k][:, None, :]
+            np.add.at(W, (np.repeat(np.arange(k * f, (k + 1) * f), 4),
+                          fr.nodes.reshape(-1)), vec.reshape(-1, 3))
+        del rows
+        return G, W, np.concatenate([scale, scale])
 
     def gradient(self, q, c, b1):
         """(g (N+1, 3) of E + B in δ, n_total (N, 3) with the contact forces, G)"""
         G = node_gradients(c, q.shape[0], self.kappa * c.weight * b1)
+        if self.friction is not None:
+            G = G + self.friction_terms(positions(q, self.h))[0]
         n_total = self.n_grav + forces_mid(G)
         args = (np.ascontiguousarray(q), np.ascontiguousarray(self.h, float),
                 np.ascontiguousarray(self.u_rest, float), np.ascontiguousarray(self.K, float),
@@ -378,55 +558,55 @@ def _banded_numpy(q, h, u_rest, K, n_mid):
 
 
 def _solve(band, mu, g, V):
-    """(H_band + μ I + Vᵀ V) d = −g: banded Cholesky with the Woodbury identity for the
-    low-rank contact part, or a dense Cholesky where the band alone is not positive definite
-    (an obstacle holding the rod where it would buckle). None if neither factorizes."""
+    """(H_band + μ I + Vᵀ V) d = −g by the Woodbury identity: a banded Cholesky factor of
+    H_band + μ I, or where the band alone is not positive definite (an obstacle holding the rod
+    where it would buckle: a tip pushed into the ground compresses it) a banded LU of it — the
+    sum may still be, and :func:`minimize` checks the step descends. None if singular."""
     rhs = -g[1:].reshape(-1)
     shifted = band.copy()
     shifted[-1] += mu
+    cols = np.column_stack([rhs, V.T]) if V.shape[0] else rhs
     try:
         factor = scipy.linalg.cholesky_banded(shifted, lower=False)
-        if V.shape[0] == 0:
-            return scipy.linalg.cho_solve_banded((factor, False), rhs)
-        Y = scipy.linalg.cho_solve_banded((factor, False), np.column_stack([rhs, V.T]))
-        y, AV = Y[:, 0], Y[:, 1:]
-        S = np.eye(V.shape[0]) + V @ AV
-        return y - AV @ np.linalg.solve(S, V @ y)
+        Y = scipy.linalg.cho_solve_banded((factor, False), cols)
     except (np.linalg.LinAlgError, ValueError):
-        pass
-    m = band.shape[1]
-    H = np.zeros((m, m))
-    for k in range(band.shape[0]):
-        off = band.shape[0] - 1 - k
-        idx = np.arange(off, m)
-        H[idx - off, idx] = band[k, off:]
-    H = H + np.triu(H, 1).T
-    H += V.T @ V
-    H[np.diag_indices(m)] += mu
+        u = shifted.shape[0] - 1
+        full = np.zeros((2 * u + 1, shifted.shape[1]))
+        full[:u + 1] = shifted  # the upper band, then its mirror below the diagonal
+        for k in range(1, u + 1):
+            full[u + k, :-k] = shifted[u - k, k:]
+        try:
+            Y = scipy.linalg.solve_banded((u, u), full, cols, check_finite=False)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+    if V.shape[0] == 0:
+        return Y
+    y, AV = Y[:, 0], Y[:, 1:]
+    S = np.eye(V.shape[0]) + V @ AV
     try:
-        L = np.linalg.cholesky(H)
+        return y - AV @ np.linalg.solve(S, V @ y)
     except np.linalg.LinAlgError:
         return None
-    return scipy.linalg.cho_solve((L, True), rhs)
 
 
 def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
-             max_iter=300):
+             max_iter=300, friction: Friction | None = None):
     """The equilibrium with contact (§12) reached from ``start``: damped Newton on E + B in
     the node rotations (banded Hessian with the contact forces as loads, plus the Gauss–Newton
     low-rank barrier term), each step shortened until no tube can have passed through another
     (:func:`may_have_crossed`) and E + B decreases (Armijo). Converged when the
-    largest moment imbalance is below ``tol`` × K/ℓ. Returns (RodState, SolveInfo, Contacts
-    with forces). Raises SolverError."""
+    largest moment imbalance is below ``tol`` × K/ℓ. ``friction``: the lagged friction
+    potential of the last equilibrium's contacts (:func:`lagged_friction`), or None
+    (frictionless). Returns (RodState, SolveInfo, Contacts with forces). Raises SolverError."""
     t_start = time.perf_counter()
-    prob = _Problem(scene_, h, u_rest, K, loads)
+    prob = _Problem(scene_, h, u_rest, K, loads, friction)
     n = h.shape[0]
     length = float(np.sum(h))
     m_ref = float(np.min(K[:, 0])) / length
     gtol = tol * m_ref
     scale = relax.stiffness_scale(h, K)
     q = start.quaternions.copy()
-    e, x, c, (b1, b2) = prob.evaluate(q)
+    e, x, c, (b1, b2), near = prob.evaluate(q)
     g, n_total, _ = prob.gradient(q, c, b1)
     mu = 1e-8 * scale
     norm = float(np.max(np.abs(g)))
@@ -435,17 +615,21 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         if norm < gtol:
             break
         band = prob.hessian_band(q, n_total)
-        if c.count:
+        V = np.zeros((0, 3 * n))
+        if c.count or friction is not None:
             Dl, Dr = chord_derivatives(q, h)
+        if c.count:
             W = np.zeros((c.count, n + 1, 3))
             rows = np.repeat(np.arange(c.count), 4)
             np.add.at(W, (rows, c.nodes.reshape(-1)),
                       (c.coef[:, :, None] * c.normal[:, None, :]).reshape(-1, 3))
             U = pullback(W, Dl, Dr)[:, 1:, :].reshape(c.count, -1)
             V = np.sqrt(prob.kappa * c.weight * np.maximum(b2, 0.0))[:, None] * U
-        else:
-            V = np.zeros((0, 3 * n))
-        accepted = stalled = False
+        if friction is not None:  # μ λ f0′/y T Tᵀ per contact: the PSD part, as IPC's
+            _, Wf, wf = prob.friction_terms(x)
+            Uf = pullback(Wf, Dl, Dr)[:, 1:, :].reshape(Wf.shape[0], -1)
+            V = np.vstack([V, np.sqrt(wf)[:, None] * Uf])
+        accepted = False
         while mu < 1e12 * scale:
             d = _solve(band, mu, g, V)
             if d is None or not np.all(np.isfinite(d)):
@@ -457,35 +641,38 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             if slope >= 0.0:
                 mu = max(mu * 10.0, 1e-6 * scale)
                 continue
-            dmax = float(np.max(np.abs(dv)))
-            alpha = min(1.0, 0.5 / max(dmax, 1e-300))
-            for _ in range(40):
+            alpha = min(1.0, 0.5 / max(float(np.max(np.abs(dv))), 1e-300))
+            for _ in range(12):
                 q_t = quat_mul(q, quat_exp(alpha * dv))
                 q_t /= np.linalg.norm(q_t, axis=1, keepdims=True)
-                x_t = centerline(q_t, h)
-                if may_have_crossed(scene_, x, h, x_t):  # no tube jumps through another
+                x_t = positions(q_t, h)
+                if may_have_crossed(scene_, x, h, x_t, near):  # no tube jumps through another
                     alpha *= 0.5
                     continue
-                e_t, x_t, c_t, (b1_t, b2_t) = prob.evaluate(q_t)
-                # a strict decrease: at the minimum to rounding, e_t == e passed Armijo for
-                # ever-shorter steps (300 null iterations, 7 s, then the step failed)
-                if e_t < e and e_t <= e + 1e-4 * alpha * slope:
+                e_t, x_t, c_t, (b1_t, b2_t), near_t = prob.evaluate(q_t)
+                if e_t <= e + 1e-4 * alpha * slope:
                     accepted = True
                     break
                 alpha *= 0.5
-                if alpha * dmax < 1e-12:  # rad: no frame turns measurably, nothing to gain
-                    stalled = True
-                    break
-            if accepted or stalled:
+            if accepted:
                 break
             mu = max(mu * 10.0, 1e-6 * scale)
         if not accepted:
             break
-        q, e, x, c, b1, b2 = q_t, e_t, x_t, c_t, b1_t, b2_t
+        # Levenberg–Marquardt: μ follows how well the quadratic model predicted the decrease
+        # (dᵀ(H + μ)d = −gᵀd gives the model's curvature without a product with H)
+        predicted = -alpha * slope - 0.5 * alpha * alpha * (-slope - mu * float(d @ d))
+        ratio = (e - e_t) / predicted if predicted > 0.0 else 0.0
+        q, e, x, c, b1, b2, near = q_t, e_t, x_t, c_t, b1_t, b2_t, near_t
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
-
-        mu = max(mu / 10.0, 1e-8 * scale)
+        if _TRACE:
+            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} "
+                  f"k {c.count} gap {c.gap.min() if c.count else 0:.3g}")
+        if ratio > 0.75:
+            mu = max(mu / 4.0, 1e-8 * scale)
+        elif ratio < 0.25:
+            mu = max(mu * 4.0, 1e-8 * scale)
     # (no descent step left below 1e3 tol: the minimum to rounding, as relax.minimize_energy)
     if not (math.isfinite(norm) and norm < (gtol if accepted or it == 0 else 1e3 * gtol)):
         raise SolverError(f"contact equilibrium did not settle (moment imbalance "
@@ -493,7 +680,12 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                           norm / m_ref)
     c.force = -prob.kappa * c.weight * b1
     rod = RodState(q, moments_for(q, h, n_total))
-    info = report(SolveInfo(it, norm / m_ref, True, time.perf_counter() - t_start), c)
+    tangential = np.zeros(3)
+    if friction is not None:  # the friction on the shoot from obstacles (self pairs cancel)
+        G_f = prob.friction_terms(x)[0]
+        tangential = -G_f.sum(axis=0)
+    info = report(SolveInfo(it, norm / m_ref, True, time.perf_counter() - t_start), c,
+                  tangential)
     return rod, info, c
 
 
@@ -509,16 +701,19 @@ def moments_for(q: np.ndarray, h: np.ndarray, n_mid: np.ndarray) -> np.ndarray:
     return m
 
 
-def report(info: SolveInfo, c: Contacts) -> SolveInfo:
+def report(info: SolveInfo, c: Contacts, tangential=None) -> SolveInfo:
     """``info`` with the contact count, the smallest gap (m) and the largest and total
-    contact force (N) of ``c``."""
+    contact force (N) of ``c`` (plus the total friction force ``tangential``, N, if any)."""
     import dataclasses
 
+    if not c.count and tangential is None:
+        return dataclasses.replace(info, contacts=0, min_gap=float(c.min_gap),
+                                   max_contact_force=0.0, contact_force=(0.0, 0.0, 0.0))
     force = c.force if c.force is not None else np.zeros(c.count)
-    total = np.zeros(3)
-    if c.count:
-        ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
-        total = (force[ext, None] * c.normal[ext]).sum(axis=0)
+    ext = c.kind != SELF  # self-contact forces are internal: they cancel in pairs
+    total = (force[ext, None] * c.normal[ext]).sum(axis=0)
+    if tangential is not None:
+        total = total + tangential
     return dataclasses.replace(info, contacts=c.count, min_gap=float(c.min_gap),
                                max_contact_force=float(np.max(force)) if c.count else 0.0,
                                contact_force=tuple(float(v) for v in total))

@@ -90,7 +90,9 @@ def find_contacts(params, state: ShootState) -> None:
     found = contact.find(scene, centerline(state.rod.quaternions, h), h)
     b1 = contact.barrier(found.gap, scene.reach)[1]
     found.force = -contact.stiffness(h, K, loads, scene.reach) * found.weight * b1
+    found.mesh = state.sigma  # the nodes they hold by lagged friction in the next step
     state.contacts, state.last_solve = found, contact.report(state.last_solve, found)
+
 
 def rest_state(q0: np.ndarray, h: np.ndarray, u_rest: np.ndarray) -> RodState:
     """The unstressed shape of the rest curvature (§3: u = u*), the initial guess."""
