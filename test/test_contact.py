@@ -469,8 +469,8 @@ def test_the_barrier_minimization_stops_at_the_minimum_to_rounding(monkeypatch):
     free valley: at the 11th step the minimization reached the energy's minimum to rounding
     (moment imbalance 1.5e-5 K/length against the 1e-5 asked) and then accepted 290 null
     steps (E + B equal to the last digit passed Armijo's test at ever shorter steps): 7 s, then
-    a failure and the step split into 8. Now a step must lower E + B strictly, and a step that
-    turns no frame by 1e-12 rad ends the solve as at the minimum: every solve succeeds."""
+    a failure and the step split into 8. A solve must end there as at the minimum: every
+    solve of the 11 steps succeeds, in fewer than 100 iterations."""
     shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
     r = shoot.params["radius"]
     floor = float(shoot.positions[:, 2].min()) - r - 0.05 * r
