@@ -590,12 +590,15 @@ def _solve(band, mu, g, V):
 
 
 def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
-             max_iter=300, friction: Friction | None = None):
+             max_iter=3000, friction: Friction | None = None):
     """The equilibrium with contact (§12) reached from ``start``: damped Newton on E + B in
     the node rotations (banded Hessian with the contact forces as loads, plus the Gauss–Newton
     low-rank barrier term), each step shortened until no tube can have passed through another
     (:func:`may_have_crossed`) and E + B decreases (Armijo). Converged when the
-    largest moment imbalance is below ``tol`` × K/ℓ. ``friction``: the lagged friction
+    largest moment imbalance is below ``tol`` × K/ℓ; ``max_iter`` is large because a tip on a
+    frictionless surface may slide far down a nearly flat valley (hundreds of short Newton
+    steps, 28 cm in one 90 s step of the ground scenario), and 50 iterations that lower the
+    energy by less than 1e-12 of its scale end the solve as stalled. ``friction``: the lagged friction
     potential of the last equilibrium's contacts (:func:`lagged_friction`), or None
     (frictionless). Returns (RodState, SolveInfo, Contacts with forces). Raises SolverError."""
     t_start = time.perf_counter()
@@ -611,9 +614,13 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
     mu = 1e-8 * scale
     norm = float(np.max(np.abs(g)))
     it, accepted = 0, True
+    history = [e]  # E + B at every iterate: a slide goes on while it falls, a stall stops
+    floor = 1e-12 * relax.energy_scale(h, K, loads)
     for it in range(1, max_iter + 1):
         if norm < gtol:
             break
+        if it > 50 and history[-51] - history[-1] < floor:
+            break  # 50 iterations without a meaningful decrease: stalled, not sliding
         band = prob.hessian_band(q, n_total)
         V = np.zeros((0, 3 * n))
         if c.count or friction is not None:
@@ -664,10 +671,11 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         predicted = -alpha * slope - 0.5 * alpha * alpha * (-slope - mu * float(d @ d))
         ratio = (e - e_t) / predicted if predicted > 0.0 else 0.0
         q, e, x, c, b1, b2, near = q_t, e_t, x_t, c_t, b1_t, b2_t, near_t
+        history.append(e)
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
         if _TRACE:
-            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} "
+            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} dE {predicted*ratio:.2e} tip {x[-1,0]:.5f},{x[-1,1]:.5f} "
                   f"k {c.count} gap {c.gap.min() if c.count else 0:.3g}")
         if ratio > 0.75:
             mu = max(mu / 4.0, 1e-8 * scale)
