@@ -375,6 +375,7 @@ PARAMETERS: tuple[Spec, ...] = (
     Spec("phototropism.half_saturation", 0.0, "W/m^2", "half-saturation irradiance I½ of the "
          "phototropic sensitivity βL·E/(E + I½), E the received irradiance; 0 = off (§6)",
          low=0.0, high=1e12),
+    *_tropism("touch", "touch (thigmotropic)", 0.0, "βT"),
     Spec("oscillator.sensitivity", 0.0, "-", "endogenous oscillator sensitivity α (§6)",
          low=0.0, high=1e4),
     Spec("oscillator.period", 24 * MINUTE, "s", "endogenous oscillator period τe (§6)",

@@ -22,7 +22,7 @@ from .mechanics.rod import RodState, SolveInfo, centerline, element_frames
 from .mechanics.rotations import quat_from_two_vectors
 from .parameters import ShootParams
 
-TROPISMS = ("gravitropism", "proprioception", "phototropism")
+TROPISMS = ("gravitropism", "proprioception", "phototropism", "touch")
 HISTORIES = TROPISMS + ("vertical",)  # plus the vertical seen by each element (statoliths)
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -147,7 +147,9 @@ def restore(d: dict, params: ShootParams) -> ShootState:
     extra = (float(ls[4]), bool(ls[5])) if ls.shape[0] >= 6 else ()
     extra += (bool(ls[6]),) if ls.shape[0] >= 7 else ()
     last = SolveInfo(int(ls[0]), float(ls[1]), bool(ls[2]), float(ls[3]), *extra)
-    w = {name: np.array(d[f"w.{name}"]) for name in TROPISMS}
+    n_act = stat.shape[0]  # touch (§13) came later: older files have no touch, a zero past
+    w = {name: np.array(d[f"w.{name}"]) if f"w.{name}" in d else np.zeros((n_act, 2))
+         for name in TROPISMS}
     n_el, n_active = sigma.shape[0] - 1, stat.shape[0]
     if not (1 <= n_active <= n_el and u_rest.shape[0] == n_el
             and all(v.shape[0] == n_active for v in w.values())):
@@ -157,7 +159,9 @@ def restore(d: dict, params: ShootParams) -> ShootState:
     for name in HISTORIES:
         prefix = f"hist.{name}."
         sub = {k[len(prefix):]: np.array(v) for k, v in d.items() if k.startswith(prefix)}
-        hist[name] = DelayHistory.from_state_dict(sub)
+        hist[name] = (DelayHistory.from_state_dict(sub) if sub else
+                      DelayHistory(float(d["t"]), np.zeros((n_act, 2)),
+                                   params[f"{name}.reaction_time"]))
     kin = GrowthKinematics.from_state_dict(
         {k[4:]: np.array(v) for k, v in d.items() if k.startswith("kin.")})
     state = ShootState(

@@ -57,7 +57,7 @@ MAX_FILE_BYTES = MAX_STATE_BYTES + (1 << 20)
 MAX_TEXT = 1 << 20
 #: Most samples a delay history or breakpoints the growth clock may hold.
 MAX_SAMPLES = 1 << 20
-#: Most zip entries and the largest central directory accepted (the format has 46 members).
+#: Most zip entries and the largest central directory accepted (the format has 50 members).
 #: A member larger than this that is compressed more than _BOMB_RATIO-fold is refused (float
 #: states barely compress; a zip bomb of zeros does 1000-fold).
 _BOMB_BYTES = 16 << 20
@@ -65,8 +65,11 @@ _BOMB_RATIO = 50
 _MAX_ENTRIES = 64
 _MAX_DIRECTORY = 64 << 10
 
-_TROPISMS = ("gravitropism", "proprioception", "phototropism")
+_TROPISMS = ("gravitropism", "proprioception", "phototropism", "touch")
 _HISTORIES = _TROPISMS + ("vertical",)
+#: Touch (docs/model.md §13) came after format 3: a file without it loads with no touch memory
+#: and a constant zero past.
+_TOUCH = ("w.touch", "hist.touch.times", "hist.touch.values", "hist.touch.horizon")
 _LAMPS = ("lamps.positions", "lamps.intensities", "lamps.on")
 _PREV = ("prev_t", "prev_q", "prev_m")
 _PREV2 = ("prev2_t", "prev2_q", "prev2_m")
@@ -93,7 +96,7 @@ _MEMBERS: dict[str, tuple[str, tuple]] = {
     "kin.reduced": (_B, ()),
     **{f"kin.clock.{k}": (_F, ("clock",)) for k in ("times", "thetas", "growth_times")},
 }
-_OPTIONAL = set(_LAMPS + _PREV + _PREV2)
+_OPTIONAL = set(_LAMPS + _PREV + _PREV2 + _TOUCH)
 #: Bounds of the dimensions (inclusive); "n1", "p1", "pp1" are node counts.
 _DIMS = {"n1": (3, MAX_ELEMENTS + 1), "p1": (3, MAX_ELEMENTS + 1), "pp1": (3, MAX_ELEMENTS + 1),
          "light": (0, 3), "lamps": (0, 4096), "solve": (4, 7), "clock": (1, MAX_SAMPLES),
@@ -423,7 +426,10 @@ def check_state(d: dict, params: ShootParams) -> None:
     if not 1 <= n_active <= n:
         raise ValueError(f"'statoliths' must hold 1 to {n} elements")
     arr("statoliths", unit=True)
-    for name in _TROPISMS:
+    if any(k in d for k in _TOUCH) and not all(k in d for k in _TOUCH):
+        raise ValueError("'w.touch' and 'hist.touch.*' go together")
+    present = [name for name in _TROPISMS if f"w.{name}" in d]
+    for name in present:
         if np.asarray(d[f"w.{name}"]).shape != (n_active, 2):
             raise ValueError(f"'w.{name}' must hold 2 numbers for each of the {n_active} active "
                              "elements")
@@ -453,7 +459,7 @@ def check_state(d: dict, params: ShootParams) -> None:
     elif any(k in d for k in _PREV + _PREV2):
         raise ValueError("'prev_*' states are present but 'has_prev' is false")
     _check_last_solve(arr("last_solve"))
-    for name in _HISTORIES:
+    for name in present + ["vertical"]:
         times = np.asarray(d[f"hist.{name}.times"])
         values = np.asarray(d[f"hist.{name}.values"])
         if times.ndim != 1 or values.ndim != 3 or values.shape[:2] != (times.size, n_active):

@@ -72,7 +72,7 @@ def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootS
     else:  # h(0) = e, at rest for a constant past (§7)
         state.statoliths = e0
     stim = sense.stimuli(p, state, state.statoliths, state.frames[0] / h[:, None],
-                         state.frames[1], state.positions)
+                         state.frames[1], state.positions, state.contacts)
     state.hist = {name: DelayHistory(0.0, stim[name], p[f"{name}.reaction_time"])
                   for name in TROPISMS}
     state.hist["vertical"] = DelayHistory(0.0, e0, 3.5 * p["time_step"])
@@ -108,7 +108,7 @@ def advance_once(params, state: ShootState, dt: float, snap: bool = False) -> di
         rod, info, snapped = equilibrium.equilibrate(params, state, t1, h1, u_rest, K, loads,
                                                      snap)
     frames = rod.frames if rod.frames is not None else element_frames(rod.quaternions)
-    h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt)
+    h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt, touching)
     return dict(t=t1, rod=rod, info=info, snapped=snapped, u_rest=u_rest, w=w_new,
                 contacts=touching,
                 statoliths=h_stat, stimuli=stimuli, h=h1, frames=frames, positions=positions)

@@ -31,6 +31,7 @@ def rest_curvature(params, state, mean: dict, dt: float) -> np.ndarray:
         w_grav=mean["gravitropism"], w_prop=mean["proprioception"],
         w_light=mean["phototropism"], beta=p["gravitropism.sensitivity"],
         eta=p["proprioception.sensitivity"], beta_light=p["phototropism.sensitivity"],
+        w_touch=mean["touch"], beta_touch=p["touch.sensitivity"],
         alpha=0.0 if euler else p["oscillator.sensitivity"], period=p["oscillator.period"],
         sense=p["oscillator.sense"])
     if euler and p["oscillator.sensitivity"]:

@@ -20,6 +20,7 @@ from ..biology.gravitropism import gravitropic_stimulus
 from ..biology.history import DelayHistory
 from ..biology.phototropism import light_vector, phototropic_stimulus, point_phototropic_stimulus
 from ..biology.proprioception import proprioceptive_stimulus
+from ..biology.thigmotropism import touch_stimulus
 from ..mechanics.rod import centerline
 from ..state import TROPISMS
 
@@ -86,12 +87,16 @@ def memories(params, state, dt: float) -> tuple[dict, dict]:
     return w_new, mean
 
 
-def stimuli(params, state, h_stat: np.ndarray, u: np.ndarray, R: np.ndarray, nodes=None) -> dict:
+def stimuli(params, state, h_stat: np.ndarray, u: np.ndarray, R: np.ndarray, nodes=None,
+            contacts=None) -> dict:
     """Current (undelayed) stimuli of §6 in each element's director frame, (N, 2) each;
-    ``nodes``: callable or array giving the node positions (needed only with lamps)."""
+    ``nodes``: callable or array giving the node positions (needed only with lamps);
+    ``contacts``: the equilibrium's contacts (§12) for the touch stimulus (§13), or None."""
+    first = state.sigma.shape[0] - 1 - R.shape[0]  # R: the active (last) elements
     return {"gravitropism": gravitropic_stimulus(h_stat, params["gravity"] > 0.0),
             "proprioception": proprioceptive_stimulus(u),
-            "phototropism": light_stimulus(params, state.light, state.lamps, R, nodes)}
+            "phototropism": light_stimulus(params, state.light, state.lamps, R, nodes),
+            "touch": touch_stimulus(contacts, R, first)}
 
 
 def light_stimulus(params, light, lamps, R: np.ndarray, nodes) -> np.ndarray:
@@ -152,9 +157,9 @@ def relax_statoliths(params, state, R1: np.ndarray, e1: np.ndarray, dt: float) -
     return stat.relax_statoliths_moving(h0, vertical, t0, dt, tau_a)
 
 
-def perceive(params, state, rod, frames, h1: np.ndarray, dt: float):
-    """What the shoot senses in its new equilibrium ``rod``: (statoliths, stimuli with the
-    vertical, node positions or None if no lamp needed them)."""
+def perceive(params, state, rod, frames, h1: np.ndarray, dt: float, contacts=None):
+    """What the shoot senses in its new equilibrium ``rod`` (touching ``contacts``, §12):
+    (statoliths, stimuli with the vertical, node positions or None if no lamp needed them)."""
     k = state.first_active
     R1 = frames[1][k:]
     e1 = stat.vertical_in_directors(R1)
@@ -167,6 +172,6 @@ def perceive(params, state, rod, frames, h1: np.ndarray, dt: float):
             nodes.append(centerline(rod.quaternions, h1, frames=frames))
         return nodes[0]
 
-    new = stimuli(params, state, h_stat, u1, R1, positions)
+    new = stimuli(params, state, h_stat, u1, R1, positions, contacts)
     new["vertical"] = e1
     return h_stat, new, nodes[0] if nodes else None
