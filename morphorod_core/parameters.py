@@ -290,13 +290,14 @@ def _fmt(x: float) -> str:
     return f"{x:g}"
 
 
-def _tropism(group: str, what: str, sensitivity: float, symbol: str) -> list[Spec]:
+def _tropism(group: str, what: str, sensitivity: float, symbol: str,
+             section: str = "§6") -> list[Spec]:
     return [
-        Spec(f"{group}.sensitivity", sensitivity, "-", f"{what} sensitivity {symbol} (§6)",
+        Spec(f"{group}.sensitivity", sensitivity, "-", f"{what} sensitivity {symbol} ({section})",
              low=0.0, high=1e4),
-        Spec(f"{group}.memory_time", 12 * MINUTE, "s", f"{what} memory time (§6)",
+        Spec(f"{group}.memory_time", 12 * MINUTE, "s", f"{what} memory time ({section})",
              low=0.0, high=30 * DAY),
-        Spec(f"{group}.reaction_time", 12 * MINUTE, "s", f"{what} reaction delay (§6)",
+        Spec(f"{group}.reaction_time", 12 * MINUTE, "s", f"{what} reaction delay ({section})",
              low=0.0, high=DAY),
     ]
 
@@ -375,7 +376,8 @@ PARAMETERS: tuple[Spec, ...] = (
     Spec("phototropism.half_saturation", 0.0, "W/m^2", "half-saturation irradiance I½ of the "
          "phototropic sensitivity βL·E/(E + I½), E the received irradiance; 0 = off (§6)",
          low=0.0, high=1e12),
-    *_tropism("touch", "touch (thigmotropic)", 0.0, "βT"),
+    *_tropism("touch", "touch (thigmotropic: a pressed element curves toward the obstacle; "
+              "needs contact)", 0.0, "βT", "§13"),
     Spec("oscillator.sensitivity", 0.0, "-", "endogenous oscillator sensitivity α (§6)",
          low=0.0, high=1e4),
     Spec("oscillator.period", 24 * MINUTE, "s", "endogenous oscillator period τe (§6)",

@@ -227,6 +227,25 @@ _LIST += (
         claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
 )
 
+#: The pole of the twining scenario (contact.capsules): vertical, radius 3 mm, its axis 6 mm from
+#: the base's, from below the base to 30 cm up (docs/model.md §13).
+TWINING_POLE = (0.006, 0.0, -0.01, 0.006, 0.0, 0.30, 0.003)
+
+_LIST += (
+    Scenario(
+        "twining",
+        "endogenous_growing (ℓ0 = 5 cm, α = 1, τe = 24 min) beside a vertical pole (radius 3 mm, "
+        "axis 6 mm from the base's) with contact (pole and self, §12) and touch on (βT = 2, "
+        "reaction 1 min, memory 2 min, §13): the sweeping shoot touches the pole, curves around "
+        "it and winds",
+        "paper_growing",
+        {"length": 0.05, **_OSCILLATOR, "contact.capsules": TWINING_POLE, "contact.self": True,
+         "touch.sensitivity": 2.0, "touch.reaction_time": 60.0, "touch.memory_time": 120.0,
+         "solver.energy_tolerance": 1e-4},
+        hours=16.0, n_elements=48,
+        claim="Touch (§13): a circumnutating shoot finds a pole and winds around it"),
+)
+
 #: The scenarios by name, in documentation order.
 SCENARIOS: Mapping[str, Scenario] = MappingProxyType({s.name: s for s in _LIST})
 #: Earlier names, still accepted: alias → scenario name.

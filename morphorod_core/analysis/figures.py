@@ -17,7 +17,7 @@ __all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phas
            "lamp_marks", "fit_figure"]
 
 #: The figures of `simulate`, in the order they are written.
-PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
+PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d", "twining")
 #: Resolution of every PNG: print quality at the figure sizes below (inches, one journal column
 #: to a page width).
 DPI = 200
@@ -81,7 +81,64 @@ def run_figures(record, out: Path, prefix: str = "", xy_last: float | None = Non
             files["orbit_metrics"] = name
     if "shapes_3d" in plots and record.shapes:
         files["shapes_3d"] = _shapes_figure(plt, record, out, prefix, xy)
+    if "twining" in plots and record.shapes and _pole(record) is not None:
+        files["twining"] = _twining_figure(plt, record, out, prefix, _pole(record))
     return files
+
+
+def _pole(record):
+    """The first capsule of the run with an axis (a pole, §12), or None."""
+    caps = np.asarray(record.params["contact.capsules"], float).reshape(-1, 7)
+    for cap in caps:
+        if np.any(cap[3:6] != cap[:3]):
+            return cap
+    return None
+
+
+def _twining_figure(plt, record, out, prefix, pole) -> str:
+    """Winding angle of the tip about the pole vs time, along the stem at each sampled shape
+    (``twining.winding_angle``; unwrapping the tip samples instead misses turns when the tip
+    swings past the pole between two samples), and the shapes with the pole from above and
+    from the side."""
+    from matplotlib import cm as cmaps
+    from matplotlib.colors import Normalize
+    from matplotlib.patches import Circle, Rectangle
+
+    from . import twining
+
+    cm = 100.0
+    st_h = np.asarray(record.shape_times) / HOUR
+    fig, axs = plt.subplots(1, 3, figsize=(10.5, 3.6), gridspec_kw={"width_ratios": [1.3, 1, 1]})
+    axs[0].plot(st_h, np.degrees(twining.winding_angle(record.shapes, pole)), "o-", ms=2.5,
+                lw=0.8)
+    for k in (-1, 1, 2, 3):
+        axs[0].axhline(360.0 * k, color="0.85", lw=0.5, zorder=0)
+    axs[0].set_xlabel("t [h]")
+    axs[0].set_ylabel("winding of the tip about the pole [°]")
+    axs[0].set_title(_title(record))
+    norm = Normalize(st_h.min(), st_h.max() if st_h.max() > st_h.min() else st_h.min() + 1)
+    for t, p in zip(st_h, record.shapes):
+        c = cmaps.viridis(norm(t))
+        axs[1].plot(p[:, 0] * cm, p[:, 1] * cm, color=c, lw=1.0)
+        axs[2].plot(p[:, 0] * cm, p[:, 2] * cm, color=c, lw=1.0)
+    a, b, rp = pole[:3] * cm, pole[3:6] * cm, pole[6] * cm
+    axs[1].add_patch(Circle((a[0], a[1]), rp, color="0.55", alpha=0.6))
+    axs[1].set_aspect("equal")
+    axs[1].set_xlabel("x [cm]")
+    axs[1].set_ylabel("y [cm]")
+    axs[1].set_title("from above")
+    top = max(float(np.max([np.max(p[:, 2]) for p in record.shapes])) * cm, 1e-3)
+    axs[2].add_patch(Rectangle((a[0] - rp, max(a[2], -0.05 * top)), 2 * rp,
+                               min(b[2], 1.1 * top) - max(a[2], -0.05 * top), color="0.55",
+                               alpha=0.6))
+    axs[2].set_aspect("equal")
+    axs[2].set_ylim(min(-0.05 * top, 0.0), 1.1 * top)
+    axs[2].set_xlabel("x [cm]")
+    axs[2].set_ylabel("z [cm]")
+    axs[2].set_title("from the side (−y)")
+    fig.colorbar(cmaps.ScalarMappable(norm=norm, cmap="viridis"), ax=axs[1:], label="t [h]",
+                 shrink=0.85)
+    return _save(plt, fig, out, f"{prefix}twining.png", tight=False)
 
 
 def _save(plt, fig, out, name: str, tight: bool = True, dpi: int = DPI) -> str:
