@@ -288,8 +288,8 @@ def test_the_reduced_model_keeps_every_element_active(tmp_path):
     shoot.advance(600.0)
     shoot.save(tmp_path / "c.npz")
     d = members_of(tmp_path / "c.npz")
-    cut = {k: (v[1:] if k in ("statoliths", "w.gravitropism", "w.proprioception",
-                              "w.phototropism") else v[:, 1:] if k.endswith(".values") else v)
+    cut = {k: (v[1:] if k == "statoliths" or k.startswith("w.") else v[:, 1:]
+               if k.endswith(".values") else v)
            for k, v in d.items()}
     refused(write_zip(tmp_path / "cut.npz", cut), "keeps every element active")
 

@@ -140,3 +140,47 @@ def test_a_file_with_part_of_the_touch_members_is_refused(tmp_path):
     del members["hist.touch.values"]
     with pytest.raises(StateFileError, match="'w.touch' and 'hist.touch.\\*' go together"):
         Shoot.load(write_zip(tmp_path / "bad.npz", members))
+
+
+# ---------------------------------------------------------------- the twining measure and figure
+POLE = (0.006, 0.0, -0.01, 0.006, 0.0, 0.3, 0.003)
+
+
+def _helix(turns, n=200, radius=0.004, start=0.0):
+    """A stem from the base (6 mm from the pole's axis) that winds ``turns`` about the pole."""
+    s = np.linspace(0.0, 1.0, n)
+    phi = np.pi + start + 2 * np.pi * turns * s  # the base at x = 0 is at angle π about the pole
+    rad = 0.006 + (radius - 0.006) * np.minimum(s * 8, 1.0)
+    return np.stack([0.006 + rad * np.cos(phi), rad * np.sin(phi), 0.05 * s], axis=1)
+
+
+def test_the_winding_angle_counts_turns_along_the_stem_for_each_shape():
+    from morphorod_core.analysis.twining import pole_gaps, winding_angle
+
+    shapes = [_helix(0.0), _helix(0.75, n=50), _helix(2.25), _helix(-1.5, n=120)]
+    got = winding_angle(shapes, POLE)
+    assert np.allclose(got, 2 * np.pi * np.array([0.0, 0.75, 2.25, -1.5]), atol=1e-9)
+    assert winding_angle(_helix(1.0), POLE).shape == (1,)
+    assert np.allclose(pole_gaps(_helix(1.0)[-1:], POLE, 5e-4), [0.004 - 0.003 - 5e-4])
+    with pytest.raises(ValueError, match="sphere"):
+        winding_angle(shapes, (0, 0, 0, 0, 0, 0, 0.01))
+
+
+def test_the_twining_figure_is_drawn_for_a_run_with_a_pole_only(tmp_path):
+    pytest.importorskip("matplotlib")
+    from morphorod_core.analysis import figures
+    from morphorod_core.scenarios import Record
+
+    shapes = [_helix(k / 4, n=60) for k in range(9)]
+    t = np.linspace(0.0, 8 * HOUR, 9)
+    tips = np.array([p[-1] for p in shapes])
+
+    def record(params):
+        return Record(params, t[-1], t, tips, np.full(9, 0.05), t, shapes,
+                      [np.zeros((60, 4))] * 9, scenario="twining")
+
+    with_pole = ShootParams.paper_growing(**{"contact.capsules": POLE})
+    files = figures.run_figures(record(with_pole), tmp_path, plots=("twining",))
+    assert files == {"twining": "twining.png"} and (tmp_path / "twining.png").stat().st_size
+    assert figures.run_figures(record(ShootParams.paper_growing()), tmp_path,
+                               plots=("twining",)) == {}
