@@ -253,8 +253,8 @@ class Shoot:
 
     @property
     def memory(self) -> dict:
-        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), (N, 2);
-        NaN for mature elements, where they are no longer kept."""
+        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), wT (touch,
+        §13), (N, 2); NaN for mature elements, where they are no longer kept."""
         return {k: self._pad(v) for k, v in self._state.w.items()}
 
     @property
