@@ -240,8 +240,7 @@ _LIST += (
         "it and winds",
         "paper_growing",
         {"length": 0.05, **_OSCILLATOR, "contact.capsules": TWINING_POLE, "contact.self": True,
-         "touch.sensitivity": 2.0, "touch.reaction_time": 60.0, "touch.memory_time": 120.0,
-         "solver.energy_tolerance": 1e-4},
+         "touch.sensitivity": 2.0, "touch.reaction_time": 60.0, "touch.memory_time": 120.0},
         hours=16.0, n_elements=48,
         claim="Touch (§13): a circumnutating shoot finds a pole and winds around it"),
 )
