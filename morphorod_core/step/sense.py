@@ -3,8 +3,9 @@
 Before the equilibrium: the delayed stimuli, read from the histories, drive the memory
 variables (:func:`memories`). After it: the statoliths relax toward the new vertical and the
 new stimuli are computed in each element's director frame (:func:`perceive`), to be pushed
-into the histories when the step is committed. A new stimulus (touch, say) is a new entry of
-:func:`stimuli`, its history and its memory.
+into the histories when the step is committed. A new stimulus is a new entry of
+:func:`stimuli`, its history and its memory, as touch (§13) is: it reads the equilibrium's
+contacts (§12).
 """
 
 from __future__ import annotations
