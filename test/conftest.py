@@ -25,3 +25,35 @@ def graph():
     g = RosGraph()
     yield g
     g.close()
+
+
+_LOWEST = {"gap": None, "radius": None}
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _record_lowest_contact_gap():
+    """Record the smallest gap (relative to the radius) of every contact solve in this test
+    process (docs/model.md §12: never below −1 %), reported at the end of the run."""
+    try:
+        from morphorod_core.mechanics import equilibrium
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    original = equilibrium.check_penetration
+
+    def recording(scene, found):
+        r = float(scene.radii.min())
+        if found.count and (_LOWEST["gap"] is None or found.min_gap / r < _LOWEST["gap"]):
+            _LOWEST["gap"], _LOWEST["radius"] = found.min_gap / r, r
+        return original(scene, found)
+
+    equilibrium.check_penetration = recording
+    yield
+    equilibrium.check_penetration = original
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _LOWEST["gap"] is not None:
+        terminalreporter.write_line(
+            f"contact: the smallest gap of any contact solve in this run was "
+            f"{_LOWEST['gap']:+.4f} × the radius (r = {_LOWEST['radius']:g} m; bound −0.01)")

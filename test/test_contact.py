@@ -492,3 +492,20 @@ def test_the_barrier_minimization_stops_at_the_minimum_to_rounding(monkeypatch):
         info = shoot.step()
         assert info.contacts > 0 and 0.0 < info.min_gap < 0.2 * r
     assert len(solves) == 11 and all(isinstance(it, int) and it < 100 for it in solves), solves
+
+
+def test_a_gap_below_one_percent_of_the_radius_fails_the_solve():
+    """The guarantee of docs/model.md §12 is enforced, not hoped for: a solve ending with a gap
+    below −1 % of the radius raises SolverError (the step is then retried or refused, never
+    saved), one just above it passes."""
+    import numpy as np
+    from morphorod_core.errors import SolverError
+    from morphorod_core.mechanics import contact, equilibrium
+
+    r = 5e-4
+    scene = contact.Scene(np.zeros((1, 6)), np.zeros((0, 7)), False, np.full(4, r), 0.2 * r,
+                          2 * r)
+    ok = contact.empty(-0.009 * r)
+    equilibrium.check_penetration(scene, ok)
+    with pytest.raises(SolverError, match="penetrates"):
+        equilibrium.check_penetration(scene, contact.empty(-0.011 * r))
