@@ -14,7 +14,8 @@ starts a hair inside (a refined mesh's new node) is pushed out instead of being 
 w_c is the length the pair stands for (m), κ (N/m²) is set from the loads and the stiffness
 (:func:`stiffness`), d̂ = ``contact.reach`` × the radius.
 
-Frictionless. The unknowns stay the node rotations; a node's position depends on every
+Friction (optional) is IPC's lagged, regularized Coulomb potential (:class:`Friction`). The
+unknowns stay the node rotations; a node's position depends on every
 rotation below it, so the barrier's Hessian is dense but of low rank: one Gauss–Newton term
 per active pair (the gap's gradient pulled back to the rotations), solved with the rod's
 banded Hessian by the Woodbury identity (:func:`minimize`). A Newton step is shortened until
@@ -40,7 +41,6 @@ from .rotations import quat_exp, quat_mul, skew
 
 PLANE, CAPSULE, SELF = 0, 1, 2
 KINDS = ("plane", "capsule", "self")
-_TRACE = False
 _EPS = 1e-3  # d_ε / d̂: where the barrier continues as its Taylor polynomial
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -674,9 +674,6 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         history.append(e)
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
-        if _TRACE:
-            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} dE {predicted*ratio:.2e} tip {x[-1,0]:.5f},{x[-1,1]:.5f} "
-                  f"k {c.count} gap {c.gap.min() if c.count else 0:.3g}")
         if ratio > 0.75:
             mu = max(mu / 4.0, 1e-8 * scale)
         elif ratio < 0.25:
