@@ -66,16 +66,19 @@ class Shape:
 
 def quaternion_z_to(direction: Sequence[float]) -> tuple[float, float, float, float]:
     """The shortest rotation (x, y, z, w) taking +z onto ``direction`` (a cylinder's axis)."""
+    return _shortest_rotation((0.0, 0.0, 1.0), direction)
+
+
+def _shortest_rotation(axis, direction) -> tuple[float, float, float, float]:
+    """The shortest rotation (x, y, z, w) taking unit ``axis`` onto ``direction`` (any length;
+    refused if zero or not finite): the core's quat_from_two_vectors, checked."""
+    from morphorod_core.mechanics.rotations import quat_from_two_vectors
+
     v = np.asarray(direction, dtype=float).reshape(3)
     norm = float(np.linalg.norm(v))
     if not (math.isfinite(norm) and norm > 0.0):
         raise ValueError(f"direction must be finite and non-zero, got {tuple(v.tolist())}")
-    v = v / norm
-    if v[2] < -1.0 + 1e-12:  # opposite to +z: half a turn about x
-        return 1.0, 0.0, 0.0, 0.0
-    q = np.array([-v[1], v[0], 0.0, 1.0 + v[2]])
-    q /= np.linalg.norm(q)
-    return tuple(float(c) for c in q)
+    return tuple(float(c) for c in quat_from_two_vectors(np.asarray(axis, float), v / norm))
 
 
 def z_axis(quaternion: Sequence[float]) -> np.ndarray:

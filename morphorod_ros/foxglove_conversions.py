@@ -105,16 +105,9 @@ def rotation_matrices(quaternions: Any) -> np.ndarray:
 
 def quaternion_x_to(direction: Sequence[float]) -> tuple[float, float, float, float]:
     """The shortest rotation (x, y, z, w) taking +x onto ``direction`` (a Foxglove arrow's axis)."""
-    v = np.asarray(direction, dtype=float).reshape(3)
-    norm = float(np.linalg.norm(v))
-    if not (math.isfinite(norm) and norm > 0.0):
-        raise ValueError(f"direction must be finite and non-zero, got {tuple(v.tolist())}")
-    v = v / norm
-    if v[0] < -1.0 + 1e-12:  # opposite to +x: half a turn about z
-        return 0.0, 0.0, 1.0, 0.0
-    q = np.array([0.0, -v[2], v[1], 1.0 + v[0]])
-    q /= np.linalg.norm(q)
-    return tuple(float(c) for c in q)
+    from .contact_conversions import _shortest_rotation
+
+    return _shortest_rotation((1.0, 0.0, 0.0), direction)
 
 
 def _pose(position: Sequence[float], orientation=(0.0, 0.0, 0.0, 1.0)) -> Pose:
