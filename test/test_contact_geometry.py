@@ -333,8 +333,8 @@ def _brute_pairs(x, h, reach, s_mid, exclude):
 
 @PROPS
 @given(seed=st.integers(0, 2**32 - 1), n=st.integers(3, 160), graded=st.booleans(),
-       reach_scale=st.floats(0.0, 3.0))
-def test_self_pairs_finds_every_pair_within_reach(seed, n, graded, reach_scale):
+       reach_scale=st.floats(0.0, 3.0), tree=st.booleans())
+def test_self_pairs_finds_every_pair_within_reach(seed, n, graded, reach_scale, tree):
     """Every pair of elements whose axes are within reach_i + reach_j of each other (what
     contact.find needs: its reach is 2 r + the barrier's, more than the gap it looks for) and
     are not neighbours along the rod is returned; nothing else but pairs passing the documented
@@ -349,7 +349,12 @@ def test_self_pairs_finds_every_pair_within_reach(seed, n, graded, reach_scale):
     s_node = np.concatenate([[0.0], np.cumsum(h)])
     s_mid = 0.5 * (s_node[:-1] + s_node[1:])
     exclude = rng.uniform(0.0, 2e-3, n)
-    got = cg.self_pairs(x, h, reach, s_mid, exclude)
+    # both broad phases: all pairs by pdist (small N) and the k-d tree (large N)
+    brute_max, cg._BRUTE_MAX = cg._BRUTE_MAX, (0 if tree else 10**6)
+    try:
+        got = cg.self_pairs(x, h, reach, s_mid, exclude)
+    finally:
+        cg._BRUTE_MAX = brute_max
     assert got.dtype == np.int64 and got.ndim == 2 and got.shape[1] == 2
     i, j, dist, sep, apart = _brute_pairs(x, h, reach, s_mid, exclude)
     needed = apart & (dist <= reach[i] + reach[j])
@@ -365,6 +370,7 @@ def test_self_pairs_takes_the_graded_branch_and_finds_the_same(monkeypatch):
     """The ragged-radius branch (one ball query per element) runs for a graded mesh with a
     zero-length element — the only input where a query radius reaches twice the smallest — and
     gives the brute-force pairs; so does the uniform branch for a mesh without merged elements."""
+    monkeypatch.setattr(cg, "_BRUTE_MAX", 0)  # the tree's branches
     calls = []
     real = cg._ragged_pairs
     monkeypatch.setattr(cg, "_ragged_pairs", lambda *a: calls.append(1) or real(*a))

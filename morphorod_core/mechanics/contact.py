@@ -209,7 +209,8 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 cap = C[kk]
                 p = x[ee] + ss[:, None] * (x[ee + 1] - x[ee])
                 q = cap[:, :3] + tt[:, None] * (cap[:, 3:6] - cap[:, :3])
-                nrm = unit_normals(p - q, dists[kk, ii], _fallback(x[ee + 1] - x[ee]))
+                nrm = unit_normals(p - q, dists[kk, ii],
+                                   lambda b: _fallback(x[ee[b] + 1] - x[ee[b]]))
                 nodes = np.stack([ee, ee + 1, ee, ee], axis=1)
                 coef = np.stack([1.0 - ss, ss, 0.0 * ss, 0.0 * ss], axis=1)
                 parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
@@ -234,7 +235,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 i, j, s, t = i[sel], j[sel], s[sel], t[sel]
                 p = x[i] + s[:, None] * (x[i + 1] - x[i])
                 q = x[j] + t[:, None] * (x[j + 1] - x[j])
-                nrm = unit_normals(p - q, dist[sel], _fallback(x[i + 1] - x[i]))
+                nrm = unit_normals(p - q, dist[sel], lambda b: _fallback(x[i[b] + 1] - x[i[b]]))
                 nodes = np.stack([i, i + 1, j, j + 1], axis=1)
                 coef = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],

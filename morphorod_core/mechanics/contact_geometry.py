@@ -15,12 +15,16 @@ The rod is the tube of radius r_e around the polyline of its nodes. Its gaps are
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
 
 from .. import kernels
 
 _TINY = 1e-300
+_BRUTE_MAX = 256  # elements up to which the broad phase takes all pairs (pdist) over a tree
 
 
 def segment_segment(p0, p1, q0, q1):
@@ -75,10 +79,14 @@ def capsule_distances(p0, p1, capsules):
     return out[0], out[1], out[2]
 
 
-def unit_normals(diff: np.ndarray, dist: np.ndarray, fallback: np.ndarray) -> np.ndarray:
-    """``diff / dist`` (M, 3), or ``fallback`` (M, 3) where the closest points coincide."""
+def unit_normals(diff: np.ndarray, dist: np.ndarray, fallback) -> np.ndarray:
+    """``diff / dist`` (M, 3), or ``fallback`` (M, 3; or a function of the rows' indices giving
+    them) where the closest points coincide."""
     ok = dist > 1e-300
-    out = np.where(ok[:, None], diff / np.where(ok, dist, 1.0)[:, None], fallback)
+    out = diff / np.where(ok, dist, 1.0)[:, None]
+    if not np.all(ok):
+        bad = np.flatnonzero(~ok)
+        out[bad] = fallback(bad) if callable(fallback) else fallback[bad]
     return out
 
 
@@ -92,6 +100,13 @@ def self_pairs(positions: np.ndarray, h: np.ndarray, reach: np.ndarray, s_mid: n
     if n < 3:
         return np.zeros((0, 2), dtype=np.int64)
     mid = 0.5 * (positions[:-1] + positions[1:])
+    if n <= _BRUTE_MAX:  # all midpoint distances in C: faster than building a tree here
+        I, J = _pair_indices(n)
+        k = np.flatnonzero(pdist(mid) <= 0.5 * (h[I] + h[J]) + reach[I] + reach[J])
+        i, j = I[k], J[k]
+        arc = s_mid[j] - s_mid[i] - 0.5 * (h[i] + h[j])
+        keep = (j > i + 1) & (arc >= exclude[i] + exclude[j])
+        return np.stack([i[keep], j[keep]], axis=1).astype(np.int64)
     tree = cKDTree(mid)
     radius = 0.5 * h + 0.5 * float(np.max(h)) + reach + float(np.max(reach))
     pairs = tree.query_pairs(float(np.max(radius)), output_type="ndarray") \
@@ -104,6 +119,12 @@ def self_pairs(positions: np.ndarray, h: np.ndarray, reach: np.ndarray, s_mid: n
     arc = s_mid[j] - s_mid[i] - 0.5 * (h[i] + h[j])  # arc length between the two elements
     keep = near & (j > i + 1) & (arc >= exclude[i] + exclude[j])
     return np.stack([i[keep], j[keep]], axis=1).astype(np.int64)
+
+
+@functools.lru_cache(maxsize=4)
+def _pair_indices(n: int):
+    """The (i, j), i < j, of scipy's condensed distance order for n points."""
+    return np.triu_indices(n, 1)
 
 
 def _ragged_pairs(tree: cKDTree, mid: np.ndarray, radius: np.ndarray) -> np.ndarray:
