@@ -23,8 +23,8 @@ from . import ros_conversions as conv
 
 def _contacts_of(shoot: Shoot):
     """``Shoot.contacts`` (docs/model.md §12: points, normals, forces, gaps, kinds of the active
-    pairs), None where the core gives no contact points (nothing is drawn then)."""
-    return getattr(shoot, "contacts", None)
+    pairs); one place for the tests to put a contact where they want it."""
+    return shoot.contacts
 
 
 class StatePublishing:
