@@ -125,6 +125,9 @@ class Contacts:
     r_max: float = 0.0  # the largest radius then (m)
     searched: float = 0.0  # every pair with a gap below this is listed (m)
     mesh: object = None  # the node set (σ array) the indices refer to, for lagged friction
+    # lower bounds to carry to the next step (carried_bound): planes and capsules (m), the near
+    # self pairs (i, j, gap), every other self pair (m)
+    carry: tuple = None
 
     def within(self, limit: float) -> "Contacts":
         """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
@@ -134,7 +137,7 @@ class Contacts:
         return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
                         self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
                         self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max,
-                        min(self.searched, limit), self.mesh)
+                        min(self.searched, limit), self.mesh, self.carry)
 
     @property
     def count(self) -> int:
@@ -165,6 +168,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     s_node = None
     parts, min_gap = [], math.inf
     self_low = math.inf  # lower bound on the self gaps (limit where the search stops)
+    carried_pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     first = 1  # the first node (and element) off the clamp's 2 r0
     if scene_.clamp_arc > 0.0:
         s_node = _node_arc(h)
@@ -216,6 +220,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
                               nrm, gaps[kk, ii], h[ee], p - r[ee, None] * nrm, ee))
     # self
+    obst_min = min_gap  # planes and capsules, exact
     if scene_.self_contact and n >= 3:
         self_low = limit
     if scene_.self_contact and n >= 3 and not _straight_enough(x, h, r, dhat, limit):
@@ -232,6 +237,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
             min_gap = min(min_gap, float(np.min(gap)))
             sel = gap < limit
             if np.any(sel):
+                carried_pairs = (i[sel], j[sel], gap[sel])
                 i, j, s, t = i[sel], j[sel], s[sel], t[sel]
                 p = x[i] + s[:, None] * (x[i + 1] - x[i])
                 q = x[j] + t[:, None] * (x[j + 1] - x[j])
@@ -241,12 +247,13 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
                               0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
     bound = min(min_gap, self_low)
+    carry = (obst_min, *carried_pairs, self_low)
     if not parts:
         out = empty(min_gap)
-        out.bound, out.searched = bound, limit
+        out.bound, out.searched, out.carry = bound, limit, carry
         return out
     cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
-    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit)
+    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit, carry=carry)
 
 
 def empty(min_gap: float) -> Contacts:
@@ -257,16 +264,28 @@ def empty(min_gap: float) -> Contacts:
                     z, np.zeros((0, 3)), zi, min_gap)
 
 
-def carried_bound(prev: Contacts | None, key, x_old, x_new, r_max: float) -> float | None:
-    """A lower bound on every gap at ``x_new`` from ``prev``'s bound at ``x_old`` (same
-    parameters ``key``, same nodes): no gap closes faster than twice the largest node move
-    (both ends of a pair moving toward each other) plus twice the growth of the radius.
-    None when there is nothing to carry over."""
-    if prev is None or prev.key is not key or x_old is None or x_old.shape != x_new.shape \
-            or not math.isfinite(prev.bound):
+def carried_bound(prev: Contacts | None, key, mesh, x_old, x_new, r_max: float):
+    """(bound, carry): a lower bound on every gap at ``x_new`` from ``prev``'s bounds at
+    ``x_old`` (same parameters ``key``, same node set ``mesh``), and what to carry on; None
+    when there is nothing to carry over. A plane's or capsule's gap closes by at most the
+    largest node move; a self pair's by at most the change of the chords between its two
+    elements (a shoot swaying as a whole does not close its own loops), every unlisted self
+    pair's by the change of all chords; each also by the growth of the radius."""
+    if prev is None or prev.carry is None or prev.key is not key or prev.mesh is not mesh \
+            or x_old is None or x_old.shape != x_new.shape:
         return None
-    move = math.sqrt(3.0) * float(np.max(np.abs(x_new - x_old)))  # ≥ the largest node move
-    return prev.bound - 2.0 * move - 2.0 * max(0.0, r_max - prev.r_max)
+    obst, i, j, gap, far = prev.carry
+    grow = max(0.0, r_max - prev.r_max)
+    disp = x_new - x_old
+    obst = obst - math.sqrt(3.0) * float(np.max(np.abs(disp))) - grow  # ≥ the largest move
+    bound = obst
+    if math.isfinite(far):
+        chord = np.linalg.norm(disp[1:] - disp[:-1], axis=1)  # |Δ(x_{e+1} − x_e)|
+        run = np.concatenate([[0.0], np.cumsum(chord)])
+        gap = gap - (run[j + 1] - run[i]) - 2.0 * grow
+        far = far - run[-1] - 2.0 * grow
+        bound = min(bound, far, float(np.min(gap)) if gap.size else math.inf)
+    return bound, (obst, i, j, gap, far)
 
 
 def _straight_enough(x, h, r, dhat, limit) -> bool:
@@ -308,20 +327,33 @@ def may_have_crossed(scene, x_old, h_old, x_new, near: "Contacts | None" = None)
     ``x_old`` (element lengths ``h_old``) and ``x_new``, the nodes moving on straight lines: for
     some pair near at the start, the relative motion of its nodes exceeds the gaps at both ends
     plus the diameters (one centreline must cross the other tube). Planes cannot be crossed
-    unseen: a node beyond one has a negative gap. ``near``: the pairs at ``x_old`` found
-    within some reach, reused while twice the largest move is below it (a pair further
-    apart cannot cross)."""
+    unseen: a node beyond one has a negative gap. Only pairs that could have moved that far
+    toward each other are looked at: a capsule's within the largest node move, a self pair's
+    within the total change of the chords. ``near``: the pairs at ``x_old`` found within some
+    reach, reused while that suffices (a pair further apart cannot cross)."""
     if x_old is None or x_old.shape != x_new.shape:
         return False
     disp = x_new - x_old
     move = float(np.max(np.linalg.norm(disp, axis=1)))
-    if move <= float(np.min(scene.radii)):  # relative motion ≤ 2 r: less than any crossing
+    r_min = float(np.min(scene.radii))
+    if move <= r_min:  # relative motion ≤ 2 r: less than any crossing
         return False
-    if near is not None and 2.0 * move < near.searched:
+    # a capsule is crossed only by a node moving more than the two diameters; a self pair only
+    # if the chords between its elements change by more than two diameters in all
+    caps = scene.capsules.shape[0] > 0 and move >= 2.0 * (r_min + float(
+        np.min(scene.capsules[:, 6])))
+    rel_self = 0.0
+    if scene.self_contact:
+        rel_self = min(2.0 * move, float(np.sum(np.linalg.norm(disp[1:] - disp[:-1], axis=1))))
+    selfs = rel_self >= 4.0 * r_min
+    if not (caps or selfs):
+        return False
+    slack = max(move if caps else 0.0, rel_self if selfs else 0.0)
+    if near is not None and slack < near.searched:
         old = near
     else:
-        old = find(scene, x_old, h_old, slack=2.0 * move)
-    keep = old.kind != PLANE
+        old = find(scene, x_old, h_old, slack=slack)
+    keep = ((old.kind == CAPSULE) & caps) | ((old.kind == SELF) & selfs)
     if not np.any(keep):
         return False
     kind, i, other, g_old = old.kind[keep], old.where[keep], old.other[keep], old.gap[keep]

@@ -120,15 +120,16 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
     if candidate is not None:
         x = centerline(candidate.quaternions, h, frames=candidate.frames)
         r_max = float(np.max(scene.radii))
-        bound = contact.carried_bound(prev, params, x_prev, x, r_max)
-        if bound is not None and bound > scene.reach:
-            found = contact.empty(bound)
-            found.bound, found.key, found.r_max = bound, params, r_max
+        carried = contact.carried_bound(prev, params, mesh, x_prev, x, r_max)
+        if carried is not None and carried[0] > scene.reach:
+            found = contact.empty(carried[0])
+            found.bound, found.carry = carried
+            found.key, found.r_max, found.mesh = params, r_max, mesh
             return candidate, contact.report(info, found), found
         margin = _CLEARANCE * r_max
         wide = contact.find(scene, x, h, slack=margin)
         found = wide.within(scene.reach)
-        found.key, found.r_max = params, r_max  # (found.bound: wide's, every gap above it)
+        found.key, found.r_max, found.mesh = params, r_max, mesh  # bound, carry: wide's
         crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
         if found.count == 0 and not crossed:
             return candidate, contact.report(info, found), found
