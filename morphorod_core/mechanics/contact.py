@@ -125,8 +125,8 @@ class Contacts:
     r_max: float = 0.0  # the largest radius then (m)
     searched: float = 0.0  # every pair with a gap below this is listed (m)
     mesh: object = None  # the node set (σ array) the indices refer to, for lagged friction
-    # lower bounds to carry to the next step (carried_bound): planes and capsules (m), the near
-    # self pairs (i, j, gap), every other self pair (m)
+    # lower bounds to carry to the next step (carried_bound): each node's plane gap (N+1,),
+    # each element's capsule gap (N,), the near self pairs (i, j, gap), every other self pair
     carry: tuple = None
 
     def within(self, limit: float) -> "Contacts":
@@ -168,6 +168,8 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     s_node = None
     parts, min_gap = [], math.inf
     self_low = math.inf  # lower bound on the self gaps (limit where the search stops)
+    node_gap = np.full(n + 1, math.inf)  # each node's smallest plane gap
+    elem_gap = np.full(n, math.inf)  # each element's smallest capsule gap
     carried_pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     first = 1  # the first node (and element) off the clamp's 2 r0
     if scene_.clamp_arc > 0.0:
@@ -180,6 +182,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
         xs = x[first:]
         r_node = r[0] if uniform else _node_radii(r)[first:, None]
         gaps = xs @ P[:, 3:].T - np.einsum("ij,ij->i", P[:, :3], P[:, 3:]) - r_node
+        node_gap[first:] = np.min(gaps, axis=1)
         min_gap = min(min_gap, float(np.min(gaps)))
         if min_gap < limit:
             jj, kk = np.nonzero(gaps < limit)
@@ -205,6 +208,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
         dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], C)
         gaps = dists - r[e][None, :] - C[:, 6:7]
         if gaps.size:
+            elem_gap[e] = np.min(gaps, axis=0)
             low = float(np.min(gaps))
             min_gap = min(min_gap, low)
             if low < limit:
@@ -220,7 +224,6 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
                               nrm, gaps[kk, ii], h[ee], p - r[ee, None] * nrm, ee))
     # self
-    obst_min = min_gap  # planes and capsules, exact
     if scene_.self_contact and n >= 3:
         self_low = limit
     if scene_.self_contact and n >= 3 and not _straight_enough(x, h, r, dhat, limit):
@@ -247,7 +250,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
                               0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
     bound = min(min_gap, self_low)
-    carry = (obst_min, *carried_pairs, self_low)
+    carry = (node_gap, elem_gap, *carried_pairs, self_low)
     if not parts:
         out = empty(min_gap)
         out.bound, out.searched, out.carry = bound, limit, carry
@@ -268,24 +271,56 @@ def carried_bound(prev: Contacts | None, key, mesh, x_old, x_new, r_max: float):
     """(bound, carry): a lower bound on every gap at ``x_new`` from ``prev``'s bounds at
     ``x_old`` (same parameters ``key``, same node set ``mesh``), and what to carry on; None
     when there is nothing to carry over. A plane's or capsule's gap closes by at most the
-    largest node move; a self pair's by at most the change of the chords between its two
+    move of its node (the element's larger end's); a self pair's by at most the change of the chords between its two
     elements (a shoot swaying as a whole does not close its own loops), every unlisted self
-    pair's by the change of all chords; each also by the growth of the radius."""
+    pair's by the change of all chords; each also by the growth of the radius. Planes and
+    capsules are bounded node by node (the nodes by the clamp hardly move: a shoot standing on
+    the ground keeps its bound)."""
     if prev is None or prev.carry is None or prev.key is not key or prev.mesh is not mesh \
             or x_old is None or x_old.shape != x_new.shape:
         return None
-    obst, i, j, gap, far = prev.carry
+    node_gap, elem_gap, i, j, gap, far = prev.carry
     grow = max(0.0, r_max - prev.r_max)
     disp = x_new - x_old
-    obst = obst - math.sqrt(3.0) * float(np.max(np.abs(disp))) - grow  # ≥ the largest move
-    bound = obst
+    move = np.sqrt(np.einsum("ij,ij->i", disp, disp))  # each node's (the clamp's hardly moves)
+    node_gap = node_gap - move - grow
+    elem_gap = elem_gap - np.maximum(move[:-1], move[1:]) - grow
+    bound = min(float(np.min(node_gap)), float(np.min(elem_gap)))
     if math.isfinite(far):
         chord = np.linalg.norm(disp[1:] - disp[:-1], axis=1)  # |Δ(x_{e+1} − x_e)|
         run = np.concatenate([[0.0], np.cumsum(chord)])
         gap = gap - (run[j + 1] - run[i]) - 2.0 * grow
         far = far - run[-1] - 2.0 * grow
         bound = min(bound, far, float(np.min(gap)) if gap.size else math.inf)
-    return bound, (obst, i, j, gap, far)
+    return bound, (node_gap, elem_gap, i, j, gap, far)
+
+
+def cannot_have_crossed(prev: Contacts | None, key, mesh, scene_: Scene, x_old,
+                        x_new) -> bool:
+    """True if no tube can have passed through another between ``x_old`` and ``x_new``, from
+    the gaps ``prev`` found at ``x_old`` (its carry, same parameters and node set): a capsule is
+    crossed only by an element moving more than its gap and both diameters, a self pair only
+    if the chords between its elements change by more than its gap and both diameters (every
+    unlisted pair by the change of all chords). False when that cannot be shown
+    (:func:`may_have_crossed` then looks)."""
+    if prev is None or prev.carry is None or prev.key is not key or prev.mesh is not mesh \
+            or x_old is None or x_old.shape != x_new.shape:
+        return False
+    node_gap, elem_gap, i, j, gap, far = prev.carry
+    r = scene_.radii
+    disp = x_new - x_old
+    move = np.sqrt(np.einsum("ij,ij->i", disp, disp))
+    if scene_.capsules.shape[0]:
+        reach_e = elem_gap + 2.0 * (r + float(np.min(scene_.capsules[:, 6])))
+        if np.any(np.maximum(move[:-1], move[1:]) >= reach_e):
+            return False
+    if scene_.self_contact:
+        run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(disp[1:] - disp[:-1], axis=1))])
+        if not math.isfinite(far) or run[-1] >= far + 4.0 * float(np.min(r)):
+            return False
+        if gap.size and np.any(run[j + 1] - run[i] >= gap + 2.0 * (r[i] + r[j])):
+            return False
+    return True
 
 
 def _straight_enough(x, h, r, dhat, limit) -> bool:

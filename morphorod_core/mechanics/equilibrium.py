@@ -130,7 +130,8 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
         wide = contact.find(scene, x, h, slack=margin)
         found = wide.within(scene.reach)
         found.key, found.r_max, found.mesh = params, r_max, mesh  # bound, carry: wide's
-        crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
+        crossed = not contact.cannot_have_crossed(prev, params, mesh, scene, x_prev, x) \
+            and contact.may_have_crossed(scene, x_prev, h_prev, x)
         if found.count == 0 and not crossed:
             return candidate, contact.report(info, found), found
         if not crossed and found.min_gap > -0.5 * float(np.min(scene.radii)):
