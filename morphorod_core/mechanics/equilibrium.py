@@ -38,7 +38,7 @@ from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 _BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
 _EXTRAPOLATION_TURN = 0.2  # rad: a frame turning more than this in a step is not extrapolated
 _SLIP = 0.1  # the friction's slip ε as a fraction of the barrier's reach (§12)
-_CLEARANCE = 4.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
+_CLEARANCE = 12.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
 
