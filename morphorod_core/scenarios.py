@@ -36,6 +36,7 @@ import numpy as np
 from .parameters import DAY, HOUR, MINUTE, SPECS, ShootParams
 from .biology.phototropism import normalize_lamps
 from .errors import RunInterrupted
+from .mechanics import contact
 from .mechanics.rod import SolverError
 
 __all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
@@ -225,6 +226,15 @@ _LIST += (
                           "mesh.max_length": 0.16},
         hours=30 * 24.0, n_elements=64,
         claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
+    Scenario(
+        "ground",
+        "paper_growing for 30 days with the ground (z = 0, the base's level) and self-contact "
+        "on (§12): the shoot hangs over by day 5 and lies down on the ground; the growing part "
+        "then piles up on what lies there instead of passing through the ground or itself",
+        "paper_growing", {"contact.ground": True, "contact.ground_height": 0.0,
+                          "contact.self": True},
+        hours=30 * 24.0, n_elements=64,
+        claim="Contact: a month-long growing shoot rests on the ground and on itself"),
 )
 
 #: The scenarios by name, in documentation order.
@@ -296,6 +306,10 @@ class Record:
     wall_time: float = 0.0
     #: the run's start on the wall clock (s since the Unix epoch): where its bag's times begin
     started: float | None = None
+    #: with contact on (§12), at every sample: the smallest gap (m, inf when nothing is near)
+    #: and the number of contact pairs of the equilibrium; None with contact off
+    min_gaps: np.ndarray | None = None
+    contact_counts: np.ndarray | None = None
 
     @property
     def completed(self) -> bool:
@@ -356,7 +370,7 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
     started = _time.time()
     start = _time.perf_counter()
     shoot = Shoot(params, n_elements)
-    times, tips, lengths = [], [], []
+    times, tips, lengths, gaps, counts = [], [], [], [], []
     shape_times, shapes, quats = [], [], []
     pending = [e for e in events if e.time >= 0]
     stopped = None
@@ -366,6 +380,8 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
             times.append(shoot.t)
             tips.append(shoot.tip)
             lengths.append(shoot.length)
+            gaps.append(shoot.last_solve.min_gap)
+            counts.append(shoot.last_solve.contacts)
         if t in shape_set:
             shape_times.append(shoot.t)
             shapes.append(shoot.positions)
@@ -392,12 +408,15 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
         interrupted = True
         stopped = f"interrupted at t = {shoot.t / HOUR:.2f} h"
     n, m = min(map(len, (times, tips, lengths))), min(map(len, (shape_times, shapes, quats)))
+    touching = contact.enabled(params)
     rec = Record(params=params, duration=float(duration),
                  times=np.array(times[:n]), tips=np.array(tips[:n]).reshape(-1, 3),
                  lengths=np.array(lengths[:n]), shape_times=np.array(shape_times[:m]),
                  shapes=shapes[:m], shape_quaternions=quats[:m], events=events,
                  scenario=scenario_name, n_elements=int(n_elements), stopped=stopped,
-                 wall_time=_time.perf_counter() - start, started=started)
+                 wall_time=_time.perf_counter() - start, started=started,
+                 min_gaps=np.array(gaps[:n], float) if touching else None,
+                 contact_counts=np.array(counts[:n], int) if touching else None)
     if interrupted:
         raise RunInterrupted(rec)
     return rec

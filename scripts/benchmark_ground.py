@@ -1,0 +1,173 @@
+#!/usr/bin/env python3
+"""Per-day cost and memory of the ``ground`` scenario (docs/model.md §12): contact on, touching.
+
+Runs the ``ground`` scenario (the 30-day ``paper_growing`` shoot with the ground and
+self-contact on) step by step and prints, per plant day: elements, ms/step, Newton iterations
+per step, contact pairs (at the day's end and the most in any step), the smallest gap of the
+day (m and in % of the radius; over the whole run it must stay >= -1 % r), the tip height and
+the process RSS. As the baseline measured in the same process, the same shoot with contact off
+is run first for days 1 to ``--compare-days`` (before it touches), so the cost of contact that
+is on but not touching shows as a ratio.
+
+States are saved to ``--out`` (default /tmp/morphorod_ground): ``day_XX.npz`` (Shoot.save) at
+every day and ``series.npz`` (time, tip, min gap and contacts of every step);
+scripts/benchmark_contact.py takes its touching states from there, and ``--figures DIR``
+draws the scenario's figures (morphorod simulate's machinery) from the run.
+
+    ./dev py scripts/benchmark_ground.py                    # 30 days (tens of minutes)
+    ./dev py scripts/benchmark_ground.py --days 8 --figures /tmp/ground_figs
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from morphorod_core import Shoot  # noqa: E402
+from morphorod_core.errors import MorphorodError  # noqa: E402
+from morphorod_core.parameters import DAY, HOUR  # noqa: E402
+from morphorod_core.scenarios import Record, scenario  # noqa: E402
+
+
+def rss_mb() -> float:
+    """Resident set size of this process (MB)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def run_day(shoot: Shoot, series: dict | None) -> dict:
+    """One plant day step by step: the day's row of the table."""
+    steps = round(DAY / shoot.params["time_step"])
+    iters, wall, contacts_max, gap_min = 0, 0.0, 0, np.inf
+    for _ in range(steps):
+        start = time.perf_counter()
+        info = shoot.step()
+        wall += time.perf_counter() - start
+        iters += info.iterations
+        contacts_max = max(contacts_max, info.contacts)
+        gap_min = min(gap_min, info.min_gap)
+        if series is not None:
+            series["t"].append(shoot.t)
+            series["tip"].append(shoot.tip)
+            series["min_gap"].append(info.min_gap)
+            series["contacts"].append(info.contacts)
+            series["length"].append(shoot.length)
+    return dict(elements=shoot.n_elements, ms=1e3 * wall / steps, iters=iters / steps,
+                contacts=shoot.last_solve.contacts, contacts_max=contacts_max, gap=gap_min,
+                z=float(shoot.tip[2]), rss=rss_mb(), steps=steps)
+
+
+def run(params, n_elements: int, days: int, out: Path | None, label: str) -> dict:
+    shoot = Shoot(params, n_elements)
+    series = {"t": [0.0], "tip": [shoot.tip], "min_gap": [np.inf], "contacts": [0],
+              "length": [shoot.length]} if out is not None else None
+    shapes = {0: (shoot.t, shoot.positions, shoot.quaternions)}
+    rows, stopped, wall = [], None, time.perf_counter()
+    try:
+        for day in range(1, days + 1):
+            rows.append(run_day(shoot, series))
+            shapes[day] = (shoot.t, shoot.positions, shoot.quaternions)
+            if out is not None:
+                shoot.save(out / f"day_{day:02d}.npz")
+            r = rows[-1]
+            print(f"  {label} day {day}: {r['elements']} elements, {r['ms']:.1f} ms/step, "
+                  f"{r['contacts']} contacts, z = {r['z']:.3f} m, "
+                  f"{time.perf_counter() - wall:.0f} s", file=sys.stderr, flush=True)
+    except MorphorodError as exc:  # keep what was computed
+        stopped = f"stopped at day {shoot.t / DAY:.3f}: {exc}"
+    return dict(rows=rows, stopped=stopped, wall=time.perf_counter() - wall, shoot=shoot,
+                series=series, shapes=shapes)
+
+
+def record_of(result: dict, params, n_elements: int) -> Record:
+    """The run as a scenarios.Record (every step sampled, a shape per day)."""
+    s = result["series"]
+    days = sorted(result["shapes"])
+    return Record(params=params, duration=float(s["t"][-1]), times=np.array(s["t"]),
+                  tips=np.array(s["tip"]).reshape(-1, 3), lengths=np.array(s["length"]),
+                  shape_times=np.array([result["shapes"][d][0] for d in days]),
+                  shapes=[result["shapes"][d][1] for d in days],
+                  shape_quaternions=[result["shapes"][d][2] for d in days],
+                  scenario="ground", n_elements=n_elements, stopped=result["stopped"],
+                  wall_time=result["wall"], min_gaps=np.array(s["min_gap"]),
+                  contact_counts=np.array(s["contacts"]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--days", type=int, default=30)
+    ap.add_argument("--n", type=int, default=None, help="initial elements (default: the "
+                    "scenario's)")
+    ap.add_argument("--compare-days", type=int, default=5,
+                    help="days of the contact-off baseline (default 5: before it touches)")
+    ap.add_argument("--out", default="/tmp/morphorod_ground", help="where states go")
+    ap.add_argument("--figures", default=None, help="draw the run's figures into this folder")
+    args = ap.parse_args()
+    sc = scenario("ground")
+    n = sc.n_elements if args.n is None else args.n
+    params = sc.params()
+    radius = params["radius"]
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"ground: contact.ground = {params['contact.ground']} at z = "
+          f"{params['contact.ground_height']:g} m, contact.self = {params['contact.self']}, "
+          f"reach {params['contact.reach']:g} r, r = {radius:g} m; {args.days} days, {n} initial "
+          f"elements, dt = {params['time_step']:g} s; load average {os.getloadavg()[0]:.2f}",
+          flush=True)
+    base = None
+    if args.compare_days > 0:
+        off = sc.params(**{"contact.ground": False, "contact.self": False})
+        base = run(off, n, min(args.compare_days, args.days), None, "contact off")
+    on = run(params, n, args.days, out, "ground")
+    print("\nground scenario, per plant day (gap: the smallest of the day; contacts: at the "
+          "day's end / most in a step)")
+    print("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
+          "RSS_MB")
+    for d, r in enumerate(on["rows"], 1):
+        print(f"{d:3d}  {r['elements']:8d}  {r['ms']:7.2f}  {r['iters']:11.2f}  "
+              f"{r['contacts']:4d}/{r['contacts_max']:<4d} {r['gap']:10.3e}  "
+              f"{100 * r['gap'] / radius:9.2f}  {r['z']:7.3f}  {r['rss']:6.1f}")
+    gaps = [r["gap"] for r in on["rows"]]
+    if gaps:
+        worst = min(gaps)
+        print(f"smallest gap over the run: {worst:.3e} m = {100 * worst / radius:.2f} % of r "
+              f"({'OK' if worst >= -0.01 * radius else 'FAIL'}: must stay >= -1 % r)")
+        touch = next((d for d, r in enumerate(on["rows"], 1) if r["contacts_max"]), None)
+        print(f"first contact on day {touch}" if touch else "no contact during the run")
+    print(f"ground: final length {on['shoot'].length:.3f} m, {on['shoot'].n_elements} elements, "
+          f"wall {on['wall']:.0f} s" + (f"; {on['stopped']}" if on["stopped"] else ""))
+    if base is not None:
+        print("\ncontact on vs off, the same shoot (days before it touches: on but not touching)")
+        print("day  off_ms/step  on_ms/step  ratio  off_newton  on_newton  off_z_m  on_z_m")
+        for d, (a, b) in enumerate(zip(base["rows"], on["rows"]), 1):
+            print(f"{d:3d}  {a['ms']:11.2f}  {b['ms']:10.2f}  {b['ms'] / a['ms']:5.2f}  "
+                  f"{a['iters']:10.2f}  {b['iters']:9.2f}  {a['z']:7.3f}  {b['z']:6.3f}"
+                  + ("  (touching)" if b["contacts_max"] else ""))
+        if base["stopped"]:
+            print(f"contact off: {base['stopped']}")
+    s = on["series"]
+    np.savez(out / "series.npz", t=np.array(s["t"]), tip=np.array(s["tip"]),
+             min_gap=np.array(s["min_gap"]), contacts=np.array(s["contacts"]),
+             length=np.array(s["length"]))
+    print(f"states and series in {out}")
+    if args.figures:
+        from morphorod_core.analysis.figures import run_figures
+
+        fig_dir = Path(args.figures)
+        fig_dir.mkdir(parents=True, exist_ok=True)
+        names = run_figures(record_of(on, params, n), fig_dir, "ground_", xy_last=5 * 24.0)
+        print(f"figures in {fig_dir}: {', '.join(names.values())}")
+
+
+if __name__ == "__main__":
+    main()
