@@ -16,8 +16,9 @@ from ..parameters import HOUR, ShootParams
 __all__ = ["PLOTS", "run_figures", "stability_map_figure", "file_formats", "phase_diagram_figure",
            "lamp_marks", "fit_figure"]
 
-#: The figures of `simulate`, in the order they are written.
-PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d")
+#: The figures of `simulate`, in the order they are written (``contact`` only for a run with
+#: contact on, docs/model.md §12).
+PLOTS = ("tip_xy", "tip_t", "orbit_metrics", "shapes_3d", "contact")
 #: Resolution of every PNG: print quality at the figure sizes below (inches, one journal column
 #: to a page width).
 DPI = 200
@@ -81,6 +82,8 @@ def run_figures(record, out: Path, prefix: str = "", xy_last: float | None = Non
             files["orbit_metrics"] = name
     if "shapes_3d" in plots and record.shapes:
         files["shapes_3d"] = _shapes_figure(plt, record, out, prefix, xy)
+    if "contact" in plots and record.shapes and getattr(record, "min_gaps", None) is not None:
+        files["contact"] = _contact_figure(plt, record, out, prefix, t_h)
     return files
 
 
@@ -225,6 +228,67 @@ def _shapes_figure(plt, record, out, prefix, xy) -> str:
     cax = fig.add_axes((0.84, 0.18, 0.03, 0.62))
     fig.colorbar(sm, cax=cax, label="t [h]")
     return _save(plt, fig, out, f"{prefix}shapes_3d.png", tight=False)
+
+
+def _contact_figure(plt, record, out, prefix, t_h) -> str:
+    """A run with contact on (§12): side and top views of the sampled shapes with the ground
+    (the nodes within the barrier's reach of it marked), the smallest gap and the contact
+    pairs against time. The side view looks across the direction the shoot leans in."""
+    from matplotlib import cm as cmaps
+    from matplotlib.colors import Normalize
+
+    cm = 100.0
+    p = record.params
+    r, reach = p["radius"], p["contact.reach"] * p["radius"]
+    ground = p["contact.ground_height"] if p["contact.ground"] else None
+    allp = np.concatenate(record.shapes)
+    lean = allp[:, :2].mean(axis=0)
+    lean = lean / np.linalg.norm(lean) if np.linalg.norm(lean) > 1e-9 else np.array([1.0, 0])
+    times = np.asarray(record.shape_times) / HOUR
+    norm = Normalize(times.min(), times.max() if times.max() > times.min() else times.min() + 1)
+    fig = plt.figure(figsize=(7.2, 7.0))
+    grid = fig.add_gridspec(3, 2, height_ratios=[1.5, 0.75, 0.75])
+    side, top = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
+    gap_ax = fig.add_subplot(grid[1, :])
+    count_ax = fig.add_subplot(grid[2, :], sharex=gap_ax)
+    for t, x in zip(times, record.shapes):
+        colour = cmaps.viridis(norm(t))
+        side.plot(x[:, :2] @ lean * cm, x[:, 2] * cm, color=colour, lw=1.0)
+        top.plot(x[:, 0] * cm, x[:, 1] * cm, color=colour, lw=1.0)
+        if ground is not None:
+            low = x[:, 2] - r - ground < reach
+            top.plot(x[low, 0] * cm, x[low, 1] * cm, ".", color=colour, ms=2.5)
+    if ground is not None:
+        side.axhline(ground * cm, color="0.35", lw=1.2)
+        side.axhspan(ground * cm - 0.04 * np.ptp(allp[:, 2] * cm + 1e-9), ground * cm,
+                     color="0.85", lw=0)
+    side.plot(0, 0, "k^", ms=5)
+    top.plot(0, 0, "k+", ms=6)
+    side.set_xlabel("along the lean [cm]")
+    side.set_ylabel("z [cm]")
+    side.set_title("side view" + (", ground grey" if ground is not None else ""))
+    top.set_xlabel("x [cm]")
+    top.set_ylabel("y [cm]")
+    top.set_title("top view (dots: on the ground)" if ground is not None else "top view")
+    for ax in (side, top):
+        ax.set_aspect("equal", adjustable="datalim")
+    sm = cmaps.ScalarMappable(norm=norm, cmap="viridis")
+    fig.colorbar(sm, ax=[side, top], shrink=0.8, label="t [h]")
+    gaps = np.asarray(record.min_gaps, float) / r * 100.0
+    finite = np.isfinite(gaps)
+    gap_ax.plot(t_h[finite], gaps[finite], color="C0", lw=0.8)
+    gap_ax.axhline(100.0 * reach / r, color="C1", lw=0.7, ls="--", label="barrier reach d̂")
+    gap_ax.axhline(-1.0, color="C3", lw=0.7, ls=":", label="−1 % r (the bound)")
+    gap_ax.set_yscale("symlog", linthresh=1.0)
+    gap_ax.set_ylabel("min gap [% of r]")
+    _legend_outside(gap_ax)
+    count_ax.plot(t_h, np.asarray(record.contact_counts), color="C2", lw=0.8)
+    count_ax.set_ylabel("contact pairs")
+    count_ax.set_xlabel("t [h]")
+    count_ax.set_xlim(t_h[0], t_h[-1])
+    gap_ax.tick_params(labelbottom=False)
+    side.figure.suptitle(f"contact ({_title(record)}; r = {r * 1e3:g} mm)", fontsize=9.5)
+    return _save(plt, fig, out, f"{prefix}contact.png", tight=False)
 
 
 def _metrics_figure(plt, record, out: Path, prefix: str) -> str | None:
