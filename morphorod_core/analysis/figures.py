@@ -246,8 +246,8 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
     lean = lean / np.linalg.norm(lean) if np.linalg.norm(lean) > 1e-9 else np.array([1.0, 0])
     times = np.asarray(record.shape_times) / HOUR
     norm = Normalize(times.min(), times.max() if times.max() > times.min() else times.min() + 1)
-    fig = plt.figure(figsize=(7.2, 7.0))
-    grid = fig.add_gridspec(3, 2, height_ratios=[1.5, 0.75, 0.75])
+    fig = plt.figure(figsize=(7.2, 7.0), layout="constrained")
+    grid = fig.add_gridspec(3, 2, height_ratios=[1.6, 0.7, 0.7])
     side, top = fig.add_subplot(grid[0, 0]), fig.add_subplot(grid[0, 1])
     gap_ax = fig.add_subplot(grid[1, :])
     count_ax = fig.add_subplot(grid[2, :], sharex=gap_ax)
@@ -259,9 +259,9 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
             low = x[:, 2] - r - ground < reach
             top.plot(x[low, 0] * cm, x[low, 1] * cm, ".", color=colour, ms=2.5)
     if ground is not None:
+        depth = 0.05 * max(float(np.ptp(allp[:, :2] @ lean)), float(np.ptp(allp[:, 2])), 1e-6)
         side.axhline(ground * cm, color="0.35", lw=1.2)
-        side.axhspan(ground * cm - 0.04 * np.ptp(allp[:, 2] * cm + 1e-9), ground * cm,
-                     color="0.85", lw=0)
+        side.axhspan((ground - depth) * cm, ground * cm, color="0.85", lw=0)
     side.plot(0, 0, "k^", ms=5)
     top.plot(0, 0, "k+", ms=6)
     side.set_xlabel("along the lean [cm]")
@@ -273,7 +273,7 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
     for ax in (side, top):
         ax.set_aspect("equal", adjustable="datalim")
     sm = cmaps.ScalarMappable(norm=norm, cmap="viridis")
-    fig.colorbar(sm, ax=[side, top], shrink=0.8, label="t [h]")
+    fig.colorbar(sm, ax=top, shrink=0.8, label="t [h]")
     gaps = np.asarray(record.min_gaps, float) / r * 100.0
     finite = np.isfinite(gaps)
     gap_ax.plot(t_h[finite], gaps[finite], color="C0", lw=0.8)
@@ -281,7 +281,7 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
     gap_ax.axhline(-1.0, color="C3", lw=0.7, ls=":", label="−1 % r (the bound)")
     gap_ax.set_yscale("symlog", linthresh=1.0)
     gap_ax.set_ylabel("min gap [% of r]")
-    _legend_outside(gap_ax)
+    gap_ax.legend(loc="best", fontsize=7, frameon=False)
     count_ax.plot(t_h, np.asarray(record.contact_counts), color="C2", lw=0.8)
     count_ax.set_ylabel("contact pairs")
     count_ax.set_xlabel("t [h]")
