@@ -46,12 +46,18 @@ def rss_mb() -> float:
 
 
 def run_day(shoot: Shoot, series: dict | None) -> dict:
-    """One plant day step by step: the day's row of the table."""
+    """One plant day step by step: the day's row of the table (``stopped``: the error that
+    ended it early, the row then covers the steps before it)."""
     steps = round(DAY / shoot.params["time_step"])
-    iters, wall, contacts_max, gap_min = 0, 0.0, 0, np.inf
+    iters, wall, contacts_max, gap_min, done, stopped = 0, 0.0, 0, np.inf, 0, None
     for _ in range(steps):
         start = time.perf_counter()
-        info = shoot.step()
+        try:
+            info = shoot.step()
+        except MorphorodError as exc:
+            stopped = exc
+            break
+        done += 1
         wall += time.perf_counter() - start
         iters += info.iterations
         contacts_max = max(contacts_max, info.contacts)
@@ -62,31 +68,40 @@ def run_day(shoot: Shoot, series: dict | None) -> dict:
             series["min_gap"].append(info.min_gap)
             series["contacts"].append(info.contacts)
             series["length"].append(shoot.length)
-    return dict(elements=shoot.n_elements, ms=1e3 * wall / steps, iters=iters / steps,
+    done = max(done, 1)
+    return dict(elements=shoot.n_elements, ms=1e3 * wall / done, iters=iters / done,
                 contacts=shoot.last_solve.contacts, contacts_max=contacts_max, gap=gap_min,
-                z=float(shoot.tip[2]), rss=rss_mb(), steps=steps)
+                z=float(shoot.tip[2]), rss=rss_mb(), steps=done, stopped=stopped)
 
 
-def run(params, n_elements: int, days: int, out: Path | None, label: str) -> dict:
+def start(params, n_elements: int, series: bool) -> dict:
     shoot = Shoot(params, n_elements)
-    series = {"t": [0.0], "tip": [shoot.tip], "min_gap": [np.inf], "contacts": [0],
-              "length": [shoot.length]} if out is not None else None
-    shapes = {0: (shoot.t, shoot.positions, shoot.quaternions)}
-    rows, stopped, wall = [], None, time.perf_counter()
-    try:
-        for day in range(1, days + 1):
-            rows.append(run_day(shoot, series))
-            shapes[day] = (shoot.t, shoot.positions, shoot.quaternions)
-            if out is not None:
-                shoot.save(out / f"day_{day:02d}.npz")
-            r = rows[-1]
-            print(f"  {label} day {day}: {r['elements']} elements, {r['ms']:.1f} ms/step, "
-                  f"{r['contacts']} contacts, z = {r['z']:.3f} m, "
-                  f"{time.perf_counter() - wall:.0f} s", file=sys.stderr, flush=True)
-    except MorphorodError as exc:  # keep what was computed
-        stopped = f"stopped at day {shoot.t / DAY:.3f}: {exc}"
-    return dict(rows=rows, stopped=stopped, wall=time.perf_counter() - wall, shoot=shoot,
-                series=series, shapes=shapes)
+    return dict(shoot=shoot, rows=[], stopped=None, wall=0.0,
+                series={"t": [0.0], "tip": [shoot.tip], "min_gap": [np.inf], "contacts": [0],
+                        "length": [shoot.length]} if series else None,
+                shapes={0: (shoot.t, shoot.positions, shoot.quaternions)})
+
+
+def day(run: dict, label: str, out: Path | None) -> bool:
+    """Advance ``run`` by a plant day, keep its row (and its state in ``out``); False once a
+    step has failed (the state kept then is the last good one, saved as ``stopped.npz``)."""
+    shoot, begin = run["shoot"], time.perf_counter()
+    row = run_day(shoot, run["series"])
+    run["wall"] += time.perf_counter() - begin
+    run["rows"].append(row)
+    run["shapes"][len(run["rows"])] = (shoot.t, shoot.positions, shoot.quaternions)
+    print(f"  {label} day {len(run['rows'])}: {row['elements']} elements, "
+          f"{row['ms']:.1f} ms/step, {row['contacts']} contacts, z = {row['z']:.3f} m, wall {run['wall']:.0f} s",
+          file=sys.stderr, flush=True)
+    if row["stopped"] is not None:
+        run["stopped"] = f"stopped at day {shoot.t / DAY:.3f}: {row['stopped']}"
+        if out is not None:
+            shoot.save(out / "stopped.npz")
+            run["stopped"] += f" (last good state: {out / 'stopped.npz'})"
+        return False
+    if out is not None:
+        shoot.save(out / f"day_{len(run['rows']):02d}.npz")
+    return True
 
 
 def record_of(result: dict, params, n_elements: int) -> Record:
@@ -125,18 +140,23 @@ def main() -> None:
           f"elements, dt = {params['time_step']:g} s; load average {os.getloadavg()[0]:.2f}",
           flush=True)
     base = None
-    if args.compare_days > 0:
-        off = sc.params(**{"contact.ground": False, "contact.self": False})
-        base = run(off, n, min(args.compare_days, args.days), None, "contact off")
-    on = run(params, n, args.days, out, "ground")
+    if args.compare_days > 0:  # day by day in lockstep: the machine's load hits both alike
+        base = start(sc.params(**{"contact.ground": False, "contact.self": False}), n, False)
+    on = start(params, n, True)
+    for d in range(1, args.days + 1):
+        if base is not None and d <= args.compare_days and base["stopped"] is None:
+            day(base, "contact off", None)
+        if not day(on, "ground", out):
+            break
     print("\nground scenario, per plant day (gap: the smallest of the day; contacts: at the "
           "day's end / most in a step)")
     print("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
           "RSS_MB")
     for d, r in enumerate(on["rows"], 1):
+        part = f" (first {r['steps']} steps)" if r["stopped"] is not None else ""
         print(f"{d:3d}  {r['elements']:8d}  {r['ms']:7.2f}  {r['iters']:11.2f}  "
               f"{r['contacts']:4d}/{r['contacts_max']:<4d} {r['gap']:10.3e}  "
-              f"{100 * r['gap'] / radius:9.2f}  {r['z']:7.3f}  {r['rss']:6.1f}")
+              f"{100 * r['gap'] / radius:9.2f}  {r['z']:7.3f}  {r['rss']:6.1f}{part}")
     gaps = [r["gap"] for r in on["rows"]]
     if gaps:
         worst = min(gaps)
@@ -150,6 +170,8 @@ def main() -> None:
         print("\ncontact on vs off, the same shoot (days before it touches: on but not touching)")
         print("day  off_ms/step  on_ms/step  ratio  off_newton  on_newton  off_z_m  on_z_m")
         for d, (a, b) in enumerate(zip(base["rows"], on["rows"]), 1):
+            if b["stopped"] is not None:
+                continue
             print(f"{d:3d}  {a['ms']:11.2f}  {b['ms']:10.2f}  {b['ms'] / a['ms']:5.2f}  "
                   f"{a['iters']:10.2f}  {b['iters']:9.2f}  {a['z']:7.3f}  {b['z']:6.3f}"
                   + ("  (touching)" if b["contacts_max"] else ""))
