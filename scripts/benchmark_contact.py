@@ -128,7 +128,7 @@ def _copy(shoot: Shoot) -> Shoot:
         return Shoot.load(path)
 
 
-def touching(rounds: int, steps: int, n: int, states: Path) -> None:
+def touching(rounds: int, steps: int, n: int, states: Path, scenario_states: bool) -> None:
     print(f"\n(b) touching, contact on vs the same state with contact off, {rounds} rounds of "
           f"{steps} steps")
     heavy = Shoot(scenario_params("paper_constant", **HEAVY, **{"contact.ground": True,
@@ -136,31 +136,35 @@ def touching(rounds: int, steps: int, n: int, states: Path) -> None:
     heavy.advance(5 * heavy.params["time_step"])
     pair_on_off("heavy rod on the ground (paper_constant, 10x density, no tropisms)", heavy,
                 rounds, steps)
+    if not scenario_states:
+        return
     day6 = states / "day_06.npz"
     if day6.exists():
-        shoot = Shoot.load(day6)
-        where = f"loaded from {day6}"
+        shoot, where = Shoot.load(day6), f"loaded from {day6}"
     else:
         sc = scenario("ground")
-        start = time.perf_counter()
+        begin = time.perf_counter()
         shoot = Shoot(sc.params(), sc.n_elements)
-        shoot.advance(6 * DAY)
-        where = f"computed here in {time.perf_counter() - start:.0f} s"
-    pair_on_off(f"ground scenario, day {shoot.t / DAY:.0f} ({where})", shoot, rounds, steps)
+        try:
+            shoot.advance(6 * DAY)
+            where = f"computed here in {time.perf_counter() - begin:.0f} s"
+        except MorphorodError as exc:
+            where = (f"computing it stopped at day {shoot.t / DAY:.3f}: {exc}; its last good "
+                     "state measured instead")
+    pair_on_off(f"ground scenario, day {shoot.t / DAY:.2f} ({where})", shoot, rounds, steps)
     print("\n(c) ground scenario, day 30")
     day30 = states / "day_30.npz"
     if day30.exists():
         pair_on_off(f"ground scenario, day 30 (loaded from {day30})", Shoot.load(day30),
                     rounds, steps)
-    else:
-        last = sorted(states.glob("day_*.npz"))
-        print(f"  not reachable here: {day30} is missing (scripts/benchmark_ground.py writes "
-              "it after 30 plant days)" + (f"; the latest saved is {last[-1].name}, measured "
-                                           "instead:" if last else ""))
-        if last:
-            shoot = Shoot.load(last[-1])
-            pair_on_off(f"ground scenario, day {shoot.t / DAY:.0f} (loaded from {last[-1]})",
-                        shoot, rounds, steps)
+        return
+    last = sorted(states.glob("day_*.npz"))
+    print(f"  not reachable here: {day30} is missing (scripts/benchmark_ground.py --out "
+          f"{states} writes it after 30 plant days)")
+    if last and last[-1].name > "day_06.npz":
+        shoot = Shoot.load(last[-1])
+        pair_on_off(f"the latest saved instead, day {shoot.t / DAY:.2f} ({last[-1]})", shoot,
+                    rounds, steps)
 
 
 def main() -> None:
@@ -172,12 +176,15 @@ def main() -> None:
     ap.add_argument("--states", default="/tmp/morphorod_ground",
                     help="scripts/benchmark_ground.py's --out")
     ap.add_argument("--only", choices=("a", "b"))
+    ap.add_argument("--no-scenario", action="store_true",
+                    help="(b) with the heavy rod only: no ground-scenario states")
     args = ap.parse_args()
     print(f"benchmark_contact: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
     if args.only in (None, "a"):
         untouched(args.rounds, args.steps, args.n)
     if args.only in (None, "b"):
-        touching(args.rounds, args.touch_steps, args.n, Path(args.states))
+        touching(args.rounds, args.touch_steps, args.n, Path(args.states),
+                 not args.no_scenario)
 
 
 if __name__ == "__main__":
