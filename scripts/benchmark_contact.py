@@ -128,6 +128,30 @@ def _copy(shoot: Shoot) -> Shoot:
         return Shoot.load(path)
 
 
+def ground_touching(states: Path) -> tuple[Shoot | None, str]:
+    """A touching state of the ``ground`` scenario: day 6 if saved, else the first step that
+    touches, reached from the latest saved day before it (or from the start)."""
+    day6 = states / "day_06.npz"
+    if day6.exists():
+        return Shoot.load(day6), f"loaded from {day6}"
+    saved = sorted(p for p in states.glob("day_0[0-5].npz"))
+    begin = time.perf_counter()
+    if saved:
+        shoot, origin = Shoot.load(saved[-1]), f"from {saved[-1]}"
+    else:
+        sc = scenario("ground")
+        shoot, origin = Shoot(sc.params(), sc.n_elements), "from the start"
+    try:
+        while shoot.last_solve.contacts == 0:
+            if shoot.t > 7 * DAY:
+                return None, "no contact within 7 days"
+            shoot.step()
+    except MorphorodError as exc:
+        return None, f"stopped at day {shoot.t / DAY:.3f} before touching: {exc}"
+    return shoot, (f"its first touching step, {origin} in {time.perf_counter() - begin:.0f} s"
+                   f"; no day_06.npz in {states}")
+
+
 def touching(rounds: int, steps: int, n: int, states: Path, scenario_states: bool) -> None:
     print(f"\n(b) touching, contact on vs the same state with contact off, {rounds} rounds of "
           f"{steps} steps")
@@ -138,20 +162,11 @@ def touching(rounds: int, steps: int, n: int, states: Path, scenario_states: boo
                 rounds, steps)
     if not scenario_states:
         return
-    day6 = states / "day_06.npz"
-    if day6.exists():
-        shoot, where = Shoot.load(day6), f"loaded from {day6}"
+    shoot, where = ground_touching(states)
+    if shoot is not None:
+        pair_on_off(f"ground scenario, day {shoot.t / DAY:.3f} ({where})", shoot, rounds, steps)
     else:
-        sc = scenario("ground")
-        begin = time.perf_counter()
-        shoot = Shoot(sc.params(), sc.n_elements)
-        try:
-            shoot.advance(6 * DAY)
-            where = f"computed here in {time.perf_counter() - begin:.0f} s"
-        except MorphorodError as exc:
-            where = (f"computing it stopped at day {shoot.t / DAY:.3f}: {exc}; its last good "
-                     "state measured instead")
-    pair_on_off(f"ground scenario, day {shoot.t / DAY:.2f} ({where})", shoot, rounds, steps)
+        print(f"  ground scenario: {where}")
     print("\n(c) ground scenario, day 30")
     day30 = states / "day_30.npz"
     if day30.exists():
