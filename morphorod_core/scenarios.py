@@ -229,8 +229,10 @@ _LIST += (
     Scenario(
         "ground",
         "paper_growing for 30 days with the ground (z = 0, the base's level) and self-contact "
-        "on (§12): the shoot hangs over by day 5 and lies down on the ground; the growing part "
-        "then piles up on what lies there instead of passing through the ground or itself",
+        "on (§12): the shoot leans over from day 3 and its tip touches down at day 5.0 (0.43 m "
+        "long, 31 cm from the base, the arch 12 cm high), then rests and slides on the ground "
+        "(frictionless) instead of passing through it; scripts/benchmark_ground.py prints "
+        "the days after",
         "paper_growing", {"contact.ground": True, "contact.ground_height": 0.0,
                           "contact.self": True},
         hours=30 * 24.0, n_elements=64,

@@ -280,6 +280,8 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
     gap_ax.axhline(100.0 * reach / r, color="C1", lw=0.7, ls="--", label="barrier reach d̂")
     gap_ax.axhline(-1.0, color="C3", lw=0.7, ls=":", label="−1 % r (the bound)")
     gap_ax.set_yscale("symlog", linthresh=1.0)
+    low = float(np.min(gaps[finite])) if np.any(finite) else 0.0
+    gap_ax.set_ylim(bottom=min(-2.0, 1.5 * low))  # the bound in view, not decades below it
     gap_ax.set_ylabel("min gap [% of r]")
     gap_ax.legend(loc="best", fontsize=7, frameon=False)
     count_ax.plot(t_h, np.asarray(record.contact_counts), color="C2", lw=0.8)
