@@ -26,9 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
-from morphorod_core import Shoot  # noqa: E402
+from morphorod_core import Shoot, kernels  # noqa: E402
 from morphorod_core.errors import MorphorodError  # noqa: E402
 from morphorod_core.parameters import DAY  # noqa: E402
 from morphorod_core.scenarios import scenario, scenario_params  # noqa: E402
@@ -194,6 +194,10 @@ def main() -> None:
     ap.add_argument("--no-scenario", action="store_true",
                     help="(b) with the heavy rod only: no ground-scenario states")
     args = ap.parse_args()
+    kernels.load(wait=True)  # timings of the compiled code, never of a first start's numpy
+    if not kernels.ENABLED:
+        print("warning: the compiled kernels are unavailable, timing the numpy code",
+              flush=True)
     print(f"benchmark_contact: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
     if args.only in (None, "a"):
         untouched(args.rounds, args.steps, args.n)

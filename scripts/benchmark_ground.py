@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 
-from morphorod_core import Shoot  # noqa: E402
+from morphorod_core import Shoot, kernels  # noqa: E402
 from morphorod_core.errors import MorphorodError  # noqa: E402
 from morphorod_core.parameters import DAY, HOUR  # noqa: E402
 from morphorod_core.scenarios import Record, scenario  # noqa: E402
@@ -128,6 +128,10 @@ def main() -> None:
     ap.add_argument("--out", default="/tmp/morphorod_ground", help="where states go")
     ap.add_argument("--figures", default=None, help="draw the run's figures into this folder")
     args = ap.parse_args()
+    kernels.load(wait=True)  # timings of the compiled code, never of a first start's numpy
+    if not kernels.ENABLED:
+        print("warning: the compiled kernels are unavailable, timing the numpy code",
+              flush=True)
     sc = scenario("ground")
     n = sc.n_elements if args.n is None else args.n
     params = sc.params()
