@@ -45,10 +45,10 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def run_day(shoot: Shoot, series: dict | None) -> dict:
-    """One plant day step by step: the day's row of the table (``stopped``: the error that
-    ended it early, the row then covers the steps before it)."""
-    steps = round(DAY / shoot.params["time_step"])
+def run_day(shoot: Shoot, series: dict | None, steps: int | None = None) -> dict:
+    """One plant day (or ``steps`` steps) step by step: the day's row of the table
+    (``stopped``: the error that ended it early, the row then covers the steps before it)."""
+    steps = round(DAY / shoot.params["time_step"]) if steps is None else steps
     iters, wall, contacts_max, gap_min, done, stopped = 0, 0.0, 0, np.inf, 0, None
     for _ in range(steps):
         start = time.perf_counter()
@@ -82,16 +82,50 @@ def start(params, n_elements: int, series: bool) -> dict:
                 shapes={0: (shoot.t, shoot.positions, shoot.quaternions)})
 
 
-def day(run: dict, label: str, out: Path | None) -> bool:
+def merged(parts: list) -> dict:
+    """The day's row from the rows of its parts (in order)."""
+    steps = sum(r["steps"] for r in parts)
+    last = parts[-1]
+    return dict(last, steps=steps, ms=sum(r["ms"] * r["steps"] for r in parts) / steps,
+                iters=sum(r["iters"] * r["steps"] for r in parts) / steps,
+                contacts_max=max(r["contacts_max"] for r in parts),
+                gap=min(r["gap"] for r in parts),
+                stopped=next((r["stopped"] for r in parts if r["stopped"]), None))
+
+
+def day(run: dict, label: str, out: Path | None, partner: dict | None = None) -> bool:
     """Advance ``run`` by a plant day, keep its row (and its state in ``out``); False once a
-    step has failed (the state kept then is the last good one, saved as ``stopped.npz``)."""
+    step has failed (the state kept then is the last good one, saved as ``stopped.npz``).
+    With a ``partner`` run, the two alternate plant hour by plant hour (the machine's load
+    hits both alike) and the partner's row is kept too."""
     shoot, begin = run["shoot"], time.perf_counter()
-    row = run_day(shoot, run["series"])
-    run["wall"] += time.perf_counter() - begin
+    if partner is None:
+        row = run_day(shoot, run["series"])
+    else:
+        per_hour = round(HOUR / shoot.params["time_step"])
+        mine, theirs = [], []
+        for _ in range(24):
+            if partner["stopped"] is None:
+                t0 = time.perf_counter()
+                theirs.append(run_day(partner["shoot"], partner["series"], per_hour))
+                partner["wall"] += time.perf_counter() - t0
+                if theirs[-1]["stopped"] is not None:
+                    partner["stopped"] = f"stopped: {theirs[-1]['stopped']}"
+            t0 = time.perf_counter()
+            mine.append(run_day(shoot, run["series"], per_hour))
+            run["wall"] += time.perf_counter() - t0
+            if mine[-1]["stopped"] is not None:
+                break
+        if theirs:
+            partner["rows"].append(merged(theirs))
+        row = merged(mine)
+    if partner is None:
+        run["wall"] += time.perf_counter() - begin
     run["rows"].append(row)
     run["shapes"][len(run["rows"])] = (shoot.t, shoot.positions, shoot.quaternions)
     print(f"  {label} day {len(run['rows'])}: {row['elements']} elements, "
-          f"{row['ms']:.1f} ms/step, {row['contacts']} contacts, z = {row['z']:.3f} m, wall {run['wall']:.0f} s",
+          f"{row['ms']:.1f} ms/step, {row['contacts']} contacts, z = {row['z']:.3f} m, "
+          f"wall {run['wall']:.0f} s",
           file=sys.stderr, flush=True)
     if row["stopped"] is not None:
         run["stopped"] = f"stopped at day {shoot.t / DAY:.3f}: {row['stopped']}"
@@ -144,16 +178,15 @@ def main() -> None:
           f"elements, dt = {params['time_step']:g} s; load average {os.getloadavg()[0]:.2f}",
           flush=True)
     base = None
-    if args.compare_days > 0:  # day by day in lockstep: the machine's load hits both alike
+    if args.compare_days > 0:  # hour by hour in lockstep with the contact-on run
         base = start(sc.params(**{"contact.ground": False, "contact.self": False}), n, False)
     on = start(params, n, True)
     for d in range(1, args.days + 1):
-        if base is not None and d <= args.compare_days and base["stopped"] is None:
-            day(base, "contact off", None)
-        if not day(on, "ground", out):
+        both = base is not None and d <= args.compare_days and base["stopped"] is None
+        if not day(on, "ground", out, base if both else None):
             break
-    print("\nground scenario, per plant day (gap: the smallest of the day; contacts: at the "
-          "day's end / most in a step)")
+    print("\nground scenario, per plant day (gap: the smallest of the day, a lower bound in "
+          "steps that do no search, §12; contacts: at the day's end / most in a step)")
     print("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
           "RSS_MB")
     for d, r in enumerate(on["rows"], 1):
@@ -166,8 +199,9 @@ def main() -> None:
         worst = min(gaps)
         print(f"smallest gap over the run: {worst:.3e} m = {100 * worst / radius:.2f} % of r "
               f"({'OK' if worst >= -0.01 * radius else 'FAIL'}: must stay >= -1 % r)")
-        touch = next((d for d, r in enumerate(on["rows"], 1) if r["contacts_max"]), None)
-        print(f"first contact on day {touch}" if touch else "no contact during the run")
+        first = np.flatnonzero(np.array(on["series"]["contacts"]) > 0)
+        print(f"first contact at t = {on['series']['t'][first[0]] / DAY:.3f} d"
+              if first.size else "no contact during the run")
     print(f"ground: final length {on['shoot'].length:.3f} m, {on['shoot'].n_elements} elements, "
           f"wall {on['wall']:.0f} s" + (f"; {on['stopped']}" if on["stopped"] else ""))
     if base is not None:
