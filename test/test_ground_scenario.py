@@ -8,7 +8,7 @@ import pytest
 
 from morphorod_core import Shoot, cli
 from morphorod_core.mechanics import contact
-from morphorod_core.scenarios import run_scenario, scenario, scenario_params
+from morphorod_core.scenarios import run_scenario, scenario, scenario_params, simulate
 
 #: Ten times the table's density and no tropisms: the 6.8 cm rod is 3.6 (EI/q)^(1/3) long, far
 #: past its self-buckling length 1.986 (EI/q)^(1/3), and falls over onto the ground at its base.
@@ -59,3 +59,15 @@ def test_a_heavy_rod_lies_on_the_ground_with_every_gap_positive(self_contact):
     # without contact the same rod hangs through the ground
     through = Shoot(params.replace(**{"contact.ground": False, "contact.self": False}), 32)
     assert np.min(through.positions[:, 2]) < -0.1 * shoot.length
+
+
+def test_the_contact_figure_is_drawn_only_for_a_run_with_contact(tmp_path):
+    pytest.importorskip("matplotlib")
+    from morphorod_core.analysis.figures import run_figures
+
+    params = scenario_params("paper_constant", **HEAVY, **{"contact.ground": True})
+    rec = simulate(params, 2 * 90.0, 16)
+    assert rec.contact_counts.min() > 0 and np.all(rec.min_gaps > 0)
+    assert run_figures(rec, tmp_path, plots=("contact",)) == {"contact": "contact.png"}
+    plain = simulate(scenario_params("paper_constant"), 2 * 90.0, 16)
+    assert run_figures(plain, tmp_path, "plain_", plots=("contact",)) == {}

@@ -256,8 +256,10 @@ def _contact_figure(plt, record, out, prefix, t_h) -> str:
         side.plot(x[:, :2] @ lean * cm, x[:, 2] * cm, color=colour, lw=1.0)
         top.plot(x[:, 0] * cm, x[:, 1] * cm, color=colour, lw=1.0)
         if ground is not None:
-            low = x[:, 2] - r - ground < reach
-            top.plot(x[low, 0] * cm, x[low, 1] * cm, ".", color=colour, ms=2.5)
+            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(x, axis=0), axis=1))])
+            low = (x[:, 2] - r - ground < reach) & (arc > 2.0 * r)  # the clamp's is the base's
+            top.plot(x[low, 0] * cm, x[low, 1] * cm, "o", color=colour, ms=3.5, mec="k",
+                     mew=0.4, zorder=3)
     if ground is not None:
         depth = 0.05 * max(float(np.ptp(allp[:, :2] @ lean)), float(np.ptp(allp[:, 2])), 1e-6)
         side.axhline(ground * cm, color="0.35", lw=1.2)
