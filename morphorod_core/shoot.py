@@ -253,8 +253,8 @@ class Shoot:
 
     @property
     def memory(self) -> dict:
-        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), (N, 2);
-        NaN for mature elements, where they are no longer kept."""
+        """Memory variables w (gravitropism), ŵ (proprioception), wL (phototropism), wT (touch,
+        §13), (N, 2); NaN for mature elements, where they are no longer kept."""
         return {k: self._pad(v) for k, v in self._state.w.items()}
 
     @property
@@ -342,8 +342,13 @@ class Shoot:
         return state_arrays(self._state)
 
     def _restore(self, d: dict) -> None:
-        """Take the state of a dict from :meth:`_state_arrays` (``self._params`` set first)."""
+        """Take the state of a dict from :meth:`_state_arrays` (``self._params`` set first).
+        With contact on, the contacts of the restored equilibrium are found again (the file
+        does not hold them): :attr:`contacts`, and the step's path, which their count decides
+        (equilibrium.equilibrate_with_contact), are then the saved shoot's (§12)."""
         self._state = restore(d, self._params)
+        if contact.enabled(self._params):
+            driver.find_contacts(self._params, self._state)
 
     def save(self, path) -> None:
         """Write the complete state (fields, histories, parameters) to an ``.npz`` file,

@@ -123,10 +123,8 @@ def day(run: dict, label: str, out: Path | None, partner: dict | None = None) ->
         run["wall"] += time.perf_counter() - begin
     run["rows"].append(row)
     run["shapes"][len(run["rows"])] = (shoot.t, shoot.positions, shoot.quaternions)
-    print(f"  {label} day {len(run['rows'])}: {row['elements']} elements, "
-          f"{row['ms']:.1f} ms/step, {row['contacts']} contacts, z = {row['z']:.3f} m, "
-          f"wall {run['wall']:.0f} s",
-          file=sys.stderr, flush=True)
+    print(f"  {label}: {row_text(len(run['rows']), row, shoot.params['radius'])}  "
+          f"wall {run['wall']:.0f} s", file=sys.stderr, flush=True)
     if row["stopped"] is not None:
         run["stopped"] = f"stopped at day {shoot.t / DAY:.3f}: {row['stopped']}"
         if out is not None:
@@ -136,6 +134,17 @@ def day(run: dict, label: str, out: Path | None, partner: dict | None = None) ->
     if out is not None:
         shoot.save(out / f"day_{len(run['rows']):02d}.npz")
     return True
+
+
+HEADER = ("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
+          "RSS_MB")
+
+
+def row_text(d: int, r: dict, radius: float) -> str:
+    part = f" (first {r['steps']} steps)" if r["stopped"] is not None else ""
+    return (f"{d:3d}  {r['elements']:8d}  {r['ms']:7.2f}  {r['iters']:11.2f}  "
+            f"{r['contacts']:4d}/{r['contacts_max']:<4d} {r['gap']:10.3e}  "
+            f"{100 * r['gap'] / radius:9.2f}  {r['z']:7.3f}  {r['rss']:6.1f}{part}")
 
 
 def record_of(result: dict, params, n_elements: int) -> Record:
@@ -181,19 +190,17 @@ def main() -> None:
     if args.compare_days > 0:  # hour by hour in lockstep with the contact-on run
         base = start(sc.params(**{"contact.ground": False, "contact.self": False}), n, False)
     on = start(params, n, True)
+    print(f"(each day's row goes to stderr as it is done)\n  {HEADER}", file=sys.stderr,
+          flush=True)
     for d in range(1, args.days + 1):
         both = base is not None and d <= args.compare_days and base["stopped"] is None
         if not day(on, "ground", out, base if both else None):
             break
     print("\nground scenario, per plant day (gap: the smallest of the day, a lower bound in "
           "steps that do no search, §12; contacts: at the day's end / most in a step)")
-    print("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
-          "RSS_MB")
+    print(HEADER)
     for d, r in enumerate(on["rows"], 1):
-        part = f" (first {r['steps']} steps)" if r["stopped"] is not None else ""
-        print(f"{d:3d}  {r['elements']:8d}  {r['ms']:7.2f}  {r['iters']:11.2f}  "
-              f"{r['contacts']:4d}/{r['contacts_max']:<4d} {r['gap']:10.3e}  "
-              f"{100 * r['gap'] / radius:9.2f}  {r['z']:7.3f}  {r['rss']:6.1f}{part}")
+        print(row_text(d, r, radius))
     gaps = [r["gap"] for r in on["rows"]]
     if gaps:
         worst = min(gaps)

@@ -72,12 +72,26 @@ def start(params, n: int, light=None, lamps=None, rest_curvature=None) -> ShootS
     else:  # h(0) = e, at rest for a constant past (§7)
         state.statoliths = e0
     stim = sense.stimuli(p, state, state.statoliths, state.frames[0] / h[:, None],
-                         state.frames[1], state.positions)
+                         state.frames[1], state.positions, state.contacts)
     state.hist = {name: DelayHistory(0.0, stim[name], p[f"{name}.reaction_time"])
                   for name in TROPISMS}
     state.hist["vertical"] = DelayHistory(0.0, e0, 3.5 * p["time_step"])
     mesh.drop_mature(p, state)
     return state
+
+
+def find_contacts(params, state: ShootState) -> None:
+    """Set the state's contacts (§12), with their barrier forces (contact.minimize's at its
+    result), and their summary in last_solve, from its equilibrium: for a loaded state, whose
+    file does not hold them (their count decides the next step's path)."""
+    h, K, loads = grow.mechanics_inputs(params, state, state.sigma, state.t, state.first_active)
+    scene = contact.scene(params, grow.element_radii(params, state, state.sigma, state.t,
+                                                     state.first_active))
+    found = contact.find(scene, centerline(state.rod.quaternions, h), h)
+    b1 = contact.barrier(found.gap, scene.reach)[1]
+    found.force = -contact.stiffness(h, K, loads, scene.reach) * found.weight * b1
+    found.mesh = state.sigma  # the nodes they hold by lagged friction in the next step
+    state.contacts, state.last_solve = found, contact.report(state.last_solve, found)
 
 
 def rest_state(q0: np.ndarray, h: np.ndarray, u_rest: np.ndarray) -> RodState:
@@ -108,7 +122,7 @@ def advance_once(params, state: ShootState, dt: float, snap: bool = False) -> di
         rod, info, snapped = equilibrium.equilibrate(params, state, t1, h1, u_rest, K, loads,
                                                      snap)
     frames = rod.frames if rod.frames is not None else element_frames(rod.quaternions)
-    h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt)
+    h_stat, stimuli, positions = sense.perceive(params, state, rod, frames, h1, dt, touching)
     return dict(t=t1, rod=rod, info=info, snapped=snapped, u_rest=u_rest, w=w_new,
                 contacts=touching,
                 statoliths=h_stat, stimuli=stimuli, h=h1, frames=frames, positions=positions)

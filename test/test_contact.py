@@ -1,0 +1,494 @@
+"""Contact (docs/model.md §12) against the independent elastica references and its guarantees.
+
+The references (test/elastica_reference.py) are planar xz shooting solutions with hard,
+frictionless contact; morphorod's barrier is soft within its reach d̂ = contact.reach × radius
+(every gap ends in (0, d̂)) and spreads a point force over a few elements, so the comparisons
+allow for that: the stop acts as if its radius were larger by the final gap (< d̂), the lying
+rod floats at a gap below d̂, the touchdown is smeared over the arc length on which the
+suspended curve is within d̂ of the floor.
+"""
+
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from morphorod_core import kernels
+from morphorod_core.errors import StateFileError
+from morphorod_core.mechanics import contact
+from morphorod_core.parameters import ShootParams
+from morphorod_core.shoot import Shoot
+
+sys.path.insert(0, str(Path(__file__).parent))
+from elastica_reference import (GROUND_CASE, STOP_CASE, cantilever_against_stop,  # noqa: E402
+                                cantilever_free_tip, heavy_rod_on_ground)
+
+_STILL = {f"{name}.sensitivity": 0.0
+          for name in ("gravitropism", "proprioception", "phototropism", "oscillator")}
+
+
+def _params(EI, r, L, base_direction, **changes):
+    """A reduced-model rod of bending stiffness EI (E = 4 EI / (π r⁴)), no tropisms, no
+    perturbation loads; ``changes`` by parameter name."""
+    E = 4.0 * EI / (math.pi * r ** 4)
+    values = dict(reduced_model=True, youngs_modulus=E, youngs_modulus_mature=max(E, 2e9),
+                  radius=r, length=L, base_direction=base_direction,
+                  **{"perturbation.tip_force": (0.0, 0.0, 0.0),
+                     "perturbation.load": (0.0, 0.0, 0.0)}, **_STILL)
+    values.update(changes)
+    return ShootParams(values)
+
+
+def _total_force(shoot):
+    """Σ force × normal over the reported contacts (N, world), self-contact left out."""
+    c = shoot.contacts
+    ext = np.array([k != "self" for k in c["kinds"]], bool)
+    return (c["forces"][ext, None] * c["normals"][ext]).sum(axis=0)
+
+
+# ------------------------------------------------------------------ 1. cantilever against a stop
+def _stop_params(reach=0.1, stop=True):
+    c = STOP_CASE
+    caps = (c["x_c"], -1.0, c["z_c"], c["x_c"], 1.0, c["z_c"], c["R_c"]) if stop else ()
+    return _params(c["EI"], c["r"], c["L"], (0.0, 0.0, 1.0), gravity=0.0,
+                   **{"perturbation.tip_force": (c["Px"], 0.0, 0.0), "contact.reach": reach,
+                      "contact.capsules": caps})
+
+
+def test_cantilever_free_tip_matches_the_elastica():
+    """Sanity for the stop case: without the stop the tip is the free elastica's."""
+    c = STOP_CASE
+    shoot = Shoot(_stop_params(stop=False), n_elements=100)
+    ref_tip = cantilever_free_tip(c["L"], c["EI"], c["Px"])[0]
+    ours = shoot.tip[[0, 2]]
+    err = np.linalg.norm(ours - ref_tip) / c["L"]
+    assert abs(shoot.tip[1]) < 1e-12
+    assert err < 1e-3, f"free tip {ours} vs elastica {ref_tip}: {100 * err:.3f} % of L"
+
+
+def test_cantilever_against_a_stop_matches_the_elastica():
+    """Reference A: the tip within 0.5 % of L and the contact force within 3 % in magnitude
+    and 2° in direction. d̂ = 0.1 r = 0.1 mm: the final gap (< d̂) moves the contact point by
+    at most d̂ = 0.1 % of L, the tip by about as much."""
+    c = STOP_CASE
+    shoot = Shoot(_stop_params(), n_elements=100)
+    ref = cantilever_against_stop(**c)
+    assert ref["in_contact"]
+    info = shoot.last_solve
+    dhat = 0.1 * c["r"]
+    assert info.contacts > 0 and 0.0 < info.min_gap < dhat, info
+    assert set(shoot.contacts["kinds"]) == {"capsule"}
+    ours = shoot.tip[[0, 2]]
+    err = np.linalg.norm(ours - ref["tip"]) / c["L"]
+    assert err < 5e-3, f"tip {ours} vs elastica {ref['tip']}: {100 * err:.3f} % of L"
+    force = _total_force(shoot)
+    assert np.allclose(force, info.contact_force, rtol=1e-9, atol=1e-15)
+    F, F_ref = force[[0, 2]], ref["force"]
+    assert abs(force[1]) < 1e-9 * np.linalg.norm(F_ref)
+    mag = abs(np.linalg.norm(F) / np.linalg.norm(F_ref) - 1.0)
+    angle = math.degrees(math.acos(np.clip(F @ F_ref / np.linalg.norm(F) / np.linalg.norm(F_ref),
+                                           -1.0, 1.0)))
+    assert mag < 0.03 and angle < 2.0, (f"contact force {F} N vs elastica {F_ref} N: "
+                                        f"{100 * mag:.2f} % in magnitude, {angle:.2f}°")
+
+
+# ------------------------------------------------------------------ 2. heavy rod on the ground
+def _ground_params(case, reach=0.1, g=9.81):
+    """Reference B's rod: q = ρ g π r² (GROUND_CASE's q is a water rod's weight × 100, so
+    ρ = 1e5 kg/m³), clamped horizontally at the origin, the floor at z = −H."""
+    r = case["r"]
+    return _params(case["EI"], r, case["L"], (1.0, 0.0, 0.0), gravity=g,
+                   density=case["q"] / (g * math.pi * r * r),
+                   **{"contact.ground": True, "contact.ground_height": -case["H"],
+                      "contact.reach": reach})
+
+
+def test_heavy_rod_on_the_ground_matches_the_elastica():
+    """Reference B: the lying length, the floor's total force (within 0.2 %: measured
+    0.02 %) and the tip on the floor.
+
+    The barrier smears the touchdown: the suspended curve near s_t rises as
+    z − r ≈ R_t (s_t − s)³ / (6 EI), so it is within d̂ of the floor (and carries force) over
+    (6 EI d̂ / R_t)^(1/3) ≈ 8 mm before the touchdown; the lying length from the nodes carrying
+    force is allowed two elements plus that."""
+    case = GROUND_CASE
+    L, EI, q, H, r = (case[k] for k in ("L", "EI", "q", "H", "r"))
+    n = 150
+    shoot = Shoot(_ground_params(case), n_elements=n)
+    assert shoot.params.weight_per_length == pytest.approx(q, rel=1e-12)
+    ref = heavy_rod_on_ground(**case)
+    assert ref["in_contact"]
+    info = shoot.last_solve
+    dhat = 0.1 * r
+    assert info.contacts > 0 and 0.0 < info.min_gap < dhat, info
+    assert set(shoot.contacts["kinds"]) == {"plane"}
+    # the floor's total force: the reference's, and (global balance) q L − the clamp's lift
+    force = np.asarray(info.contact_force)
+    assert np.allclose(force, _total_force(shoot), rtol=1e-9, atol=1e-15)
+    assert ref["total_normal_force"] == pytest.approx(q * L - ref["clamp_force"][1], rel=1e-9)
+    err = abs(force[2] / ref["total_normal_force"] - 1.0)
+    assert err < 2e-3 and np.max(np.abs(force[:2])) < 1e-12, (
+        f"floor force {force} N vs elastica {ref['total_normal_force']:.6f} N "
+        f"(q L = {q * L:.6f} N, clamp {ref['clamp_force'][1]:.6f} N): {100 * err:.3f} %")
+    # the lying length: from the first node carrying force to the tip
+    c = shoot.contacts
+    s_nodes = shoot.arclength
+    nodes = shoot.state.contacts.where[c["forces"] > 0]  # plane contacts are at nodes
+    assert np.allclose(shoot.positions[nodes, 0], c["points"][c["forces"] > 0, 0])
+    lying = L - s_nodes[nodes.min()]
+    smear = (6.0 * EI * dhat / ref["R_touchdown"]) ** (1.0 / 3.0)
+    h = L / n
+    assert ref["lying_length"] - 2 * h <= lying <= ref["lying_length"] + 2 * h + smear, (
+        f"lying length {lying:.5f} m vs elastica {ref['lying_length']:.5f} m (element {h:.4f} m, "
+        f"barrier smear {smear:.4f} m): {100 * (lying - ref['lying_length']) / L:.2f} % of L")
+    # the tip lies on the floor: z = −H + r, within the reach
+    tip_gap = shoot.tip[2] - (-H + r)
+    assert 0.0 < tip_gap < dhat, f"tip z {shoot.tip[2]:.6f} m, floor + r {-H + r:.6f} m"
+    err_x = abs(shoot.tip[0] - ref["tip"][0]) / L
+    assert err_x < 5e-3, f"tip x {shoot.tip[0]:.5f} m vs elastica {ref['tip'][0]:.5f} m"
+
+
+# ------------------------------------------------------------------ 3. non-penetration
+_HOOK_R = 1e-3
+_HOOK_L = 0.1
+
+
+def _hook_rest(S):
+    """A stem straight to 5 cm, a half turn of 3 cm bending toward +x, then 2 cm hanging
+    straight down beside the stem, 19 mm from it (u* in 1/m, director frame)."""
+    u = np.zeros((len(S), 3))
+    u[(S > 0.05) & (S < 0.08), 1] = np.pi / 0.03
+    return u
+
+
+def _hook(ground=True, self_contact=True, n=60, friction=0.0):
+    """The hook, its hanging end to be pushed through the stem by a tip force toward −x."""
+    p = _params(1e-4, _HOOK_R, _HOOK_L, (0.0, 0.0, 1.0),
+                **{"contact.reach": 0.2, "contact.ground": ground,
+                   "contact.self": self_contact, "contact.friction": friction})
+    return Shoot(p, n_elements=n, rest_curvature=_hook_rest)
+
+
+def _self_gap(shoot):
+    """The smallest gap between elements of the shoot (m), self-contact on or not."""
+    p = shoot.params.replace(**{"contact.self": True, "contact.ground": False})
+    scene = contact.scene(p, np.full(shoot.n_elements, p["radius"]))
+    return contact.find(scene, shoot.positions, shoot.state.h).min_gap
+
+
+def _push(shoot, steps, per_step=0.006):
+    """Ramp the tip force toward the stem by ``per_step`` N a step; yields each step's info."""
+    for k in range(steps):
+        shoot.update_params(**{"perturbation.tip_force": (-per_step * (k + 1), 0.0, 0.0)})
+        yield shoot.step(60.0)
+
+
+def test_a_run_pushing_the_shoot_through_itself_never_penetrates():
+    """20 steps ramping a tip force that drives the hook's hanging end into the stem (0 to
+    0.12 N): with self-contact and the ground on no step has a gap below −1 % of r (the gaps
+    stay positive) and the end rests on the stem; with contact off the same run passes the
+    end through the stem (overlap 2 r), so the check can fail."""
+    r = _HOOK_R
+    on = _hook()
+    gaps = [info.min_gap for info in _push(on, 20)]
+    touched = [g for g in gaps if math.isfinite(g)]
+    assert len(touched) >= 8, gaps  # the end reached the stem and was held there
+    assert min(gaps) > -0.01 * r, f"min_gap per step {gaps}"
+    assert _self_gap(on) > 0.0
+    assert "self" in on.contacts["kinds"]
+    off = _hook(ground=False, self_contact=False)
+    worst = min(_self_gap(off) for _ in _push(off, 20))
+    assert worst < -r, f"without contact the end should pass through the stem: gap {worst}"
+
+
+def test_a_rod_dropped_onto_the_ground_never_penetrates_and_lands_on_the_static_solution():
+    """Reference B's rod, weightless and straight 5 cm above the floor, gains its weight in 8
+    steps (the first step alone takes it from the air to lying on the floor, so the
+    contact-free ladder's candidate lies far below the floor and the barrier's minimization
+    starts from the last state): no step has a gap below −1 % of r, and the end state is the
+    static one of the full weight (tip within 0.01 % of L, floor force within 0.1 %). With
+    contact off the same run falls through the floor."""
+    case = GROUND_CASE
+    r, L = case["r"], case["L"]
+    p = _ground_params(case).replace(density=0.0)
+    falling = Shoot(p, n_elements=100)
+    gaps = []
+    for k in range(8):
+        falling.update_params(density=1e5 * (k + 1) / 8)
+        gaps.append(falling.step(60.0).min_gap)
+    assert all(0.0 < g < 0.1 * r for g in gaps), f"min_gap per step {gaps}"
+    static = Shoot(_ground_params(case), n_elements=100)
+    err = np.linalg.norm(falling.tip - static.tip) / L
+    assert err < 1e-4, f"tip {falling.tip} vs static {static.tip}: {100 * err:.4f} % of L"
+    assert falling.last_solve.contact_force[2] == pytest.approx(
+        static.last_solve.contact_force[2], rel=1e-3)
+    through = Shoot(p.replace(**{"contact.ground": False}), n_elements=100)
+    for k in range(8):
+        through.update_params(density=1e5 * (k + 1) / 8)
+        through.step(60.0)
+    assert through.positions[:, 2].min() < -case["H"] - L / 2
+
+def test_one_big_step_does_not_tunnel_through_a_thin_stop():
+    """The stop case's rod, unloaded, beside a thin pole (radius 0.2 mm, 1 cm from it): the
+    full tip force in one step would carry the free rod 15 mm past the pole, where every gap
+    is positive again; the step must see that the tube crossed (the relative node motion
+    exceeds the gaps and diameters) and end on the near side, resting on the pole."""
+    x_c = 0.01
+    p = _stop_params().replace(**{"perturbation.tip_force": (0.0, 0.0, 0.0),
+                                  "contact.capsules": (x_c, -1.0, 0.05, x_c, 1.0, 0.05, 2e-4)})
+    shoot = Shoot(p, n_elements=100)
+    shoot.update_params(**{"perturbation.tip_force": (STOP_CASE["Px"], 0.0, 0.0)})
+    info = shoot.step(60.0)
+    x = shoot.positions
+    near = x[np.argmin(np.abs(x[:, 2] - 0.05))]
+    assert near[0] < x_c, f"the rod at the pole's height is at x = {near[0]:.4f} m"
+    assert info.contacts > 0 and info.min_gap > 0.0 and info.contact_force[0] < 0.0, info
+
+def _crossed_hook():
+    """The hook pushed through its stem with contact off (the tubes overlap by 2 r)."""
+    shoot = _hook(ground=False, self_contact=False)
+    for _ in _push(shoot, 13):
+        pass
+    assert _self_gap(shoot) < -_HOOK_R
+    return shoot
+
+
+def test_a_crossed_state_is_refused_and_the_shoot_kept(tmp_path):
+    """A state whose loops cross is refused, naming the shoot itself: turning contact.self
+    on at runtime (the parameters and the state stay), and loading it with contact.self on
+    (StateFileError naming the path)."""
+    shoot = _crossed_hook()
+    params, tip, q = shoot.params, shoot.tip, shoot.quaternions
+    with pytest.raises(ValueError, match=r"refused: the shoot itself \(elements \d+ and \d+\) "
+                                         r"overlaps the stem"):
+        shoot.update_params(**{"contact.self": True})
+    assert shoot.params is params and not shoot.params["contact.self"]
+    assert np.array_equal(shoot.tip, tip) and np.array_equal(shoot.quaternions, q)
+    shoot.step(60.0)  # still runs, contact off
+    # a file holding the crossed state with contact.self on: refused on load
+    path = tmp_path / "crossed.npz"
+    shoot._params = shoot.params.replace(**{"contact.self": True})
+    shoot.save(path)
+    with pytest.raises(StateFileError, match=r"crossed\.npz.*the shoot itself"):
+        Shoot.load(path)
+
+
+# ------------------------------------------------------------------ 5. force balance
+def test_self_contact_forces_are_internal():
+    """The hook's end pressed on its stem, the ground far: the self-contact forces are there
+    (and large) but cancel in pairs, so the obstacles' total force on the shoot is zero."""
+    shoot = _hook(ground=False)
+    for _ in _push(shoot, 16):
+        pass
+    info, c = shoot.last_solve, shoot.contacts
+    assert info.contacts > 0 and set(c["kinds"]) == {"self"}
+    one_sided = (c["forces"][:, None] * c["normals"]).sum(axis=0)
+    assert np.linalg.norm(one_sided) > 0.01  # N (0.029 N under the 0.096 N tip force)
+    assert info.max_contact_force > 0.0
+    assert info.contact_force == (0.0, 0.0, 0.0)
+
+
+# ------------------------------------------------------------------ 4. validation
+def _upright(**changes):
+    return _params(1e-4, 1e-3, 0.1, (0.0, 0.0, 1.0), gravity=0.0, **changes)
+
+
+_THROUGH = (0.0, -0.05, 0.05, 0.0, 0.05, 0.05, 2e-3)  # along y through the stem at z = 5 cm
+_CLEAR = (0.02, -0.05, 0.05, 0.02, 0.05, 0.05, 2e-3)  # 2 cm beside it
+
+
+def test_a_capsule_through_the_stem_is_refused_at_the_start():
+    with pytest.raises(ValueError, match=r"capsule 0 \(contact\.capsules\) overlaps the stem by "
+                                         r"0\.003 m at arc length 0\.05 m"):
+        Shoot(_upright(**{"contact.capsules": _THROUGH}), n_elements=20)
+    # the second one of two, named by its index; a sphere (A = B) too
+    with pytest.raises(ValueError, match=r"capsule 1 \(contact\.capsules\) overlaps"):
+        Shoot(_upright(**{"contact.capsules": _CLEAR + (0, 0, 0.08, 0, 0, 0.08, 5e-4)}),
+              n_elements=20)
+
+
+def test_a_capsule_through_the_stem_is_refused_at_runtime_and_the_old_parameters_kept():
+    shoot = Shoot(_upright(**{"contact.capsules": _CLEAR}), n_elements=20)
+    params, tip = shoot.params, shoot.tip
+    with pytest.raises(ValueError, match=r"refused: capsule 0 \(contact\.capsules\) overlaps"):
+        shoot.update_params(**{"contact.capsules": _THROUGH})
+    assert shoot.params is params and shoot.params["contact.capsules"] == _CLEAR
+    # a bigger stem radius that would reach the capsule: refused the same way
+    with pytest.raises(ValueError, match=r"refused: capsule 0 \(contact\.capsules\) overlaps"):
+        shoot.update_params(radius=0.019)
+    assert shoot.params is params
+    # a wall through the stem, then the ground above the clamp's reach
+    with pytest.raises(ValueError, match=r"refused: plane 0 \(contact\.planes\) overlaps"):
+        shoot.update_params(**{"contact.planes": (0.0, 0.0, 0.0, 1.0, 0.0, 0.0)})
+    with pytest.raises(ValueError, match=r"refused: the ground \(contact\.ground\) overlaps"):
+        shoot.update_params(**{"contact.ground": True, "contact.ground_height": 0.01})
+    assert shoot.params is params and np.array_equal(shoot.tip, tip)
+    shoot.update_params(**{"contact.capsules": _CLEAR + (0.0, 0.0, 0.2, 0.0, 0.0, 0.2, 1e-3)})
+    shoot.step(60.0)
+
+
+def test_a_state_file_with_a_capsule_through_the_stem_is_refused(tmp_path):
+    shoot = Shoot(_upright(), n_elements=20)
+    shoot._params = shoot.params.replace(**{"contact.capsules": _THROUGH})
+    path = tmp_path / "pole.npz"
+    shoot.save(path)
+    with pytest.raises(StateFileError, match=r"pole\.npz.*capsule 0 \(contact\.capsules\) "
+                                             r"overlaps the stem"):
+        Shoot.load(path)
+
+@pytest.mark.parametrize("changes, message", [
+    ({"contact.capsules": (0.0,) * 6}, r"parameter 'contact\.capsules': needs 7 numbers per "
+                                       r"capsule \(A, B, radius\), got 6"),
+    ({"contact.capsules": _CLEAR + (1.0,)}, r"needs 7 numbers per capsule .*got 8"),
+    ({"contact.capsules": _CLEAR[:6] + (0.0,)}, r"parameter 'contact\.capsules': capsule 0 "
+                                                r"needs a radius > 0 m"),
+    ({"contact.capsules": _CLEAR + _CLEAR[:6] + (-1e-3,)}, r"capsule 1 needs a radius > 0 m"),
+    ({"contact.planes": (0.0, 0.0, -1.0, 0.0, 0.0, 0.0)}, r"parameter 'contact\.planes': "
+                                                          r"plane 0 needs a nonzero normal"),
+    ({"contact.planes": (0.0,) * 5}, r"parameter 'contact\.planes': needs 6 numbers per plane"),
+])
+def test_bad_obstacles_are_refused_by_the_parameters(changes, message):
+    with pytest.raises(ValueError, match=message):
+        _upright(**changes)
+    shoot = Shoot(_upright(), n_elements=8)
+    params = shoot.params
+    with pytest.raises(ValueError, match=message):
+        shoot.update_params(**changes)
+    assert shoot.params is params
+
+
+def test_a_rod_lying_on_the_ground_is_carried_by_it_but_for_the_clamps_share():
+    """A light 20 cm rod clamped horizontally one reach d̂ above its resting height (centre at
+    ground + r + d̂: the straight rod just out of the barrier's reach) sags onto the ground and
+    lies on it. The ground carries the weight q L but for the clamp's share, which is
+    reference B's with the clamp height over the lying part, r + d̂ − g (g its gap, ≈ 0.95 d̂
+    here: a light rod sits near the barrier's edge): the ground's total force within 2 % of
+    the weight, the clamp's share within 30 % of the reference's (0.4 mN of 6.2 mN; it goes
+    as the clamp height's fourth root, so 30 % is a 2.9× error in g's complement d̂ − g)."""
+    r, EI, L, n = 1e-3, 1e7 * math.pi * 1e-12 / 4.0, 0.2, 100
+    dhat = 0.2 * r
+    p = _params(EI, r, L, (1.0, 0.0, 0.0),
+                **{"contact.ground": True, "contact.ground_height": -(r + dhat),
+                   "contact.reach": 0.2})
+    shoot = Shoot(p, n_elements=n)
+    info, c = shoot.last_solve, shoot.contacts
+    q = p.weight_per_length
+    weight = q * L
+    assert set(c["kinds"]) == {"plane"} and 0.0 < info.min_gap < dhat
+    g = float(np.median(c["gaps"]))
+    ref = heavy_rod_on_ground(L, EI, q, r + dhat - g, r)
+    assert ref["in_contact"]
+    # the lying part is all in contact
+    s = shoot.arclength[shoot.state.contacts.where]
+    assert s.min() < ref["s_touchdown"] and np.all(np.diff(np.sort(s)) < 1.5 * L / n)
+    F = np.asarray(info.contact_force)
+    share, share_ref = weight - F[2], ref["clamp_force"][1]
+    msg = (f"ground force {F[2]:.4e} N vs reference {ref['total_normal_force']:.4e} N, weight "
+           f"{weight:.4e} N; clamp share {share:.3e} N vs {share_ref:.3e} N (lying gap {g:.3e} m)")
+    assert np.max(np.abs(F[:2])) < 1e-12, msg
+    assert abs(F[2] - ref["total_normal_force"]) < 0.02 * weight, msg
+    assert 0.0 < share and abs(share / share_ref - 1.0) < 0.3, msg
+
+
+@pytest.mark.parametrize("friction", [0.0, 0.5])
+def test_a_saved_state_in_contact_loads_with_its_contacts_and_continues_bit_for_bit(
+        tmp_path, friction):
+    """Saved while the hook's end rests on its stem (and nothing touches the ground): the
+    loaded shoot reports the same contacts and forces, and its next steps are the original's
+    to the bit (the count of contacts decides the step's path: the barrier minimization from
+    the warm start, not the contact-free ladder first; with friction, the contacts hold the
+    shoot in the next step by lagged friction)."""
+    kernels.load(wait=True)  # one code path throughout (numba, else numpy), not a switch midway
+    shoot = _hook(friction=friction)
+    for _ in _push(shoot, 14):
+        pass
+    assert shoot.last_solve.contacts > 0
+    path = tmp_path / "touching.npz"
+    shoot.save(path)
+    loaded = Shoot.load(path)
+    a, b = shoot.contacts, loaded.contacts
+    assert b["kinds"] == a["kinds"]
+    for key in ("points", "normals", "gaps"):
+        assert np.array_equal(a[key], b[key]), key
+    assert np.allclose(a["forces"], b["forces"], rtol=1e-12, atol=0.0)
+    for field in ("contacts", "min_gap"):
+        assert getattr(loaded.last_solve, field) == getattr(shoot.last_solve, field), field
+    assert loaded.last_solve.max_contact_force == pytest.approx(
+        shoot.last_solve.max_contact_force, rel=1e-12)
+    for s in (shoot, loaded):
+        for _ in range(3):
+            s.update_params(**{"perturbation.tip_force": (-0.1, 0.0, 0.0)})
+            s.step(60.0)
+    assert np.array_equal(loaded.positions, shoot.positions), \
+        np.max(np.abs(loaded.positions - shoot.positions))
+
+
+def test_the_stops_errors_are_the_barriers_and_vanish_with_its_reach():
+    """Reference A at d̂ = 0.1 r and 0.05 r (100 elements): the tip's and the force's
+    deviations from the hard contact halve with d̂ (measured 0.142 → 0.072 % of L, +2.0 →
+    +1.0 %), so they are the barrier's softness, not a discretization or model error."""
+    c = STOP_CASE
+    ref = cantilever_against_stop(**c)
+    errs = []
+    for reach in (0.1, 0.05):
+        shoot = Shoot(_stop_params(reach), n_elements=100)
+        F = np.asarray(shoot.last_solve.contact_force)[[0, 2]]
+        errs.append((np.linalg.norm(shoot.tip[[0, 2]] - ref["tip"]) / c["L"],
+                     np.linalg.norm(F) / np.linalg.norm(ref["force"]) - 1.0))
+    (tip1, f1), (tip2, f2) = errs
+    assert 1.6 < tip1 / tip2 < 2.5 and 1.6 < f1 / f2 < 2.5, (
+        f"tip error {100 * tip1:.3f} → {100 * tip2:.3f} % of L, force error {100 * f1:+.2f} → "
+        f"{100 * f2:+.2f} % when d̂ halves")
+
+
+def test_a_subdivided_copy_rests_on_the_ground_too():
+    """Shoot.subdivided (the mesh-resolution check) put the copy at the minimum of the energy
+    alone: paper_growing at day 8.5 with its hanging tip on the ground came back 0.19 mm
+    (38 % of r) below the floor (subdivided(2)). Now it is the minimum with the barrier:
+    every gap positive, the tip on the ground and within 1 cm of the original's (the mesh
+    change, as without contact)."""
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
+    r = shoot.params["radius"]
+    floor = float(shoot.positions[:, 2].min()) - r - 0.05 * r  # the tip just within reach
+    shoot.update_params(**{"contact.ground": True, "contact.ground_height": floor})
+    shoot.step(90.0)
+    assert shoot.last_solve.contacts > 0
+    for levels in (0, 2):
+        copy = shoot.subdivided(levels)
+        info = copy.last_solve
+        lowest = float(copy.positions[:, 2].min()) - floor - r
+        assert info.contacts > 0 and 0.0 < info.min_gap and lowest > 0.0, (levels, lowest, info)
+        assert copy.contacts["kinds"] and set(copy.contacts["kinds"]) == {"plane"}
+        assert np.linalg.norm(copy.tip - shoot.tip) < 0.01
+
+
+def test_the_barrier_minimization_stops_at_the_minimum_to_rounding(monkeypatch):
+    """paper_growing at day 8.5, its hanging tip within reach of the ground, in its nearly
+    free valley: at the 11th step the minimization reached the energy's minimum to rounding
+    (moment imbalance 1.5e-5 K/length against the 1e-5 asked) and then accepted 290 null
+    steps (E + B equal to the last digit passed Armijo's test at ever shorter steps): 7 s, then
+    a failure and the step split into 8. A solve must end there as at the minimum: every
+    solve of the 11 steps succeeds, in fewer than 100 iterations."""
+    shoot = Shoot.load(Path(__file__).parent / "data" / "paper_growing_hanging_valley.npz")
+    r = shoot.params["radius"]
+    floor = float(shoot.positions[:, 2].min()) - r - 0.05 * r
+    shoot.update_params(**{"contact.ground": True, "contact.ground_height": floor})
+    solves = []
+    original = contact.minimize
+
+    def counted(*args, **kwargs):
+        try:
+            out = original(*args, **kwargs)
+        except Exception as exc:
+            solves.append(str(exc))
+            raise
+        solves.append(out[1].iterations)
+        return out
+
+    monkeypatch.setattr(contact, "minimize", counted)
+    for _ in range(11):
+        info = shoot.step()
+        assert info.contacts > 0 and 0.0 < info.min_gap < 0.2 * r
+    assert len(solves) == 11 and all(isinstance(it, int) and it < 100 for it in solves), solves
