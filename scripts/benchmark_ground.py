@@ -133,7 +133,41 @@ def day(run: dict, label: str, out: Path | None, partner: dict | None = None) ->
         return False
     if out is not None:
         shoot.save(out / f"day_{len(run['rows']):02d}.npz")
+        save_series(out, run["series"])
     return True
+
+
+def save_series(out: Path, s: dict) -> None:
+    """Every step's time, tip, smallest gap, pairs and length so far, to ``out/series.npz``."""
+    np.savez(out / "series.npz", t=np.array(s["t"]), tip=np.array(s["tip"]),
+             min_gap=np.array(s["min_gap"]), contacts=np.array(s["contacts"]),
+             length=np.array(s["length"]))
+
+
+def redraw(out: Path, fig_dir: Path) -> None:
+    """The figures of a run saved in ``out`` (also one still running or stopped early)."""
+    from morphorod_core.analysis.figures import run_figures
+
+    shoots = [Shoot.load(f) for f in sorted(out.glob("day_*.npz"))]
+    first = shoots[0]
+    shapes = {i + 1: (sh.t, sh.positions, sh.quaternions) for i, sh in enumerate(shoots)}
+    d = np.load(out / "series.npz") if (out / "series.npz").exists() else None
+    if d is not None and d["t"][-1] >= shoots[-1].t - 1e-6:
+        keep = d["t"] <= shoots[-1].t + 1e-6
+        series = {k: d[k][keep] for k in ("t", "tip", "min_gap", "contacts", "length")}
+        sampled = "every step"
+    else:  # a run still going (or killed) before it wrote its series: the daily states
+        series = {"t": [sh.t for sh in shoots], "tip": [sh.tip for sh in shoots],
+                  "min_gap": [sh.last_solve.min_gap for sh in shoots],
+                  "contacts": [sh.last_solve.contacts for sh in shoots],
+                  "length": [sh.length for sh in shoots]}
+        sampled = "once a day (no series.npz for these days)"
+    result = dict(series=series, shapes=shapes, stopped=None, wall=0.0)
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    names = run_figures(record_of(result, first.params, first.initial_elements), fig_dir,
+                        "ground_", xy_last=5 * 24.0)
+    print(f"figures of {out} to day {shoots[-1].t / DAY:.2f}, sampled {sampled}, in {fig_dir}: "
+          f"{', '.join(names.values())}")
 
 
 HEADER = ("day  elements  ms/step  newton/step  contacts  min_gap_m  min_gap_%r  tip_z_m  "
@@ -170,7 +204,12 @@ def main() -> None:
                     help="days of the contact-off baseline (default 5: before it touches)")
     ap.add_argument("--out", default="/tmp/morphorod_ground", help="where states go")
     ap.add_argument("--figures", default=None, help="draw the run's figures into this folder")
+    ap.add_argument("--redraw", action="store_true",
+                    help="only draw the figures (--figures) of the run saved in --out")
     args = ap.parse_args()
+    if args.redraw:
+        redraw(Path(args.out), Path(args.figures or args.out))
+        return
     kernels.load(wait=True)  # timings of the compiled code, never of a first start's numpy
     if not kernels.ENABLED:
         print("warning: the compiled kernels are unavailable, timing the numpy code",
@@ -222,10 +261,7 @@ def main() -> None:
                   + ("  (touching)" if b["contacts_max"] else ""))
         if base["stopped"]:
             print(f"contact off: {base['stopped']}")
-    s = on["series"]
-    np.savez(out / "series.npz", t=np.array(s["t"]), tip=np.array(s["tip"]),
-             min_gap=np.array(s["min_gap"]), contacts=np.array(s["contacts"]),
-             length=np.array(s["length"]))
+    save_series(out, on["series"])
     print(f"states and series in {out}")
     if args.figures:
         from morphorod_core.analysis.figures import run_figures
