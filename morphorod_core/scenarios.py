@@ -230,9 +230,10 @@ _LIST += (
         "ground",
         "paper_growing for 30 days with the ground (z = 0, the base's level) and self-contact "
         "on (§12): the shoot leans over from day 3 and its tip touches down at day 5.0 (0.43 m "
-        "long, 31 cm from the base, the arch 12 cm high), then rests and slides on the ground "
-        "(frictionless) instead of passing through it; scripts/benchmark_ground.py prints "
-        "the days after",
+        "long, 31 cm from the base); then it rests on the ground instead of passing through, "
+        "an arch about 12 cm high with the rest lying within 0.44 m of the base, the apex "
+        "curling up, the arch swinging round the base on the frictionless ground; from day 12 "
+        "the piled part touches itself (measured to day 13.1, scripts/benchmark_ground.py)",
         "paper_growing", {"contact.ground": True, "contact.ground_height": 0.0,
                           "contact.self": True},
         hours=30 * 24.0, n_elements=64,
