@@ -14,7 +14,8 @@ starts a hair inside (a refined mesh's new node) is pushed out instead of being 
 w_c is the length the pair stands for (m), κ (N/m²) is set from the loads and the stiffness
 (:func:`stiffness`), d̂ = ``contact.reach`` × the radius.
 
-Frictionless. The unknowns stay the node rotations; a node's position depends on every
+Friction (optional) is IPC's lagged, regularized Coulomb potential (:class:`Friction`). The
+unknowns stay the node rotations; a node's position depends on every
 rotation below it, so the barrier's Hessian is dense but of low rank: one Gauss–Newton term
 per active pair (the gap's gradient pulled back to the rotations), solved with the rod's
 banded Hessian by the Woodbury identity (:func:`minimize`). A Newton step is shortened until
@@ -40,7 +41,6 @@ from .rotations import quat_exp, quat_mul, skew
 
 PLANE, CAPSULE, SELF = 0, 1, 2
 KINDS = ("plane", "capsule", "self")
-_TRACE = False
 _EPS = 1e-3  # d_ε / d̂: where the barrier continues as its Taylor polynomial
 _Z = np.array([0.0, 0.0, 1.0])
 
@@ -125,6 +125,9 @@ class Contacts:
     r_max: float = 0.0  # the largest radius then (m)
     searched: float = 0.0  # every pair with a gap below this is listed (m)
     mesh: object = None  # the node set (σ array) the indices refer to, for lagged friction
+    # lower bounds to carry to the next step (carried_bound): each node's plane gap (N+1,),
+    # each element's capsule gap (N,), the near self pairs (i, j, gap), every other self pair
+    carry: tuple = None
 
     def within(self, limit: float) -> "Contacts":
         """The pairs with a gap below ``limit`` (the same min_gap, bound and key)."""
@@ -134,7 +137,7 @@ class Contacts:
         return Contacts(self.kind[keep], self.other[keep], self.nodes[keep], self.coef[keep],
                         self.normal[keep], self.gap[keep], self.weight[keep], self.point[keep],
                         self.where[keep], self.min_gap, None, self.bound, self.key, self.r_max,
-                        min(self.searched, limit), self.mesh)
+                        min(self.searched, limit), self.mesh, self.carry)
 
     @property
     def count(self) -> int:
@@ -165,6 +168,9 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
     s_node = None
     parts, min_gap = [], math.inf
     self_low = math.inf  # lower bound on the self gaps (limit where the search stops)
+    node_gap = np.full(n + 1, math.inf)  # each node's smallest plane gap
+    elem_gap = np.full(n, math.inf)  # each element's smallest capsule gap
+    carried_pairs = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     first = 1  # the first node (and element) off the clamp's 2 r0
     if scene_.clamp_arc > 0.0:
         s_node = _node_arc(h)
@@ -176,6 +182,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
         xs = x[first:]
         r_node = r[0] if uniform else _node_radii(r)[first:, None]
         gaps = xs @ P[:, 3:].T - np.einsum("ij,ij->i", P[:, :3], P[:, 3:]) - r_node
+        node_gap[first:] = np.min(gaps, axis=1)
         min_gap = min(min_gap, float(np.min(gaps)))
         if min_gap < limit:
             jj, kk = np.nonzero(gaps < limit)
@@ -201,6 +208,7 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
         dists, ss_, ts_ = capsule_distances(x[e], x[e + 1], C)
         gaps = dists - r[e][None, :] - C[:, 6:7]
         if gaps.size:
+            elem_gap[e] = np.min(gaps, axis=0)
             low = float(np.min(gaps))
             min_gap = min(min_gap, low)
             if low < limit:
@@ -209,7 +217,8 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
                 cap = C[kk]
                 p = x[ee] + ss[:, None] * (x[ee + 1] - x[ee])
                 q = cap[:, :3] + tt[:, None] * (cap[:, 3:6] - cap[:, :3])
-                nrm = unit_normals(p - q, dists[kk, ii], _fallback(x[ee + 1] - x[ee]))
+                nrm = unit_normals(p - q, dists[kk, ii],
+                                   lambda b: _fallback(x[ee[b] + 1] - x[ee[b]]))
                 nodes = np.stack([ee, ee + 1, ee, ee], axis=1)
                 coef = np.stack([1.0 - ss, ss, 0.0 * ss, 0.0 * ss], axis=1)
                 parts.append((np.full(ee.size, CAPSULE), kk.astype(np.int64), nodes, coef,
@@ -231,21 +240,23 @@ def find(scene_: Scene, x: np.ndarray, h: np.ndarray, reach: float | None = None
             min_gap = min(min_gap, float(np.min(gap)))
             sel = gap < limit
             if np.any(sel):
+                carried_pairs = (i[sel], j[sel], gap[sel])
                 i, j, s, t = i[sel], j[sel], s[sel], t[sel]
                 p = x[i] + s[:, None] * (x[i + 1] - x[i])
                 q = x[j] + t[:, None] * (x[j + 1] - x[j])
-                nrm = unit_normals(p - q, dist[sel], _fallback(x[i + 1] - x[i]))
+                nrm = unit_normals(p - q, dist[sel], lambda b: _fallback(x[i[b] + 1] - x[i[b]]))
                 nodes = np.stack([i, i + 1, j, j + 1], axis=1)
                 coef = np.stack([1.0 - s, s, -(1.0 - t), -t], axis=1)
                 parts.append((np.full(i.size, SELF), j, nodes, coef, nrm, gap[sel],
                               0.5 * (h[i] + h[j]), p - r[i, None] * nrm, i))
     bound = min(min_gap, self_low)
+    carry = (node_gap, elem_gap, *carried_pairs, self_low)
     if not parts:
         out = empty(min_gap)
-        out.bound, out.searched = bound, limit
+        out.bound, out.searched, out.carry = bound, limit, carry
         return out
     cols = [np.concatenate([np.asarray(p[c]) for p in parts]) for c in range(9)]
-    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit)
+    return Contacts(*cols, min_gap=min_gap, bound=bound, searched=limit, carry=carry)
 
 
 def empty(min_gap: float) -> Contacts:
@@ -256,16 +267,60 @@ def empty(min_gap: float) -> Contacts:
                     z, np.zeros((0, 3)), zi, min_gap)
 
 
-def carried_bound(prev: Contacts | None, key, x_old, x_new, r_max: float) -> float | None:
-    """A lower bound on every gap at ``x_new`` from ``prev``'s bound at ``x_old`` (same
-    parameters ``key``, same nodes): no gap closes faster than twice the largest node move
-    (both ends of a pair moving toward each other) plus twice the growth of the radius.
-    None when there is nothing to carry over."""
-    if prev is None or prev.key is not key or x_old is None or x_old.shape != x_new.shape \
-            or not math.isfinite(prev.bound):
+def carried_bound(prev: Contacts | None, key, mesh, x_old, x_new, r_max: float):
+    """(bound, carry): a lower bound on every gap at ``x_new`` from ``prev``'s bounds at
+    ``x_old`` (same parameters ``key``, same node set ``mesh``), and what to carry on; None
+    when there is nothing to carry over. A plane's or capsule's gap closes by at most the
+    move of its node (the element's larger end's); a self pair's by at most the change of the chords between its two
+    elements (a shoot swaying as a whole does not close its own loops), every unlisted self
+    pair's by the change of all chords; each also by the growth of the radius. Planes and
+    capsules are bounded node by node (the nodes by the clamp hardly move: a shoot standing on
+    the ground keeps its bound)."""
+    if prev is None or prev.carry is None or prev.key is not key or prev.mesh is not mesh \
+            or x_old is None or x_old.shape != x_new.shape:
         return None
-    move = math.sqrt(3.0) * float(np.max(np.abs(x_new - x_old)))  # ≥ the largest node move
-    return prev.bound - 2.0 * move - 2.0 * max(0.0, r_max - prev.r_max)
+    node_gap, elem_gap, i, j, gap, far = prev.carry
+    grow = max(0.0, r_max - prev.r_max)
+    disp = x_new - x_old
+    move = np.sqrt(np.einsum("ij,ij->i", disp, disp))  # each node's (the clamp's hardly moves)
+    node_gap = node_gap - move - grow
+    elem_gap = elem_gap - np.maximum(move[:-1], move[1:]) - grow
+    bound = min(float(np.min(node_gap)), float(np.min(elem_gap)))
+    if math.isfinite(far):
+        chord = np.linalg.norm(disp[1:] - disp[:-1], axis=1)  # |Δ(x_{e+1} − x_e)|
+        run = np.concatenate([[0.0], np.cumsum(chord)])
+        gap = gap - (run[j + 1] - run[i]) - 2.0 * grow
+        far = far - run[-1] - 2.0 * grow
+        bound = min(bound, far, float(np.min(gap)) if gap.size else math.inf)
+    return bound, (node_gap, elem_gap, i, j, gap, far)
+
+
+def cannot_have_crossed(prev: Contacts | None, key, mesh, scene_: Scene, x_old,
+                        x_new) -> bool:
+    """True if no tube can have passed through another between ``x_old`` and ``x_new``, from
+    the gaps ``prev`` found at ``x_old`` (its carry, same parameters and node set): a capsule is
+    crossed only by an element moving more than its gap and both diameters, a self pair only
+    if the chords between its elements change by more than its gap and both diameters (every
+    unlisted pair by the change of all chords). False when that cannot be shown
+    (:func:`may_have_crossed` then looks)."""
+    if prev is None or prev.carry is None or prev.key is not key or prev.mesh is not mesh \
+            or x_old is None or x_old.shape != x_new.shape:
+        return False
+    node_gap, elem_gap, i, j, gap, far = prev.carry
+    r = scene_.radii
+    disp = x_new - x_old
+    move = np.sqrt(np.einsum("ij,ij->i", disp, disp))
+    if scene_.capsules.shape[0]:
+        reach_e = elem_gap + 2.0 * (r + float(np.min(scene_.capsules[:, 6])))
+        if np.any(np.maximum(move[:-1], move[1:]) >= reach_e):
+            return False
+    if scene_.self_contact:
+        run = np.concatenate([[0.0], np.cumsum(np.linalg.norm(disp[1:] - disp[:-1], axis=1))])
+        if not math.isfinite(far) or run[-1] >= far + 4.0 * float(np.min(r)):
+            return False
+        if gap.size and np.any(run[j + 1] - run[i] >= gap + 2.0 * (r[i] + r[j])):
+            return False
+    return True
 
 
 def _straight_enough(x, h, r, dhat, limit) -> bool:
@@ -307,20 +362,33 @@ def may_have_crossed(scene, x_old, h_old, x_new, near: "Contacts | None" = None)
     ``x_old`` (element lengths ``h_old``) and ``x_new``, the nodes moving on straight lines: for
     some pair near at the start, the relative motion of its nodes exceeds the gaps at both ends
     plus the diameters (one centreline must cross the other tube). Planes cannot be crossed
-    unseen: a node beyond one has a negative gap. ``near``: the pairs at ``x_old`` found
-    within some reach, reused while twice the largest move is below it (a pair further
-    apart cannot cross)."""
+    unseen: a node beyond one has a negative gap. Only pairs that could have moved that far
+    toward each other are looked at: a capsule's within the largest node move, a self pair's
+    within the total change of the chords. ``near``: the pairs at ``x_old`` found within some
+    reach, reused while that suffices (a pair further apart cannot cross)."""
     if x_old is None or x_old.shape != x_new.shape:
         return False
     disp = x_new - x_old
     move = float(np.max(np.linalg.norm(disp, axis=1)))
-    if move <= float(np.min(scene.radii)):  # relative motion ≤ 2 r: less than any crossing
+    r_min = float(np.min(scene.radii))
+    if move <= r_min:  # relative motion ≤ 2 r: less than any crossing
         return False
-    if near is not None and 2.0 * move < near.searched:
+    # a capsule is crossed only by a node moving more than the two diameters; a self pair only
+    # if the chords between its elements change by more than two diameters in all
+    caps = scene.capsules.shape[0] > 0 and move >= 2.0 * (r_min + float(
+        np.min(scene.capsules[:, 6])))
+    rel_self = 0.0
+    if scene.self_contact:
+        rel_self = min(2.0 * move, float(np.sum(np.linalg.norm(disp[1:] - disp[:-1], axis=1))))
+    selfs = rel_self >= 4.0 * r_min
+    if not (caps or selfs):
+        return False
+    slack = max(move if caps else 0.0, rel_self if selfs else 0.0)
+    if near is not None and slack < near.searched:
         old = near
     else:
-        old = find(scene, x_old, h_old, slack=2.0 * move)
-    keep = old.kind != PLANE
+        old = find(scene, x_old, h_old, slack=slack)
+    keep = ((old.kind == CAPSULE) & caps) | ((old.kind == SELF) & selfs)
     if not np.any(keep):
         return False
     kind, i, other, g_old = old.kind[keep], old.where[keep], old.other[keep], old.gap[keep]
@@ -674,9 +742,6 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         history.append(e)
         g, n_total, _ = prob.gradient(q, c, b1)
         norm = float(np.max(np.abs(g)))
-        if _TRACE:
-            print(f"  it {it} |g| {norm / m_ref:.2e} mu {mu / scale:.0e} a {alpha:.2g} rho {ratio:.3f} dE {predicted*ratio:.2e} tip {x[-1,0]:.5f},{x[-1,1]:.5f} "
-                  f"k {c.count} gap {c.gap.min() if c.count else 0:.3g}")
         if ratio > 0.75:
             mu = max(mu / 4.0, 1e-8 * scale)
         elif ratio < 0.25:

@@ -38,7 +38,7 @@ from .rotations import quat_conj, quat_exp, quat_log, quat_mul
 _BOX_RETRY = 8  # steps on the energy (a kept minimum) between tries of the box scheme
 _EXTRAPOLATION_TURN = 0.2  # rad: a frame turning more than this in a step is not extrapolated
 _SLIP = 0.1  # the friction's slip ε as a fraction of the barrier's reach (§12)
-_CLEARANCE = 4.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
+_CLEARANCE = 12.0  # radii beyond the barrier's reach searched to bound the gaps (settle)
 _JUMP = 0.5  # rad: a node frame turning more than this in one step triggers the fold check
 
 
@@ -120,16 +120,18 @@ def settle(params, scene, candidate, info, fallback, x_prev, h_prev, h, u_rest, 
     if candidate is not None:
         x = centerline(candidate.quaternions, h, frames=candidate.frames)
         r_max = float(np.max(scene.radii))
-        bound = contact.carried_bound(prev, params, x_prev, x, r_max)
-        if bound is not None and bound > scene.reach:
-            found = contact.empty(bound)
-            found.bound, found.key, found.r_max = bound, params, r_max
+        carried = contact.carried_bound(prev, params, mesh, x_prev, x, r_max)
+        if carried is not None and carried[0] > scene.reach:
+            found = contact.empty(carried[0])
+            found.bound, found.carry = carried
+            found.key, found.r_max, found.mesh = params, r_max, mesh
             return candidate, contact.report(info, found), found
         margin = _CLEARANCE * r_max
         wide = contact.find(scene, x, h, slack=margin)
         found = wide.within(scene.reach)
-        found.key, found.r_max = params, r_max  # (found.bound: wide's, every gap above it)
-        crossed = contact.may_have_crossed(scene, x_prev, h_prev, x)
+        found.key, found.r_max, found.mesh = params, r_max, mesh  # bound, carry: wide's
+        crossed = not contact.cannot_have_crossed(prev, params, mesh, scene, x_prev, x) \
+            and contact.may_have_crossed(scene, x_prev, h_prev, x)
         if found.count == 0 and not crossed:
             return candidate, contact.report(info, found), found
         if not crossed and found.min_gap > -0.5 * float(np.min(scene.radii)):
