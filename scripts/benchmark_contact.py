@@ -56,21 +56,22 @@ def block(shoot: Shoot, steps: int) -> tuple[float, int, int]:
 def alternate(shoots: dict, rounds: int, steps: int) -> dict:
     """Step every shoot in turn, ``steps`` steps a block, ``rounds`` times (so drifts in the
     machine's load hit all alike): {name: (ms/step, Newton/step, most pairs, error)}."""
-    totals = {k: [0.0, 0, 0, None] for k in shoots}
+    totals = {k: [0.0, 0, 0, None, 0] for k in shoots}
     for _ in range(rounds):
         for name, shoot in shoots.items():
             if totals[name][3] is not None:
                 continue
             try:
                 wall, iters, pairs = block(shoot, steps)
-            except MorphorodError as exc:
+            except MorphorodError as exc:  # the block's steps before it are not counted
                 totals[name][3] = str(exc)
                 continue
             totals[name][0] += wall
             totals[name][1] += iters
             totals[name][2] = max(totals[name][2], pairs)
-    n = rounds * steps
-    return {k: (1e3 * w / n, i / n, p, e) for k, (w, i, p, e) in totals.items()}
+            totals[name][4] += steps
+    return {k: (1e3 * w / max(n, 1), i / max(n, 1), p, e)
+            for k, (w, i, p, e, n) in totals.items()}
 
 
 def untouched(rounds: int, steps: int, n: int) -> None:
