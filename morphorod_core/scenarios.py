@@ -36,6 +36,7 @@ import numpy as np
 from .parameters import DAY, HOUR, MINUTE, SPECS, ShootParams
 from .biology.phototropism import normalize_lamps
 from .errors import RunInterrupted
+from .mechanics import contact
 from .mechanics.rod import SolverError
 
 __all__ = ["Event", "Scenario", "SCENARIOS", "ALIASES", "NAMES", "scenario", "scenario_params",
@@ -225,6 +226,18 @@ _LIST += (
                           "mesh.max_length": 0.16},
         hours=30 * 24.0, n_elements=64,
         claim="Secondary growth: a month-long growing shoot stays upright (issue 18)"),
+    Scenario(
+        "ground",
+        "paper_growing for 30 days with the ground (z = 0, the base's level) and self-contact "
+        "on (§12): the shoot leans over from day 3 and its tip touches down at day 5.0 (0.43 m "
+        "long, 31 cm from the base); then it rests on the ground instead of passing through, "
+        "an arch about 12 cm high with the rest lying within 0.44 m of the base, the apex "
+        "curling up, the arch swinging round the base on the frictionless ground; from day 12 "
+        "the piled part touches itself (measured to day 13.1, scripts/benchmark_ground.py)",
+        "paper_growing", {"contact.ground": True, "contact.ground_height": 0.0,
+                          "contact.self": True},
+        hours=30 * 24.0, n_elements=64,
+        claim="Contact: a month-long growing shoot rests on the ground and on itself"),
 )
 
 #: The pole of the twining scenario (contact.capsules): vertical, radius 3 mm, its axis 6 mm from
@@ -314,6 +327,10 @@ class Record:
     wall_time: float = 0.0
     #: the run's start on the wall clock (s since the Unix epoch): where its bag's times begin
     started: float | None = None
+    #: with contact on (§12), at every sample: the smallest gap (m, inf when nothing is near)
+    #: and the number of contact pairs of the equilibrium; None with contact off
+    min_gaps: np.ndarray | None = None
+    contact_counts: np.ndarray | None = None
 
     @property
     def completed(self) -> bool:
@@ -374,7 +391,7 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
     started = _time.time()
     start = _time.perf_counter()
     shoot = Shoot(params, n_elements)
-    times, tips, lengths = [], [], []
+    times, tips, lengths, gaps, counts = [], [], [], [], []
     shape_times, shapes, quats = [], [], []
     pending = [e for e in events if e.time >= 0]
     stopped = None
@@ -384,6 +401,8 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
             times.append(shoot.t)
             tips.append(shoot.tip)
             lengths.append(shoot.length)
+            gaps.append(shoot.last_solve.min_gap)
+            counts.append(shoot.last_solve.contacts)
         if t in shape_set:
             shape_times.append(shoot.t)
             shapes.append(shoot.positions)
@@ -410,12 +429,15 @@ def simulate(params: ShootParams, duration: float, n_elements: int = 64,
         interrupted = True
         stopped = f"interrupted at t = {shoot.t / HOUR:.2f} h"
     n, m = min(map(len, (times, tips, lengths))), min(map(len, (shape_times, shapes, quats)))
+    touching = contact.enabled(params)
     rec = Record(params=params, duration=float(duration),
                  times=np.array(times[:n]), tips=np.array(tips[:n]).reshape(-1, 3),
                  lengths=np.array(lengths[:n]), shape_times=np.array(shape_times[:m]),
                  shapes=shapes[:m], shape_quaternions=quats[:m], events=events,
                  scenario=scenario_name, n_elements=int(n_elements), stopped=stopped,
-                 wall_time=_time.perf_counter() - start, started=started)
+                 wall_time=_time.perf_counter() - start, started=started,
+                 min_gaps=np.array(gaps[:n], float) if touching else None,
+                 contact_counts=np.array(counts[:n], int) if touching else None)
     if interrupted:
         raise RunInterrupted(rec)
     return rec
