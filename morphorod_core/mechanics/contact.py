@@ -681,14 +681,15 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
     g, n_total, _ = prob.gradient(q, c, b1)
     mu = 1e-8 * scale
     norm = float(np.max(np.abs(g)))
-    it, accepted = 0, True
+    it, accepted, stalled = 0, True, False
     history = [e]  # E + B at every iterate: a slide goes on while it falls, a stall stops
     floor = 1e-12 * relax.energy_scale(h, K, loads)
     for it in range(1, max_iter + 1):
         if norm < gtol:
             break
         if it > 50 and history[-51] - history[-1] < floor:
-            break  # 50 iterations without a meaningful decrease: stalled, not sliding
+            stalled = True  # 50 iterations without a meaningful decrease: not sliding
+            break
         band = prob.hessian_band(q, n_total)
         V = np.zeros((0, 3 * n))
         if c.count or friction is not None:
@@ -746,8 +747,10 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
             mu = max(mu / 4.0, 1e-8 * scale)
         elif ratio < 0.25:
             mu = max(mu * 4.0, 1e-8 * scale)
-    # (no descent step left below 1e3 tol: the minimum to rounding, as relax.minimize_energy)
-    if not (math.isfinite(norm) and norm < (gtol if accepted or it == 0 else 1e3 * gtol)):
+    # (no descent step left, or no meaningful one, below 1e3 tol: the minimum to rounding, as
+    # relax.minimize_energy: the finite-difference Hessian resolves a nearly free mode to ~1e-5)
+    settled = gtol if accepted and not stalled else 1e3 * gtol
+    if not (math.isfinite(norm) and norm < settled):
         raise SolverError(f"contact equilibrium did not settle (moment imbalance "
                           f"{norm / m_ref:.3e} K/length after {it} iterations)", it,
                           norm / m_ref)
