@@ -233,7 +233,7 @@ _LIST += (
         "long, 31 cm from the base); then it rests on the ground instead of passing through, "
         "an arch about 12 cm high with the rest lying within 0.44 m of the base, the apex "
         "curling up, the arch swinging round the base on the frictionless ground; from day 12 "
-        "the piled part touches itself (measured to day 13.1, scripts/benchmark_ground.py)",
+        "the piled part touches itself (measured to day 14, scripts/benchmark_ground.py)",
         "paper_growing", {"contact.ground": True, "contact.ground_height": 0.0,
                           "contact.self": True},
         hours=30 * 24.0, n_elements=64,
