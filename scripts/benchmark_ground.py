@@ -35,14 +35,8 @@ from morphorod_core.errors import MorphorodError  # noqa: E402
 from morphorod_core.parameters import DAY, HOUR  # noqa: E402
 from morphorod_core.scenarios import Record, scenario  # noqa: E402
 
-
-def rss_mb() -> float:
-    """Resident set size of this process (MB)."""
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    return float("nan")
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from benchmark_memory import rss_mb  # noqa: E402  (resident set size of this process, MB)
 
 
 def run_day(shoot: Shoot, series: dict | None, steps: int | None = None) -> dict:
