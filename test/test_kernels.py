@@ -417,3 +417,22 @@ def test_the_shoot_switches_to_the_compiled_kernels_when_the_background_compile_
     shoot.advance(540.0)
     assert calls  # the compiled Newton solve
     assert np.allclose(shoot.tip, reference.tip, rtol=0, atol=1e-12)
+
+
+def test_the_compiling_process_accepts_a_package_imported_by_an_unnormalized_path():
+    """A script that puts ``scripts/..`` on sys.path imports the package with an un-normalized
+    ``__file__``; the compiling process (which imports it from the normalized root) must still
+    recognize it as the same file, else a cold start stays on numpy without saying why."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parent.parent
+    code = ("import sys, types; sys.path.insert(0, sys.argv[1]); "
+            "from morphorod_core import kernels; "
+            "assert '..' in kernels.__file__, kernels.__file__; "
+            "kernels._Background._compile(types.SimpleNamespace(process=None), None)")
+    done = subprocess.run([sys.executable, "-c", code, str(repo / "test" / "..")],
+                          capture_output=True, text=True, timeout=600,
+                          env=dict(__import__("os").environ))
+    assert done.returncode == 0, done.stderr[-2000:]

@@ -165,8 +165,10 @@ class _Background:
         levels = __name__.count(".") + 1 + (os.path.basename(root) == "__init__.py")
         for _ in range(levels):
             root = os.path.dirname(root)  # the directory this package is imported from
-        code = (f"import sys; sys.path.insert(0, {root!r}); import {__name__} as k; "
-                f"assert k.__file__ == {__file__!r}, k.__file__; k._call_each()")
+        # the same file, however the path was spelt (a script's sys.path entry "scripts/.."
+        # makes __file__ un-normalized: a string comparison failed and the run stayed numpy)
+        code = (f"import os, sys; sys.path.insert(0, {root!r}); import {__name__} as k; "
+                f"assert os.path.samefile(k.__file__, {__file__!r}), k.__file__; k._call_each()")
         with tempfile.TemporaryFile("w+") as err:  # not a pipe: it may outlive this process
             self.process = subprocess.Popen(
                 [sys.executable, "-c", code], env=dict(os.environ), stdin=subprocess.DEVNULL,
