@@ -25,6 +25,7 @@ continuous collision check on straight-line node motion).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,8 +37,8 @@ from .. import kernels
 from ..errors import SolverError
 from . import relax
 from .contact_geometry import capsule_distances, segment_segment, self_pairs, unit_normals
-from .rod import RodState, SolveInfo, centerline, contact_force_mid, element_frames
-from .rotations import quat_exp, quat_mul, skew
+from .rod import RodState, SolveInfo, centerline, contact_force_mid
+from .rotations import quat_exp, quat_mul
 
 PLANE, CAPSULE, SELF = 0, 1, 2
 KINDS = ("plane", "capsule", "self")
@@ -448,20 +449,6 @@ def stiffness(h: np.ndarray, K: np.ndarray, loads, dhat: float) -> float:
 
 
 # ----------------------------------------------------------------------------- pull-backs
-def chord_derivatives(quaternions: np.ndarray, h: np.ndarray):
-    """∂d_e/∂δ_e and ∂d_e/∂δ_{e+1} (N, 3, 3) of the chords d_e = h R_mid c(φ) (relax.py)."""
-    from . import rod as rod_mod
-
-    phi, Rm, _ = rod_mod._element_kinematics(quaternions)
-    coef = rod_mod._chord_coefficients(phi)
-    c = rod_mod._chord(phi, coef)
-    C = rod_mod._chord_jacobian(phi, coef)
-    dl, dr, A, B = relax._derivatives(phi)
-    Sc = skew(c)
-    HR = h[:, None, None] * Rm
-    return HR @ (-Sc @ A + C @ dl), HR @ (-Sc @ B + C @ dr)
-
-
 def pullback(W: np.ndarray, Dl: np.ndarray, Dr: np.ndarray) -> np.ndarray:
     """∂(Σ_j W_j · x_j)/∂δ (…, N+1, 3) for node vectors W (…, N+1, 3): the chord of element e
     moves every node above it, so it sees n_e = Σ_{j>e} W_j (the load trick of relax.py)."""
@@ -585,12 +572,10 @@ class _Problem:
                   (fr.coef[:, :, None] * force_t[:, None, :]).reshape(-1, 3))
         f = fr.nodes.shape[0]
         W = np.zeros((2 * f, x.shape[0], 3))
-        rows = np.repeat(np.arange(2 * f), 4)
         for k in range(2):
             vec = fr.coef[:, :, None] * fr.tangents[:, k][:, None, :]
             np.add.at(W, (np.repeat(np.arange(k * f, (k + 1) * f), 4),
                           fr.nodes.reshape(-1)), vec.reshape(-1, 3))
-        del rows
         return G, W, np.concatenate([scale, scale])
 
     def gradient(self, q, c, b1):
@@ -693,7 +678,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
         band = prob.hessian_band(q, n_total)
         V = np.zeros((0, 3 * n))
         if c.count or friction is not None:
-            Dl, Dr = chord_derivatives(q, h)
+            Dl, Dr = relax.chord_derivatives(q, h)
         if c.count:
             W = np.zeros((c.count, n + 1, 3))
             rows = np.repeat(np.arange(c.count), 4)
@@ -755,7 +740,7 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
                           f"{norm / m_ref:.3e} K/length after {it} iterations)", it,
                           norm / m_ref)
     c.force = -prob.kappa * c.weight * b1
-    rod = RodState(q, moments_for(q, h, n_total))
+    rod = RodState(q, relax.balanced_moments(q, h, None, n_total))
     tangential = np.zeros(3)
     if friction is not None:  # the friction on the shoot from obstacles (self pairs cancel)
         G_f = prob.friction_terms(x)[0]
@@ -765,23 +750,9 @@ def minimize(start: RodState, scene_: Scene, h, u_rest, K, loads, *, tol=1e-5,
     return rod, info, c
 
 
-def moments_for(q: np.ndarray, h: np.ndarray, n_mid: np.ndarray) -> np.ndarray:
-    """Contact moments (N+1, 3) balancing the forces n_mid (N, 3) for these frames (free tip)."""
-    from . import rod as rod_mod
-
-    phi, Rm = element_frames(q)
-    chord = np.einsum("nij,nj->ni", Rm, rod_mod._chord(phi))
-    jump = h[:, None] * np.cross(chord, n_mid)
-    m = np.zeros((h.shape[0] + 1, 3))
-    m[:-1] = np.cumsum(jump[::-1], axis=0)[::-1]
-    return m
-
-
 def report(info: SolveInfo, c: Contacts, tangential=None) -> SolveInfo:
     """``info`` with the contact count, the smallest gap (m) and the largest and total
     contact force (N) of ``c`` (plus the total friction force ``tangential``, N, if any)."""
-    import dataclasses
-
     if not c.count and tangential is None:
         return dataclasses.replace(info, contacts=0, min_gap=float(c.min_gap),
                                    max_contact_force=0.0, contact_force=(0.0, 0.0, 0.0))

@@ -67,21 +67,33 @@ def _energy_gradient_numpy_n(quaternions, h, u_rest, K, n_mid):
     phi, Rm, _ = rod._element_kinematics(quaternions)
     strain = phi / h[:, None] - u_rest
     Ks = K * strain
-    coef = rod._chord_coefficients(phi)
-    c = rod._chord(phi, coef)
-    C = rod._chord_jacobian(phi, coef)
+    Dl, Dr, c, (dl, dr) = _chord_derivatives(phi, Rm, h)
     d = h[:, None] * np.einsum("nij,nj->ni", Rm, c)
     E = float(0.5 * np.sum(h[:, None] * Ks * strain) - np.sum(n_mid * d))
-    dl, dr, A, B = _derivatives(phi)
-    Sc = skew(c)
-    HR = h[:, None, None] * Rm
-    Dl = HR @ (-Sc @ A + C @ dl)  # ∂(chord displacement)/∂δ_e
-    Dr = HR @ (-Sc @ B + C @ dr)  # ∂(chord displacement)/∂δ_{e+1}
     g = np.zeros((h.shape[0] + 1, 3))
     g[:-1] += np.einsum("nji,nj->ni", dl, Ks) - np.einsum("nji,nj->ni", Dl, n_mid)
     g[1:] += np.einsum("nji,nj->ni", dr, Ks) - np.einsum("nji,nj->ni", Dr, n_mid)
     g[0] = 0.0
     return E, g
+
+
+def _chord_derivatives(phi, Rm, h):
+    """∂d_e/∂δ_e, ∂d_e/∂δ_{e+1} (N, 3, 3) of the chord displacements d_e = h R_mid c(φ), the
+    body chord c (N, 3) and ∂φ/∂δ of the two end nodes (what the load and contact terms of
+    the gradient pull back through)."""
+    coef = rod._chord_coefficients(phi)
+    c = rod._chord(phi, coef)
+    C = rod._chord_jacobian(phi, coef)
+    dl, dr, A, B = _derivatives(phi)
+    Sc = skew(c)
+    HR = h[:, None, None] * Rm
+    return HR @ (-Sc @ A + C @ dl), HR @ (-Sc @ B + C @ dr), c, (dl, dr)
+
+
+def chord_derivatives(quaternions, h):
+    """∂d_e/∂δ_e and ∂d_e/∂δ_{e+1} (N, 3, 3) of the chords d_e = h R_mid c(φ) of these frames."""
+    phi, Rm, _ = rod._element_kinematics(quaternions)
+    return _chord_derivatives(phi, Rm, h)[:2]
 
 
 def _hessian_action(quaternions, h, u_rest, K, loads, eps=1e-6, n_mid=None):
@@ -273,12 +285,15 @@ def descend(state, h, u_rest, K, loads, *, tol=1e-10, max_iter=30, max_steps=100
     raise SolverError(f"energy descent did not settle in {max_steps} flow steps")
 
 
-def balanced_moments(quaternions, h, loads):
+def balanced_moments(quaternions, h, loads, n_mid=None):
     """World contact moments (N+1, 3) that satisfy the box scheme's moment balance exactly for
-    these frames (free tip: m_N = 0, m_e = m_{e+1} + h R_mid c(φ) × n_mid)."""
+    these frames (free tip: m_N = 0, m_e = m_{e+1} + h R_mid c(φ) × n_mid), n_mid that of the
+    dead loads or the given forces across the elements (N, 3; with contact, §12)."""
     phi, Rm, _ = rod._element_kinematics(quaternions)
     chord = np.einsum("nij,nj->ni", Rm, rod._chord(phi))
-    jump = h[:, None] * np.cross(chord, rod.contact_force_mid(h, loads))
+    if n_mid is None:
+        n_mid = rod.contact_force_mid(h, loads)
+    jump = h[:, None] * np.cross(chord, n_mid)
     m = np.zeros((h.shape[0] + 1, 3))
     m[:-1] = np.cumsum(jump[::-1], axis=0)[::-1]
     return m
